@@ -1,0 +1,105 @@
+//! `playground`: replay scenarios, list goal sets, run goal imagination, render episodes.
+//!
+//! Bad input prints one line naming the field and exits with code 2.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use imagine_common::grammar::{Split, catalog};
+use imagine_common::scenario::{SCENARIO_STEPS, Scenario};
+
+#[derive(Parser)]
+#[command(
+    name = "playground",
+    about = "The IMAGINE Playground from the command line",
+    version
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum SplitArg {
+    Train,
+    Test,
+    Extra,
+    All,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Replay a scenario file (scene + 50 actions) and print o_0, o_T and the descriptions as JSON.
+    Replay {
+        /// Scenario JSON: {"objects":[{type,color,rgb,size,position} x3],"actions":[[a0,a1,a2] x50]}.
+        file: PathBuf,
+    },
+    /// List goal sets.
+    Goals {
+        /// Which set.
+        #[arg(long, value_enum, default_value = "all")]
+        split: SplitArg,
+        /// Show each goal's split and, for test goals, its generalisation type.
+        #[arg(long)]
+        types: bool,
+    },
+}
+
+/// A user error: one line on stderr, exit code 2.
+struct UserError(String);
+
+fn read(path: &PathBuf) -> Result<String, UserError> {
+    std::fs::read_to_string(path).map_err(|e| UserError(format!("{}: {e}", path.display())))
+}
+
+fn load_scenario(path: &PathBuf) -> Result<Scenario, UserError> {
+    Scenario::parse(&read(path)?, Some(SCENARIO_STEPS))
+        .map_err(|e| UserError(format!("{}: {e}", path.display())))
+}
+
+fn run(cli: Cli) -> Result<(), UserError> {
+    match cli.command {
+        Command::Replay { file } => {
+            let s = load_scenario(&file)?;
+            let r = s
+                .replay()
+                .map_err(|e| UserError(format!("{}: {e}", file.display())))?;
+            println!("{}", r.to_json());
+        }
+        Command::Goals { split, types } => {
+            let c = catalog();
+            let splits: &[Split] = match split {
+                SplitArg::Train => &[Split::Train],
+                SplitArg::Test => &[Split::Test],
+                SplitArg::Extra => &[Split::Extra],
+                SplitArg::All => &[Split::Train, Split::Test, Split::Extra],
+            };
+            for &s in splits {
+                for id in c.ids(s) {
+                    if types {
+                        let t = c
+                            .test_type(id)
+                            .map(|t| format!("\ttype {t}"))
+                            .unwrap_or_default();
+                        println!("{}\t{}{t}", c.text(id), s.name());
+                    } else {
+                        println!("{}", c.text(id));
+                    }
+                }
+            }
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(UserError(msg)) => {
+            eprintln!("playground: {msg}");
+            ExitCode::from(2)
+        }
+    }
+}

@@ -1,0 +1,11 @@
+//! Shared library of the IMAGINE roles: the Playground, the social partner, the grammar and
+//! goal sets, goal imagination, exploration counting, and (later) the networks, wire types and
+//! configuration.
+
+pub mod exploration;
+pub mod grammar;
+pub mod paths;
+pub mod playground;
+pub mod rng;
+pub mod scenario;
+pub mod social_partner;
