@@ -2,6 +2,7 @@
 //! goal sets, goal imagination, exploration counting, and (later) the networks, wire types and
 //! configuration.
 
+pub mod authors_checkpoint;
 pub mod exploration;
 pub mod grammar;
 pub mod paths;
