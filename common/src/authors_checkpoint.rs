@@ -181,7 +181,11 @@ pub struct Remap {
 }
 
 fn checkpoint_spelling(name: &str) -> &str {
-    if name == "chameleon" { "cameleon" } else { name }
+    if name == "chameleon" {
+        "cameleon"
+    } else {
+        name
+    }
 }
 
 impl Remap {
@@ -211,7 +215,9 @@ impl Remap {
                 .get(theirs)
                 .ok_or_else(|| format!("vocabulary_word_to_index lacks {theirs:?}"))?;
             if i >= VOCAB_SIZE {
-                return Err(format!("vocabulary index {i} for {theirs:?} is out of range"));
+                return Err(format!(
+                    "vocabulary index {i} for {theirs:?} is out of range"
+                ));
             }
             vocab_from[w] = i;
         }
@@ -266,18 +272,33 @@ impl Remap {
     /// Apply the remapping to the actor tensors in place.
     pub fn actor(&self, t: &mut Tensors) {
         let m = self.per_object_from();
-        permute_rows(t.get_mut("fc_cast.fc_layers.0.weight").expect("checked"), &m);
+        permute_rows(
+            t.get_mut("fc_cast.fc_layers.0.weight").expect("checked"),
+            &m,
+        );
         permute_rows(t.get_mut("fc_cast.fc_layers.0.bias").expect("checked"), &m);
-        permute_cols(t.get_mut("fc_actor.fc_layers.0.weight").expect("checked"), &m);
+        permute_cols(
+            t.get_mut("fc_actor.fc_layers.0.weight").expect("checked"),
+            &m,
+        );
     }
 
     /// Apply the remapping to the reward-function tensors in place.
     pub fn reward(&self, t: &mut Tensors) {
         let m = self.per_object_from();
-        permute_rows(t.get_mut("fc_cast.fc_layers.0.weight").expect("checked"), &m);
+        permute_rows(
+            t.get_mut("fc_cast.fc_layers.0.weight").expect("checked"),
+            &m,
+        );
         permute_rows(t.get_mut("fc_cast.fc_layers.0.bias").expect("checked"), &m);
-        permute_cols(t.get_mut("fc_reward.fc_layers.0.weight").expect("checked"), &m);
-        permute_cols(t.get_mut("lstm.weight_ih_l0").expect("checked"), &self.vocab_from);
+        permute_cols(
+            t.get_mut("fc_reward.fc_layers.0.weight").expect("checked"),
+            &m,
+        );
+        permute_cols(
+            t.get_mut("lstm.weight_ih_l0").expect("checked"),
+            &self.vocab_from,
+        );
     }
 }
 
@@ -345,7 +366,10 @@ fn floats(v: &serde_json::Value, what: &str, file: &Path) -> Result<Vec<f64>, Im
     v.as_array()
         .and_then(|a| a.iter().map(|x| x.as_f64()).collect::<Option<Vec<f64>>>())
         .ok_or_else(|| {
-            ImportError::Reference(file.to_path_buf(), format!("{what}: expected an array of numbers"))
+            ImportError::Reference(
+                file.to_path_buf(),
+                format!("{what}: expected an array of numbers"),
+            )
         })
 }
 
@@ -356,8 +380,9 @@ impl AuthorsCheckpoint {
         let ref_path = dir.join("reference.json");
         let text =
             std::fs::read_to_string(&ref_path).map_err(|e| ImportError::Io(ref_path.clone(), e))?;
-        let r: serde_json::Value = serde_json::from_str(&text)
-            .map_err(|e| ImportError::Reference(ref_path.clone(), format!("malformed JSON: {e}")))?;
+        let r: serde_json::Value = serde_json::from_str(&text).map_err(|e| {
+            ImportError::Reference(ref_path.clone(), format!("malformed JSON: {e}"))
+        })?;
         let bad = |m: String| ImportError::Reference(ref_path.clone(), m);
         let type_order: Vec<String> = field(&r, "type_one_hot_order", &ref_path)?
             .as_array()
@@ -383,7 +408,10 @@ impl AuthorsCheckpoint {
             .as_object()
             .ok_or_else(|| bad("goal_embeddings: expected {goal: [100 floats]}".into()))?;
         for (g, v) in emb {
-            goal_embeddings.push((g.clone(), floats(v, &format!("goal_embeddings[{g:?}]"), &ref_path)?));
+            goal_embeddings.push((
+                g.clone(),
+                floats(v, &format!("goal_embeddings[{g:?}]"), &ref_path)?,
+            ));
         }
         let mut states = Vec::new();
         let list = field(&r, "states", &ref_path)?
@@ -394,9 +422,16 @@ impl AuthorsCheckpoint {
                 .as_str()
                 .ok_or_else(|| bad(format!("states[{i}].goal: expected a string")))?
                 .to_string();
-            let st = floats(field(s, "state", &ref_path)?, &format!("states[{i}].state"), &ref_path)?;
+            let st = floats(
+                field(s, "state", &ref_path)?,
+                &format!("states[{i}].state"),
+                &ref_path,
+            )?;
             if st.len() != STATE_DIM {
-                return Err(bad(format!("states[{i}].state: {} floats, expected 240", st.len())));
+                return Err(bad(format!(
+                    "states[{i}].state: {} floats, expected 240",
+                    st.len()
+                )));
             }
             let a = floats(
                 field(s, "actor_action", &ref_path)?,
@@ -503,11 +538,18 @@ mod tests {
             .unwrap();
         let e = read_tensors(&path, &ACTOR_TENSORS).unwrap_err().to_string();
         assert!(
-            e.ends_with("tensor \"fc_cast.fc_layers.0.weight\" has shape [84, 99], expected [84, 100]"),
+            e.ends_with(
+                "tensor \"fc_cast.fc_layers.0.weight\" has shape [84, 99], expected [84, 100]"
+            ),
             "{e}"
         );
-        let e = read_tensors(&path, &ACTOR_TENSORS[2..]).unwrap_err().to_string();
-        assert!(e.ends_with("tensor \"fc_actor.fc_layers.0.weight\" is missing"), "{e}");
+        let e = read_tensors(&path, &ACTOR_TENSORS[2..])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.ends_with("tensor \"fc_actor.fc_layers.0.weight\" is missing"),
+            "{e}"
+        );
         std::fs::write(&path, b"garbage").unwrap();
         let e = read_tensors(&path, &ACTOR_TENSORS).unwrap_err().to_string();
         assert!(e.contains("not a safetensors file"), "{e}");
