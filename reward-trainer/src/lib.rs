@@ -1,0 +1,5 @@
+//! The reward-function trainer role: reward memory, batch building, F1 early stopping, goal
+//! imagination onset, and the offline reward-function benchmark.
+
+pub mod memory;
+pub mod scripted;
