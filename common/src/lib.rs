@@ -3,6 +3,7 @@
 //! configuration.
 
 pub mod authors_checkpoint;
+pub mod config;
 pub mod evaluation;
 pub mod exploration;
 pub mod grammar;

@@ -1,0 +1,571 @@
+//! The run configuration: one TOML schema read by every process. Every field has its default
+//! (the authors' code value) and says where it comes from; the paper's values are options.
+//! Unknown keys and bad values are rejected with the file, the key and the reason.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use crate::exploration::I2cMode;
+use crate::social_partner::{Availability, FeedbackStrategy};
+
+/// The whole configuration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Run size, seed and schedule.
+    pub run: RunConfig,
+    /// Social-partner presence and feedback.
+    pub social_partner: SocialPartnerConfig,
+    /// Goal imagination.
+    pub imagination: ImaginationConfig,
+    /// Reward function (architecture and training).
+    pub reward: RewardConfig,
+    /// Policy, critic and DDPG.
+    pub policy: PolicyConfig,
+    /// Reward-guided hindsight replay.
+    pub hindsight: HindsightConfig,
+    /// Online evaluation.
+    pub eval: EvalSettings,
+}
+
+/// How the processes proceed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    /// The original's cycle structure; reproducible from the seed.
+    LockStep,
+    /// Actors never wait; the learner keeps the update-to-episode ratio; not bit-reproducible.
+    FreeRunning,
+}
+
+/// Run size, seed and schedule.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RunConfig {
+    /// Master seed. Default 0.
+    pub seed: u64,
+    /// Epochs to run. Default 167 (the paper's runs; train.py's default is 500).
+    pub epochs: u64,
+    /// Cycles per epoch. Default 50 (code `n_cycles`).
+    pub cycles_per_epoch: u64,
+    /// Logical workers: replay shards, batches summed per update, targets per cycle / 2.
+    /// Default 6 (the code's `--num_cpu=6`); independent of the number of actor processes.
+    pub logical_workers: usize,
+    /// Episodes per logical worker per cycle. Default 2 (code `rollout_batch_size`).
+    pub episodes_per_worker: usize,
+    /// Actor processes. Default 6.
+    pub actors: usize,
+    /// Lock-step (default, faithful) or free-running.
+    pub schedule: Schedule,
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            seed: 0,
+            epochs: 167,
+            cycles_per_epoch: 50,
+            logical_workers: 6,
+            episodes_per_worker: 2,
+            actors: 6,
+            schedule: Schedule::LockStep,
+        }
+    }
+}
+
+impl RunConfig {
+    /// Episodes per cycle (code: 6 × 2 = 12).
+    pub fn episodes_per_cycle(&self) -> usize {
+        self.logical_workers * self.episodes_per_worker
+    }
+    /// Episodes per epoch (code: 600).
+    pub fn episodes_per_epoch(&self) -> u64 {
+        self.episodes_per_cycle() as u64 * self.cycles_per_epoch
+    }
+}
+
+/// Social-partner presence and feedback.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SocialPartnerConfig {
+    /// When the partner is present. Default always (code p_availability = 1); the paper's
+    /// 10% is `{ kind = "probability", p = 0.1 }`; "first 10% of episodes" is
+    /// `{ kind = "first_episodes", episodes = 10020 }`.
+    pub availability: Availability,
+    /// Feedback: "exhaustive" (code default) or "one_pos_one_neg".
+    pub feedback: FeedbackStrategy,
+}
+
+impl Default for SocialPartnerConfig {
+    fn default() -> Self {
+        SocialPartnerConfig {
+            availability: Availability::Always,
+            feedback: FeedbackStrategy::Exhaustive,
+        }
+    }
+}
+
+/// Which imagination mechanism.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum ImaginationVariant {
+    /// Construction-grammar heuristic (the paper's CGH).
+    Cgh,
+    /// Half of CGH's candidates.
+    LowCoverage,
+    /// CGH plus as many random sentences.
+    LowPrecision,
+    /// Exactly the test goals.
+    Oracle,
+    /// The code's "random": CGH's non-test goals plus random filler.
+    RandomCode,
+    /// The paper's "random": random sentences only.
+    RandomPaper,
+}
+
+/// When goal imagination starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Onset {
+    /// After epoch 10 (first active epoch 12, 7,200 episodes).
+    Early,
+    /// After epoch 80 (first active epoch 82).
+    HalfWay,
+    /// Never.
+    Never,
+    /// After epoch X (code `from_epoch_X`).
+    FromEpoch(u64),
+}
+
+impl Onset {
+    /// The code's X of `from_epoch_X`, or `None` for never.
+    pub fn from_epoch(self) -> Option<u64> {
+        match self {
+            Onset::Early => Some(10),
+            Onset::HalfWay => Some(80),
+            Onset::Never => None,
+            Onset::FromEpoch(x) => Some(x),
+        }
+    }
+}
+
+/// Goal imagination.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImaginationConfig {
+    /// When imagination starts. Default "early" (code `from_epoch_10`); "half_way"
+    /// (`from_epoch_80`), "never", or `{ from_epoch = X }`.
+    pub onset: Onset,
+    /// Mechanism. Default "cgh".
+    pub variant: ImaginationVariant,
+    /// Also run imagination at onset even if no new goal was described that cycle (the fix of
+    /// spec §7.9 / §12.3). Default true.
+    pub imagine_on_onset: bool,
+    /// Probability that a cycle's targets are all imagined goals after onset. Code: 0.5.
+    pub p_imagined_targets: f64,
+}
+
+impl Default for ImaginationConfig {
+    fn default() -> Self {
+        ImaginationConfig {
+            onset: Onset::Early,
+            variant: ImaginationVariant::Cgh,
+            imagine_on_onset: true,
+            p_imagined_targets: 0.5,
+        }
+    }
+}
+
+impl ImaginationConfig {
+    /// Whether imagination is active in `epoch` (0-based): epoch > X + 1, the code's shift of
+    /// `from_epoch_X` (spec §7.8).
+    pub fn active(&self, epoch: u64) -> bool {
+        self.onset.from_epoch().is_some_and(|x| epoch > x + 1)
+    }
+}
+
+/// Modular attention (the paper's MA) or flat attention (FA, an assumption: spec §6.5).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Architecture {
+    /// Per-object shared network with goal-cast attention.
+    Modular,
+    /// Attention over the whole state, then an MLP.
+    Flat,
+}
+
+/// LSTM initialisation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum LstmInit {
+    /// PyTorch defaults (the code's).
+    Pytorch,
+    /// TF BasicLSTMCell (the paper's): U(±0.1) weights, zero biases, forget bias 1.
+    Tensorflow,
+}
+
+/// How many of the latest states are held out for F1 early stopping.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HeldOut {
+    /// min(states added since the last update, 0.2 × episodes per epoch) = 120 (code).
+    Code,
+    /// 20% of the last 1,200 episodes = 240 (paper).
+    Paper,
+}
+
+/// Reward function: architecture and training (spec §8).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RewardConfig {
+    /// MA-R (default) or FA-R.
+    pub arch: Architecture,
+    /// LSTM initialisation. Default "pytorch" (code).
+    pub lstm_init: LstmInit,
+    /// Final states kept. Code: 50,000.
+    pub memory: usize,
+    /// Goals per batch. Code: 512.
+    pub batch_goals: usize,
+    /// Probability of a positive per batch goal. Code: 0.2.
+    pub p_positive: f64,
+    /// Adam learning rate over encoder + cast + per-object net (OR frozen). Code: 0.001.
+    pub lr: f64,
+    /// Batches per training epoch. Code: 200 (paper: 100).
+    pub batches_per_epoch: usize,
+    /// Maximum training epochs per update. Code: 100.
+    pub max_epochs: usize,
+    /// Epochs without F1 improvement before stopping. Code: 15 (paper: 10).
+    pub patience: usize,
+    /// Train every this many RL epochs (after epochs 0, 2, 4, …). Code: 2 (= 1,200 episodes).
+    pub update_every_epochs: u64,
+    /// Held-out split. Default "code" (120 states); "paper" = 20% of 1,200.
+    pub held_out: HeldOut,
+}
+
+impl Default for RewardConfig {
+    fn default() -> Self {
+        RewardConfig {
+            arch: Architecture::Modular,
+            lstm_init: LstmInit::Pytorch,
+            memory: 50_000,
+            batch_goals: 512,
+            p_positive: 0.2,
+            lr: 1e-3,
+            batches_per_epoch: 200,
+            max_epochs: 100,
+            patience: 15,
+            update_every_epochs: 2,
+            held_out: HeldOut::Code,
+        }
+    }
+}
+
+/// Policy, critic and DDPG (spec §7.1–7.3).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct PolicyConfig {
+    /// MA (default) or FA.
+    pub arch: Architecture,
+    /// Actor Adam learning rate. Code: 0.001.
+    pub lr_actor: f64,
+    /// Critic Adam learning rate. Code: 0.001.
+    pub lr_critic: f64,
+    /// Discount. Code: 0.98 = 1 − 1/T.
+    pub gamma: f64,
+    /// Target update: target ← polyak·target + (1 − polyak)·main, once per cycle. Code: 0.95.
+    pub polyak: f64,
+    /// Weight of mean(π(s, g)²) in the actor loss. Code: 1.0.
+    pub action_l2: f64,
+    /// Transitions per logical worker per update. Code: 256.
+    pub batch_per_worker: usize,
+    /// Updates per cycle. Code: 50 (`n_batches`).
+    pub updates_per_cycle: usize,
+    /// First epoch with updates. Code: 1.
+    pub first_update_epoch: u64,
+    /// Gaussian action noise std. Code: 0.2 (`noise_eps`).
+    pub noise_eps: f64,
+    /// Per-step probability of a uniform random action. Code: 0.3 (`random_eps`).
+    pub random_eps: f64,
+    /// Per-cycle, per-worker probability of a noise-free (exploit) cycle. Code: 0.1.
+    pub p_exploit: f64,
+    /// Episodes kept per replay shard (FIFO). Code: 20,000 (10⁶ transitions).
+    pub buffer_episodes: usize,
+}
+
+impl Default for PolicyConfig {
+    fn default() -> Self {
+        PolicyConfig {
+            arch: Architecture::Modular,
+            lr_actor: 1e-3,
+            lr_critic: 1e-3,
+            gamma: 0.98,
+            polyak: 0.95,
+            action_l2: 1.0,
+            batch_per_worker: 256,
+            updates_per_cycle: 50,
+            first_update_epoch: 1,
+            noise_eps: 0.2,
+            random_eps: 0.3,
+            p_exploit: 0.1,
+            buffer_episodes: 20_000,
+        }
+    }
+}
+
+/// Which state the learned reward scores in hindsight.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HindsightState {
+    /// o_t, the state before the action (the code's quirk, default).
+    Before,
+    /// o_{t+1}.
+    After,
+}
+
+/// Reward-guided hindsight (spec §7.5).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct HindsightConfig {
+    /// Candidate goals per batch. Code: 50 (paper: 40).
+    pub candidates: usize,
+    /// Target fraction of positives per batch. Code: 0.5.
+    pub positive_ratio: f64,
+    /// Fraction of candidates drawn from imagined goals after onset. Code: 0.5.
+    pub p_imagined: f64,
+    /// State scored by the learned reward. Default "before" (o_t, code).
+    pub score_state: HindsightState,
+}
+
+impl Default for HindsightConfig {
+    fn default() -> Self {
+        HindsightConfig {
+            candidates: 50,
+            positive_ratio: 0.5,
+            p_imagined: 0.5,
+            score_state: HindsightState::Before,
+        }
+    }
+}
+
+/// Online evaluation and exploration metrics (spec §5, §9).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalSettings {
+    /// Evaluate every train goal every this many epochs. Code: 1.
+    pub train_every: u64,
+    /// Episodes per train goal per evaluation. Code: 6 (one per worker).
+    pub train_episodes: usize,
+    /// Evaluate the test goals every this many epochs. Paper: 10.
+    pub test_every: u64,
+    /// Episodes per test goal. Paper: 30.
+    pub test_episodes: usize,
+    /// I2C counting. Default "paper" (every episode); "code_rank0" deduplicates per cycle.
+    pub i2c: I2cMode,
+}
+
+impl Default for EvalSettings {
+    fn default() -> Self {
+        EvalSettings {
+            train_every: 1,
+            train_episodes: 6,
+            test_every: 10,
+            test_episodes: 30,
+            i2c: I2cMode::Paper,
+        }
+    }
+}
+
+/// A configuration problem: where and why.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ConfigError(pub String);
+
+impl std::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+impl Config {
+    /// Parse TOML text (`origin` names the file in errors) and validate it.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        let cfg: Config = toml::from_str(text).map_err(|e| {
+            let msg = e.message().to_string();
+            let at = e
+                .span()
+                .map(|s| {
+                    let line = text[..s.start].matches('\n').count() + 1;
+                    format!(" (line {line})")
+                })
+                .unwrap_or_default();
+            ConfigError(format!("{origin}{at}: {msg}"))
+        })?;
+        cfg.validate()
+            .map_err(|(key, why)| ConfigError(format!("{origin}: {key}: {why}")))?;
+        Ok(cfg)
+    }
+
+    /// Read and validate a TOML file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| ConfigError(format!("{}: {e}", path.display())))?;
+        Config::from_toml(&text, &path.display().to_string())
+    }
+
+    /// The fully resolved configuration as TOML (every default written out).
+    pub fn to_toml(&self) -> String {
+        toml::to_string_pretty(self).expect("config serialises")
+    }
+
+    /// Check ranges; returns the offending key and the reason.
+    pub fn validate(&self) -> Result<(), (String, String)> {
+        fn prob(key: &str, p: f64) -> Result<(), (String, String)> {
+            if (0.0..=1.0).contains(&p) {
+                Ok(())
+            } else {
+                Err((key.into(), format!("{p} is not a probability in [0, 1]")))
+            }
+        }
+        fn positive(key: &str, x: f64) -> Result<(), (String, String)> {
+            if x > 0.0 && x.is_finite() {
+                Ok(())
+            } else {
+                Err((key.into(), format!("{x} must be positive")))
+            }
+        }
+        let r = &self.run;
+        positive("run.epochs", r.epochs as f64)?;
+        positive("run.cycles_per_epoch", r.cycles_per_epoch as f64)?;
+        positive("run.logical_workers", r.logical_workers as f64)?;
+        positive("run.episodes_per_worker", r.episodes_per_worker as f64)?;
+        positive("run.actors", r.actors as f64)?;
+        if r.actors > 64 {
+            return Err((
+                "run.actors".into(),
+                format!("{} actors is more than 64", r.actors),
+            ));
+        }
+        match self.social_partner.availability {
+            Availability::Probability { p } => prob("social_partner.availability.p", p)?,
+            Availability::Always | Availability::FirstEpisodes { .. } => {}
+        }
+        prob(
+            "imagination.p_imagined_targets",
+            self.imagination.p_imagined_targets,
+        )?;
+        let w = &self.reward;
+        positive("reward.memory", w.memory as f64)?;
+        positive("reward.batch_goals", w.batch_goals as f64)?;
+        prob("reward.p_positive", w.p_positive)?;
+        positive("reward.lr", w.lr)?;
+        positive("reward.batches_per_epoch", w.batches_per_epoch as f64)?;
+        positive("reward.max_epochs", w.max_epochs as f64)?;
+        positive("reward.update_every_epochs", w.update_every_epochs as f64)?;
+        let p = &self.policy;
+        positive("policy.lr_actor", p.lr_actor)?;
+        positive("policy.lr_critic", p.lr_critic)?;
+        if !(0.0..1.0).contains(&p.gamma) {
+            return Err((
+                "policy.gamma".into(),
+                format!("{} must be in [0, 1)", p.gamma),
+            ));
+        }
+        prob("policy.polyak", p.polyak)?;
+        if p.action_l2 < 0.0 {
+            return Err(("policy.action_l2".into(), "must be ≥ 0".into()));
+        }
+        positive("policy.batch_per_worker", p.batch_per_worker as f64)?;
+        if p.noise_eps < 0.0 {
+            return Err(("policy.noise_eps".into(), "must be ≥ 0".into()));
+        }
+        prob("policy.random_eps", p.random_eps)?;
+        prob("policy.p_exploit", p.p_exploit)?;
+        positive("policy.buffer_episodes", p.buffer_episodes as f64)?;
+        let h = &self.hindsight;
+        positive("hindsight.candidates", h.candidates as f64)?;
+        prob("hindsight.positive_ratio", h.positive_ratio)?;
+        prob("hindsight.p_imagined", h.p_imagined)?;
+        positive("eval.train_every", self.eval.train_every as f64)?;
+        positive("eval.test_every", self.eval.test_every as f64)?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_follow_the_code() {
+        let c = Config::default();
+        assert_eq!(c.run.episodes_per_cycle(), 12);
+        assert_eq!(c.run.episodes_per_epoch(), 600);
+        assert!(!c.imagination.active(11));
+        assert!(
+            c.imagination.active(12),
+            "from_epoch_10 → first active epoch 12"
+        );
+        assert_eq!(c.hindsight.candidates, 50);
+        assert_eq!(c.reward.patience, 15);
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn round_trip_and_partial_files() {
+        let c = Config::default();
+        let back = Config::from_toml(&c.to_toml(), "x.toml").unwrap();
+        assert_eq!(back, c);
+        let c = Config::from_toml(
+            "[run]\nepochs = 3\n[social_partner]\navailability = { kind = \"probability\", p = 0.1 }\n[imagination]\nvariant = \"low_coverage\"\n",
+            "x.toml",
+        )
+        .unwrap();
+        assert_eq!(c.run.epochs, 3);
+        assert_eq!(c.run.logical_workers, 6);
+        assert_eq!(
+            c.social_partner.availability,
+            Availability::Probability { p: 0.1 }
+        );
+        assert_eq!(c.imagination.variant, ImaginationVariant::LowCoverage);
+        for (text, x) in [
+            ("\"never\"", None),
+            ("\"half_way\"", Some(80)),
+            ("{ from_epoch = 3 }", Some(3)),
+        ] {
+            let c =
+                Config::from_toml(&format!("[imagination]\nonset = {text}\n"), "x.toml").unwrap();
+            assert_eq!(c.imagination.onset.from_epoch(), x);
+            assert_eq!(Config::from_toml(&c.to_toml(), "y.toml").unwrap(), c);
+        }
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_name_file_key_and_reason() {
+        let e = Config::from_toml("[run]\nepoch = 3\n", "presets/x.toml")
+            .unwrap_err()
+            .0;
+        assert!(
+            e.starts_with("presets/x.toml (line 2): unknown field `epoch`"),
+            "{e}"
+        );
+        let e = Config::from_toml("[policy]\nrandom_eps = 1.5\n", "a.toml")
+            .unwrap_err()
+            .0;
+        assert_eq!(
+            e,
+            "a.toml: policy.random_eps: 1.5 is not a probability in [0, 1]"
+        );
+        let e = Config::from_toml("[imagination]\nvariant = \"magic\"\n", "a.toml")
+            .unwrap_err()
+            .0;
+        assert!(e.contains("unknown variant `magic`"), "{e}");
+        let e = Config::from_toml("[run]\nseed = \"zero\"\n", "a.toml")
+            .unwrap_err()
+            .0;
+        assert!(e.starts_with("a.toml (line 2):"), "{e}");
+        let e = Config::from_toml("[[run]]", "a.toml").unwrap_err().0;
+        assert!(e.starts_with("a.toml"), "{e}");
+    }
+}
