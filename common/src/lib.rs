@@ -4,6 +4,7 @@
 
 pub mod exploration;
 pub mod grammar;
+pub mod imagination;
 pub mod paths;
 pub mod playground;
 pub mod rng;
