@@ -7,6 +7,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use imagine_common::grammar::{Split, catalog};
+use imagine_common::imagination::{
+    ImaginationConfig, ImaginationMethod, coverage_precision, imagine_from_train,
+};
 use imagine_common::scenario::{SCENARIO_STEPS, Scenario};
 
 #[derive(Parser)]
@@ -28,6 +31,36 @@ enum SplitArg {
     All,
 }
 
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+enum VariantArg {
+    /// Construction-grammar heuristic.
+    Cgh,
+    /// Half of CGH's test and non-test candidates.
+    LowCoverage,
+    /// CGH plus as many random sentences as it has non-test candidates.
+    LowPrecision,
+    /// Test goals only, plus the 8 "flower" goals.
+    Oracle,
+    /// The code's random variant: CGH's non-test candidates plus random filler.
+    #[value(alias = "random")]
+    RandomCode,
+    /// The paper's random variant: random sentences only.
+    RandomPaper,
+}
+
+impl From<VariantArg> for ImaginationMethod {
+    fn from(v: VariantArg) -> ImaginationMethod {
+        match v {
+            VariantArg::Cgh => ImaginationMethod::Cgh,
+            VariantArg::LowCoverage => ImaginationMethod::LowCoverage,
+            VariantArg::LowPrecision => ImaginationMethod::LowPrecision,
+            VariantArg::Oracle => ImaginationMethod::Oracle,
+            VariantArg::RandomCode => ImaginationMethod::RandomCode,
+            VariantArg::RandomPaper => ImaginationMethod::RandomPaper,
+        }
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
     /// Replay a scenario file (scene + 50 actions) and print o_0, o_T and the descriptions as JSON.
@@ -43,6 +76,21 @@ enum Command {
         /// Show each goal's split and, for test goals, its generalisation type.
         #[arg(long)]
         types: bool,
+    },
+    /// Run goal imagination on the 191 train goals and print what it imagines.
+    Imagine {
+        /// Imagination variant.
+        #[arg(long, value_enum, default_value = "cgh")]
+        variant: VariantArg,
+        /// Seed of the processing order (stands in for Python's hash order).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Merge overlapping equivalence sets instead of dropping them (the code drops them).
+        #[arg(long)]
+        fix_merge: bool,
+        /// Print one JSON object instead of lines.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -87,6 +135,58 @@ fn run(cli: Cli) -> Result<(), UserError> {
                         println!("{}", c.text(id));
                     }
                 }
+            }
+        }
+        Command::Imagine {
+            variant,
+            seed,
+            fix_merge,
+            json,
+        } => {
+            let config = ImaginationConfig {
+                method: variant.into(),
+                fix_merge,
+            };
+            let (_, imagined) = imagine_from_train(config, seed);
+            let c = catalog();
+            // Which split an imagined goal falls in, and a test goal's generalisation type.
+            let label = |g: &str| match c.id(g) {
+                Some(id) => (c.split(id).name(), c.test_type(id)),
+                None => ("none", None),
+            };
+            let (coverage, precision) = coverage_precision(&imagined);
+            let in_test = imagined.iter().filter(|g| label(g).0 == "test").count();
+            if json {
+                let goals: Vec<serde_json::Value> = imagined
+                    .iter()
+                    .map(|g| {
+                        let (split, t) = label(g);
+                        serde_json::json!({"goal": g, "split": split, "type": t})
+                    })
+                    .collect();
+                let out = serde_json::json!({
+                    "variant": config.method.name(),
+                    "seed": seed,
+                    "fix_merge": fix_merge,
+                    "imagined": goals,
+                    "count": imagined.len(),
+                    "in_test": in_test,
+                    "coverage": coverage,
+                    "precision": precision,
+                });
+                println!("{out}");
+            } else {
+                for g in &imagined {
+                    match label(g) {
+                        (split, Some(t)) => println!("{g}\t{split}\ttype {t}"),
+                        (split, None) => println!("{g}\t{split}"),
+                    }
+                }
+                println!(
+                    "# variant {} seed {seed}: {} imagined, {in_test} in test, coverage {coverage:.4}, precision {precision:.4}",
+                    config.method.name(),
+                    imagined.len()
+                );
             }
         }
     }
