@@ -7,6 +7,7 @@ pub mod config;
 pub mod evaluation;
 pub mod exploration;
 pub mod grammar;
+pub mod imagination;
 pub mod paths;
 pub mod playground;
 pub mod rng;
