@@ -6,6 +6,7 @@ pub mod exploration;
 pub mod grammar;
 pub mod paths;
 pub mod playground;
+pub mod render;
 pub mod rng;
 pub mod scenario;
 pub mod social_partner;

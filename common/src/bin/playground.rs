@@ -7,6 +7,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
 use imagine_common::grammar::{Split, catalog};
+use imagine_common::render::{RenderOptions, render_episode};
 use imagine_common::scenario::{SCENARIO_STEPS, Scenario};
 
 #[derive(Parser)]
@@ -34,6 +35,24 @@ enum Command {
     Replay {
         /// Scenario JSON: {"objects":[{type,color,rgb,size,position} x3],"actions":[[a0,a1,a2] x50]}.
         file: PathBuf,
+    },
+    /// Replay a scenario file and render it: PNG frames and an animated GIF, with the social
+    /// partner's final descriptions as the caption.
+    Render {
+        /// Scenario JSON (as for `replay`).
+        file: PathBuf,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// Arena side in pixels (the authors' screen is 800).
+        #[arg(long, default_value_t = 480)]
+        size: u32,
+        /// Write only the GIF, no per-step PNG frames.
+        #[arg(long)]
+        no_frames: bool,
+        /// Goal text to show in the header.
+        #[arg(long)]
+        goal: Option<String>,
     },
     /// List goal sets.
     Goals {
@@ -66,6 +85,58 @@ fn run(cli: Cli) -> Result<(), UserError> {
                 .replay()
                 .map_err(|e| UserError(format!("{}: {e}", file.display())))?;
             println!("{}", r.to_json());
+        }
+        Command::Render {
+            file,
+            out,
+            size,
+            no_frames,
+            goal,
+        } => {
+            let s = load_scenario(&file)?;
+            let r = s
+                .replay()
+                .map_err(|e| UserError(format!("{}: {e}", file.display())))?;
+            let d = &r.descriptions;
+            let caption: Vec<String> = [Split::Train, Split::Test, Split::Extra]
+                .into_iter()
+                .map(|sp| {
+                    let v = d.sorted_strings(sp);
+                    let list = if v.is_empty() {
+                        "(none)".to_string()
+                    } else {
+                        v.join(", ")
+                    };
+                    format!("{}: {list}", sp.name())
+                })
+                .collect();
+            let opts = RenderOptions {
+                size,
+                write_frames: !no_frames,
+                ..RenderOptions::default()
+            };
+            let sum = render_episode(&r.observations, goal.as_deref(), &caption, &out, &opts)
+                .map_err(|e| UserError(e.to_string()))?;
+            if let (Some(first), Some(last)) = (sum.frames.first(), sum.frames.last()) {
+                println!(
+                    "wrote {} frames ({}x{}): {} .. {}",
+                    sum.frames.len(),
+                    sum.width,
+                    sum.height,
+                    first.display(),
+                    last.display()
+                );
+            }
+            if let Some(g) = &sum.gif {
+                println!(
+                    "wrote {} ({} frames, {}x{}, {} bytes)",
+                    g.display(),
+                    sum.n_frames,
+                    sum.width,
+                    sum.height,
+                    sum.gif_bytes
+                );
+            }
         }
         Command::Goals { split, types } => {
             let c = catalog();
