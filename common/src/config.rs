@@ -7,6 +7,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use crate::exploration::I2cMode;
+use crate::imagination::ImaginationMethod;
 use crate::social_partner::{Availability, FeedbackStrategy};
 
 /// The whole configuration.
@@ -106,24 +107,6 @@ impl Default for SocialPartnerConfig {
     }
 }
 
-/// Which imagination mechanism.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum ImaginationVariant {
-    /// Construction-grammar heuristic (the paper's CGH).
-    Cgh,
-    /// Half of CGH's candidates.
-    LowCoverage,
-    /// CGH plus as many random sentences.
-    LowPrecision,
-    /// Exactly the test goals.
-    Oracle,
-    /// The code's "random": CGH's non-test goals plus random filler.
-    RandomCode,
-    /// The paper's "random": random sentences only.
-    RandomPaper,
-}
-
 /// When goal imagination starts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -158,7 +141,9 @@ pub struct ImaginationConfig {
     /// (`from_epoch_80`), "never", or `{ from_epoch = X }`.
     pub onset: Onset,
     /// Mechanism. Default "cgh".
-    pub variant: ImaginationVariant,
+    pub variant: ImaginationMethod,
+    /// Merge overlapping equivalence sets instead of dropping them (the code drops). Default false.
+    pub fix_merge: bool,
     /// Also run imagination at onset even if no new goal was described that cycle (the fix of
     /// spec §7.9 / §12.3). Default true.
     pub imagine_on_onset: bool,
@@ -170,7 +155,8 @@ impl Default for ImaginationConfig {
     fn default() -> Self {
         ImaginationConfig {
             onset: Onset::Early,
-            variant: ImaginationVariant::Cgh,
+            variant: ImaginationMethod::Cgh,
+            fix_merge: false,
             imagine_on_onset: true,
             p_imagined_targets: 0.5,
         }
@@ -178,6 +164,14 @@ impl Default for ImaginationConfig {
 }
 
 impl ImaginationConfig {
+    /// The generator settings of this configuration.
+    pub fn generator(&self) -> crate::imagination::ImaginationConfig {
+        crate::imagination::ImaginationConfig {
+            method: self.variant,
+            fix_merge: self.fix_merge,
+        }
+    }
+
     /// Whether imagination is active in `epoch` (0-based): epoch > X + 1, the code's shift of
     /// `from_epoch_X` (spec §7.8).
     pub fn active(&self, epoch: u64) -> bool {
@@ -528,7 +522,7 @@ mod tests {
             c.social_partner.availability,
             Availability::Probability { p: 0.1 }
         );
-        assert_eq!(c.imagination.variant, ImaginationVariant::LowCoverage);
+        assert_eq!(c.imagination.variant, ImaginationMethod::LowCoverage);
         for (text, x) in [
             ("\"never\"", None),
             ("\"half_way\"", Some(80)),

@@ -10,6 +10,7 @@ pub mod grammar;
 pub mod imagination;
 pub mod paths;
 pub mod playground;
+pub mod render;
 pub mod rng;
 pub mod scenario;
 pub mod social_partner;
