@@ -265,6 +265,11 @@ fn run(cli: Cli) -> Result<(), UserError> {
 }
 
 fn main() -> ExitCode {
+    // Die quietly on a closed pipe (`playground goals | head`) instead of panicking in println!.
+    // SAFETY: restoring the default disposition of SIGPIPE before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
