@@ -14,3 +14,4 @@ pub mod render;
 pub mod rng;
 pub mod scenario;
 pub mod social_partner;
+pub mod wire;
