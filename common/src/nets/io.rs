@@ -1,0 +1,78 @@
+//! Parameter export/import: burnpack records to and from bytes and files, and inference copies.
+//!
+//! Records are matched by parameter path, so bytes exported from one instance load into any
+//! freshly built module of the same architecture (different `ParamId`s are fine).
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::store::ModuleRecord;
+use burn::tensor::Bytes;
+
+/// Errors of parameter export/import.
+#[derive(Debug)]
+pub enum NetIoError {
+    /// The bytes are not a valid burnpack record, or do not fit the module (shape or missing tensor).
+    Record(String),
+    /// Reading or writing a file failed.
+    Io(std::io::Error),
+}
+
+impl std::fmt::Display for NetIoError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            NetIoError::Record(m) => write!(f, "parameter record error: {m}"),
+            NetIoError::Io(e) => write!(f, "parameter file error: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for NetIoError {}
+
+impl From<burn::store::RecordError> for NetIoError {
+    fn from(e: burn::store::RecordError) -> Self {
+        NetIoError::Record(e.to_string())
+    }
+}
+
+impl From<std::io::Error> for NetIoError {
+    fn from(e: std::io::Error) -> Self {
+        NetIoError::Io(e)
+    }
+}
+
+/// Serialise a module's parameters to burnpack bytes (the module itself is left untouched).
+pub fn to_bytes<M: Module>(module: &M) -> Result<Vec<u8>, NetIoError> {
+    Ok(module.valid().into_record().into_bytes()?.to_vec())
+}
+
+/// Load burnpack bytes into `module` (same architecture), returning the loaded module.
+///
+/// Bad bytes and mismatching shapes give `Err`, never a panic.
+pub fn load_bytes<M: Module>(module: M, bytes: &[u8]) -> Result<M, NetIoError> {
+    // burnpack's reader is not guaranteed panic-free on arbitrary input: guard it.
+    let owned = bytes.to_vec();
+    let rec = std::panic::catch_unwind(move || {
+        ModuleRecord::from_bytes(Bytes::from_bytes_vec(owned))
+    })
+    .map_err(|_| NetIoError::Record("burnpack reader panicked on malformed bytes".into()))??;
+    Ok(module.try_load_record(rec)?)
+}
+
+/// Write a module's parameters to a burnpack file.
+pub fn save_file<M: Module>(module: &M, path: impl AsRef<Path>) -> Result<(), NetIoError> {
+    std::fs::write(path, to_bytes(module)?)?;
+    Ok(())
+}
+
+/// Load a burnpack file into `module` (same architecture).
+pub fn load_file<M: Module>(module: M, path: impl AsRef<Path>) -> Result<M, NetIoError> {
+    let bytes = std::fs::read(path)?;
+    load_bytes(module, &bytes)
+}
+
+/// A copy for acting/inference: no autodiff, tensors on the plain (inner) device. Inputs for it
+/// must be created on the plain device (e.g. `Device::flex()`, not `.autodiff()`).
+pub fn inference_copy<M: Module>(module: &M) -> M {
+    module.valid()
+}
