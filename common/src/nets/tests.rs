@@ -1,5 +1,6 @@
 //! Tests of the networks (release mode, small batches).
 
+use burn::nn::Linear;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
 
@@ -334,8 +335,6 @@ fn or_params_frozen_others_update() {
     assert!(!loaded.or_net.l1.weight.val().is_require_grad());
     assert!(loaded.obj_l1.weight.val().is_require_grad());
 }
-
-use burn::nn::Linear;
 
 #[test]
 fn export_import_round_trip() {
