@@ -1,6 +1,6 @@
 //! Shared library of the IMAGINE roles: the Playground, the social partner, the grammar and
-//! goal sets, goal imagination, exploration counting, and (later) the networks, wire types and
-//! configuration.
+//! goal sets, goal imagination, exploration counting, the networks (`nets`), the wire types,
+//! the run configuration, evaluation and rendering.
 
 pub mod authors_checkpoint;
 pub mod config;
@@ -8,6 +8,7 @@ pub mod evaluation;
 pub mod exploration;
 pub mod grammar;
 pub mod imagination;
+pub mod nets;
 pub mod paths;
 pub mod playground;
 pub mod render;
