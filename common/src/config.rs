@@ -8,6 +8,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::exploration::I2cMode;
 use crate::imagination::ImaginationMethod;
+use crate::nets::LstmInit;
 use crate::social_partner::{Availability, FeedbackStrategy};
 
 /// The whole configuration.
@@ -189,16 +190,6 @@ pub enum Architecture {
     Flat,
 }
 
-/// LSTM initialisation.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum LstmInit {
-    /// PyTorch defaults (the code's).
-    Pytorch,
-    /// TF BasicLSTMCell (the paper's): U(±0.1) weights, zero biases, forget bias 1.
-    Tensorflow,
-}
-
 /// How many of the latest states are held out for F1 early stopping.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -215,7 +206,8 @@ pub enum HeldOut {
 pub struct RewardConfig {
     /// MA-R (default) or FA-R.
     pub arch: Architecture,
-    /// LSTM initialisation. Default "pytorch" (code).
+    /// LSTM initialisation. Default "Torch" (PyTorch defaults, the code's); "Tf" is the paper's
+    /// TF BasicLSTMCell (U(±0.1) weights, zero biases, forget bias 1).
     pub lstm_init: LstmInit,
     /// Final states kept. Code: 50,000.
     pub memory: usize,
@@ -241,7 +233,7 @@ impl Default for RewardConfig {
     fn default() -> Self {
         RewardConfig {
             arch: Architecture::Modular,
-            lstm_init: LstmInit::Pytorch,
+            lstm_init: LstmInit::Torch,
             memory: 50_000,
             batch_goals: 512,
             p_positive: 0.2,
@@ -523,6 +515,8 @@ mod tests {
             Availability::Probability { p: 0.1 }
         );
         assert_eq!(c.imagination.variant, ImaginationMethod::LowCoverage);
+        let c = Config::from_toml("[reward]\nlstm_init = \"Tf\"\n", "x.toml").unwrap();
+        assert_eq!(c.reward.lstm_init, LstmInit::Tf);
         for (text, x) in [
             ("\"never\"", None),
             ("\"half_way\"", Some(80)),
