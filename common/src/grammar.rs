@@ -345,7 +345,9 @@ impl Split {
 
 /// Identifier of a description in the [`catalog`]: train goals `0..191` (their oracle id),
 /// test goals `191..255`, extra descriptions `255..314`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+#[derive(
+    Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize, serde::Deserialize,
+)]
 pub struct DescrId(pub u16);
 
 /// The full set of descriptions with lookups.

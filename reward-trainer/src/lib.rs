@@ -2,4 +2,6 @@
 //! imagination onset, and the offline reward-function benchmark.
 
 pub mod memory;
+pub mod offline;
 pub mod scripted;
+pub mod trainer;

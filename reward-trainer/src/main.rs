@@ -1,1 +1,132 @@
-fn main() {}
+//! `imagine-reward-trainer`: the reward-function trainer role.
+//!
+//! Today it has the offline benchmark (`offline`); the process that serves a run (ingesting
+//! episodes over iceoryx2, retraining every 1,200 episodes, publishing the goal book) is still
+//! to be written.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand, ValueEnum};
+use imagine_common::config::Architecture;
+use imagine_reward_trainer::offline::{OfflineConfig, run};
+
+#[derive(Parser)]
+#[command(
+    name = "imagine-reward-trainer",
+    version,
+    about = "IMAGINE reward-function trainer"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum Arch {
+    /// Modular attention (MA-R): per-object network + frozen OR net.
+    Modular,
+    /// Flat attention (FA-R): the whole state at once (an assumption, spec §6.5).
+    Flat,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Collect scripted episodes, train the reward function on train goals, report F1 per goal
+    /// on states of held-out episodes.
+    Offline {
+        /// Episodes to collect.
+        #[arg(long, default_value_t = 50_000)]
+        episodes: usize,
+        /// Seed.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Where to write the JSON report.
+        #[arg(long)]
+        out: PathBuf,
+        /// Architecture.
+        #[arg(long, value_enum, default_value = "modular")]
+        arch: Arch,
+        /// Batches per training epoch (code 200, paper 100).
+        #[arg(long)]
+        batches_per_epoch: Option<usize>,
+        /// Maximum training epochs (code 100).
+        #[arg(long)]
+        max_epochs: Option<usize>,
+        /// Epochs without improvement before stopping (code 15, paper 10).
+        #[arg(long)]
+        patience: Option<usize>,
+        /// States s_t evaluated per held-out episode.
+        #[arg(long, default_value_t = 10)]
+        eval_steps: usize,
+        /// At most this many held-out evaluation episodes.
+        #[arg(long, default_value_t = 2000)]
+        eval_episodes: usize,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .init();
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Offline {
+            episodes,
+            seed,
+            out,
+            arch,
+            batches_per_epoch,
+            max_epochs,
+            patience,
+            eval_steps,
+            eval_episodes,
+            quiet,
+        } => {
+            if episodes < 10 {
+                eprintln!("imagine-reward-trainer: --episodes: at least 10 episodes are needed");
+                return ExitCode::from(2);
+            }
+            let arch = match arch {
+                Arch::Modular => Architecture::Modular,
+                Arch::Flat => Architecture::Flat,
+            };
+            let mut cfg = OfflineConfig::new(episodes, seed, arch);
+            if let Some(b) = batches_per_epoch {
+                cfg.reward.batches_per_epoch = b;
+            }
+            if let Some(m) = max_epochs {
+                cfg.reward.max_epochs = m;
+            }
+            if let Some(p) = patience {
+                cfg.reward.patience = p;
+            }
+            cfg.eval_steps = eval_steps.max(1);
+            cfg.eval_episodes_max = eval_episodes;
+            cfg.progress = !quiet;
+            let report = run(&cfg);
+            let json = serde_json::to_string_pretty(&report).expect("report serialises");
+            if let Err(e) = std::fs::write(&out, &json) {
+                eprintln!("imagine-reward-trainer: {}: {e}", out.display());
+                return ExitCode::from(2);
+            }
+            println!(
+                "f1_train {:.3}  f1_test {:.3}  by type {:?}  ({} episodes, {:.0} s) -> {}",
+                report.f1_train,
+                report.f1_test,
+                report.f1_by_type,
+                report.episodes,
+                report.seconds,
+                out.display()
+            );
+            ExitCode::SUCCESS
+        }
+    }
+}

@@ -1,0 +1,315 @@
+//! Training the learned reward function (spec §8): balanced batches from the reward memory, mean
+//! BCE on the OR output, Adam over encoder + cast + per-object network (the OR network is
+//! frozen), epochs of 200 batches, F1 on the held-out states after each epoch, stop after 15
+//! epochs without improvement, restore the best parameters.
+
+use std::collections::HashMap;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use imagine_common::config::RewardConfig;
+use imagine_common::grammar::{DescrId, MAX_TOKENS, VOCAB_SIZE, catalog, encode_goal};
+use imagine_common::nets::{
+    EMBED_DIM, FlatReward, LanguageEncoder, NetIoError, RewardNet, load_bytes, to_bytes,
+};
+use imagine_common::playground::STATE_DIM;
+use imagine_common::rng::Rng;
+
+use crate::memory::{Example, RewardMemory, f1_per_goal};
+
+/// What the trainer needs from a reward architecture (MA-R or FA-R).
+pub trait RewardModule: Module + Clone + Send + 'static {
+    /// The language encoder inside.
+    fn encoder(&self) -> &LanguageEncoder;
+    /// Reward probability from states `[B, 240]` and goal embeddings `[B, 100]` → `[B, 1]`.
+    fn prob(&self, states: Tensor<2>, h: Tensor<2>) -> Tensor<2>;
+    /// Restore invariants after loading parameters (MA-R: keep the OR network frozen).
+    fn after_load(self) -> Self {
+        self
+    }
+}
+
+impl RewardModule for RewardNet {
+    fn encoder(&self) -> &LanguageEncoder {
+        &self.encoder
+    }
+    fn prob(&self, states: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
+        self.forward_embedding(states, h)
+    }
+    fn after_load(self) -> Self {
+        self.freeze_or()
+    }
+}
+
+impl RewardModule for FlatReward {
+    fn encoder(&self) -> &LanguageEncoder {
+        &self.encoder
+    }
+    fn prob(&self, states: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
+        self.forward_embedding(states, h)
+    }
+}
+
+/// Mean binary cross-entropy of probabilities `p` against labels `y` (both `[B, 1]`).
+fn bce(p: Tensor<2>, y: Tensor<2>) -> Tensor<1> {
+    let p = p.clamp(1e-7, 1.0 - 1e-7);
+    let ll = y.clone() * p.clone().log() + y.neg().add_scalar(1.0) * p.neg().add_scalar(1.0).log();
+    ll.mean().neg()
+}
+
+/// One-hot encodings of catalog goals, cached.
+#[derive(Default)]
+struct GoalCodes(HashMap<DescrId, [f32; MAX_TOKENS * VOCAB_SIZE]>);
+
+impl GoalCodes {
+    fn get(&mut self, g: DescrId) -> &[f32] {
+        self.0.entry(g).or_insert_with(|| {
+            encode_goal(catalog().text(g)).expect("catalog goals are in the vocabulary")
+        })
+    }
+    fn tensor(&mut self, goals: &[DescrId], device: &Device) -> Tensor<3> {
+        let mut v = Vec::with_capacity(goals.len() * MAX_TOKENS * VOCAB_SIZE);
+        for &g in goals {
+            v.extend_from_slice(self.get(g));
+        }
+        Tensor::from_data(
+            TensorData::new(v, [goals.len(), MAX_TOKENS, VOCAB_SIZE]),
+            device,
+        )
+    }
+}
+
+/// Outcome of one reward-function update.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct UpdateReport {
+    /// Training epochs run.
+    pub epochs: usize,
+    /// Epoch whose parameters were kept (0-based), if any epoch improved.
+    pub best_epoch: Option<usize>,
+    /// Held-out F1 of the kept parameters (−1 if nothing was held out).
+    pub best_f1: f64,
+    /// Mean training loss of each epoch.
+    pub losses: Vec<f64>,
+    /// Held-out F1 after each epoch.
+    pub f1s: Vec<f64>,
+    /// Per-goal held-out F1 of the kept parameters: (goal id, F1, examples).
+    pub per_goal: Vec<(DescrId, f64, usize)>,
+}
+
+/// The reward function with its optimiser; the optimiser persists across updates, as in the code.
+pub struct RewardTrainer<M: RewardModule> {
+    model: M,
+    optimizer: ModuleOptimizer,
+    cfg: RewardConfig,
+    device: Device,
+    codes: GoalCodes,
+    /// Use embeddings from the encoder as it was before the update for the per-epoch F1 (the
+    /// code's quirk, default) instead of recomputing them with the current encoder.
+    pub f1_with_cached_embeddings: bool,
+}
+
+impl<M: RewardModule> RewardTrainer<M> {
+    /// A trainer for `model` (on an autodiff device) with Adam(lr, betas 0.9/0.999, eps 1e-8).
+    pub fn new(model: M, cfg: RewardConfig, device: Device) -> Self {
+        let optimizer = AdamConfig::new().with_epsilon(1e-8).init();
+        RewardTrainer {
+            model,
+            optimizer,
+            cfg,
+            device,
+            codes: GoalCodes::default(),
+            f1_with_cached_embeddings: true,
+        }
+    }
+
+    /// The current model.
+    pub fn model(&self) -> &M {
+        &self.model
+    }
+
+    /// Embeddings of `goals` under the current encoder (no gradient), `[n][100]`.
+    pub fn embeddings(&mut self, goals: &[DescrId]) -> Vec<Vec<f32>> {
+        if goals.is_empty() {
+            return Vec::new();
+        }
+        let t = self.codes.tensor(goals, &self.device);
+        let h = self.model.encoder().forward(t).detach();
+        let v = h.into_data().try_to_vec::<f32>().expect("f32");
+        v.chunks(EMBED_DIM).map(|c| c.to_vec()).collect()
+    }
+
+    /// Reward probabilities for (state, goal embedding) pairs, chunked; no gradient.
+    pub fn probabilities(&self, states: &[f32], embeddings: &[f32]) -> Vec<f32> {
+        let n = states.len() / STATE_DIM;
+        let chunk = 8192;
+        let mut out = Vec::with_capacity(n);
+        for start in (0..n).step_by(chunk) {
+            let m = chunk.min(n - start);
+            let s = Tensor::<2>::from_data(
+                TensorData::new(
+                    states[start * STATE_DIM..(start + m) * STATE_DIM].to_vec(),
+                    [m, STATE_DIM],
+                ),
+                &self.device,
+            );
+            let h = Tensor::<2>::from_data(
+                TensorData::new(
+                    embeddings[start * EMBED_DIM..(start + m) * EMBED_DIM].to_vec(),
+                    [m, EMBED_DIM],
+                ),
+                &self.device,
+            );
+            let p = self.model.prob(s, h).detach();
+            out.extend(p.into_data().try_to_vec::<f32>().expect("f32"));
+        }
+        out
+    }
+
+    /// Predictions (binary reward, round half to even) for labelled examples.
+    fn predict(
+        &self,
+        memory: &RewardMemory,
+        examples: &[Example],
+        emb: &HashMap<DescrId, Vec<f32>>,
+    ) -> Vec<bool> {
+        let mut states = Vec::with_capacity(examples.len() * STATE_DIM);
+        let mut h = Vec::with_capacity(examples.len() * EMBED_DIM);
+        for e in examples {
+            states.extend_from_slice(memory.state(e.state));
+            h.extend_from_slice(&emb[&e.goal]);
+        }
+        self.probabilities(&states, &h)
+            .into_iter()
+            .map(imagine_common::nets::binary_reward)
+            .collect()
+    }
+
+    fn embedding_map(&mut self, goals: &[DescrId]) -> HashMap<DescrId, Vec<f32>> {
+        goals.iter().copied().zip(self.embeddings(goals)).collect()
+    }
+
+    /// One optimisation step on a batch; returns the loss.
+    fn step(&mut self, memory: &RewardMemory, batch: &[Example]) -> f64 {
+        // Embed each distinct goal once, then gather: the LSTM runs on ≤ 191 goals, not 512.
+        let mut uniq: Vec<DescrId> = batch.iter().map(|e| e.goal).collect();
+        uniq.sort();
+        uniq.dedup();
+        let index: HashMap<DescrId, i32> = uniq
+            .iter()
+            .enumerate()
+            .map(|(i, &g)| (g, i as i32))
+            .collect();
+        let n = batch.len();
+        let mut states = Vec::with_capacity(n * STATE_DIM);
+        let mut rows = Vec::with_capacity(n);
+        let mut labels = Vec::with_capacity(n);
+        for e in batch {
+            states.extend_from_slice(memory.state(e.state));
+            rows.push(index[&e.goal]);
+            labels.push(if e.label { 1.0f32 } else { 0.0 });
+        }
+        let d = &self.device;
+        let codes = self.codes.tensor(&uniq, d);
+        let h_uniq = self.model.encoder().forward(codes); // [U,100]
+        let rows = Tensor::<1, Int>::from_data(TensorData::new(rows, [n]), d);
+        let h = h_uniq.select(0, rows); // [n,100]
+        let s = Tensor::<2>::from_data(TensorData::new(states, [n, STATE_DIM]), d);
+        let y = Tensor::<2>::from_data(TensorData::new(labels, [n, 1]), d);
+        let loss = bce(self.model.prob(s, h), y);
+        let value = loss.clone().into_scalar::<f32>() as f64;
+        let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+        self.model = self.optimizer.step(self.cfg.lr, self.model.clone(), grads);
+        value
+    }
+
+    /// One update (spec §8): states with id ≥ `held_out_from` are held out for F1; up to
+    /// `max_epochs` epochs of `batches_per_epoch` batches; keep the parameters of the best
+    /// held-out F1 (strict improvement; the first epoch always counts); stop after `patience`
+    /// epochs without improvement. `on_epoch` sees (epoch, loss, F1).
+    pub fn update(
+        &mut self,
+        memory: &RewardMemory,
+        held_out_from: u64,
+        rng: &mut Rng,
+        mut on_epoch: impl FnMut(usize, f64, f64),
+    ) -> Result<UpdateReport, NetIoError> {
+        let held_out = memory.labelled_since(held_out_from);
+        let goals: Vec<DescrId> = memory.goals().to_vec();
+        let cached = self.embedding_map(&goals);
+        let mut best: Option<(usize, f64, Vec<u8>, Vec<(DescrId, f64, usize)>)> = None;
+        let (mut losses, mut f1s) = (Vec::new(), Vec::new());
+        let mut since_best = 0;
+        for epoch in 0..self.cfg.max_epochs {
+            let mut total = 0.0;
+            let mut batches = 0;
+            for _ in 0..self.cfg.batches_per_epoch {
+                let batch = memory.batch(held_out_from, rng);
+                if batch.is_empty() {
+                    continue;
+                }
+                total += self.step(memory, &batch);
+                batches += 1;
+            }
+            let loss = total / batches.max(1) as f64;
+            let emb = if self.f1_with_cached_embeddings {
+                cached.clone()
+            } else {
+                self.embedding_map(&goals)
+            };
+            let (per_goal, f1) = if held_out.is_empty() {
+                (Vec::new(), -1.0)
+            } else {
+                let pred = self.predict(memory, &held_out, &emb);
+                f1_per_goal(&held_out, &pred)
+            };
+            losses.push(loss);
+            f1s.push(f1);
+            on_epoch(epoch, loss, f1);
+            if best.as_ref().is_none_or(|b| f1 > b.1) {
+                best = Some((epoch, f1, to_bytes(&self.model)?, per_goal));
+                since_best = 0;
+            } else {
+                since_best += 1;
+                if since_best >= self.cfg.patience {
+                    break;
+                }
+            }
+        }
+        let (best_epoch, best_f1, bytes, per_goal) = best.expect("at least one epoch");
+        self.model = load_bytes(self.model.clone(), &bytes)?.after_load();
+        Ok(UpdateReport {
+            epochs: losses.len(),
+            best_epoch: Some(best_epoch),
+            best_f1,
+            losses,
+            f1s,
+            per_goal,
+        })
+    }
+
+    /// Parameters as burnpack bytes (for broadcasting and checkpoints).
+    pub fn model_bytes(&self) -> Result<Vec<u8>, NetIoError> {
+        to_bytes(&self.model)
+    }
+}
+
+/// The per-state reward of every (state, goal) pair, without building a batch tensor per goal
+/// on the caller's side: `states` n×240, returns goals.len() × n probabilities (goal-major).
+pub fn score_all<M: RewardModule>(
+    trainer: &mut RewardTrainer<M>,
+    states: &[f32],
+    goals: &[DescrId],
+) -> Vec<Vec<f32>> {
+    let n = states.len() / STATE_DIM;
+    let emb = trainer.embeddings(goals);
+    emb.iter()
+        .map(|e| {
+            let mut h = Vec::with_capacity(n * EMBED_DIM);
+            for _ in 0..n {
+                h.extend_from_slice(e);
+            }
+            trainer.probabilities(states, &h)
+        })
+        .collect()
+}
