@@ -8,6 +8,7 @@ pub mod evaluation;
 pub mod exploration;
 pub mod grammar;
 pub mod imagination;
+pub mod ipc;
 pub mod nets;
 pub mod paths;
 pub mod playground;

@@ -139,8 +139,11 @@ impl<M: RewardModule> RewardTrainer<M> {
         v.chunks(EMBED_DIM).map(|c| c.to_vec()).collect()
     }
 
-    /// Reward probabilities for (state, goal embedding) pairs, chunked; no gradient.
+    /// Reward probabilities for (state, goal embedding) pairs, chunked; runs an inference copy
+    /// on the plain device (no autodiff graph).
     pub fn probabilities(&self, states: &[f32], embeddings: &[f32]) -> Vec<f32> {
+        let model = self.model.valid();
+        let device = self.device.clone().inner();
         let n = states.len() / STATE_DIM;
         let chunk = 8192;
         let mut out = Vec::with_capacity(n);
@@ -151,16 +154,16 @@ impl<M: RewardModule> RewardTrainer<M> {
                     states[start * STATE_DIM..(start + m) * STATE_DIM].to_vec(),
                     [m, STATE_DIM],
                 ),
-                &self.device,
+                &device,
             );
             let h = Tensor::<2>::from_data(
                 TensorData::new(
                     embeddings[start * EMBED_DIM..(start + m) * EMBED_DIM].to_vec(),
                     [m, EMBED_DIM],
                 ),
-                &self.device,
+                &device,
             );
-            let p = self.model.prob(s, h).detach();
+            let p = model.prob(s, h);
             out.extend(p.into_data().try_to_vec::<f32>().expect("f32"));
         }
         out

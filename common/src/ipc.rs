@@ -1,0 +1,459 @@
+//! iceoryx2 plumbing shared by the roles: one node per process in a per-run namespace, the
+//! services of the run with one fixed set of settings (so every process opens them
+//! compatibly), and a wake-up event per role so nobody busy-waits.
+//!
+//! Every process of run `R` uses the iceoryx2 file prefix `iox2_im_R_` and the root directory
+//! `/tmp/imagine-iox2/R/`: two runs never see each other, and removing those files clears a
+//! crashed run's stale state. Dead nodes of the run are cleaned when a process starts.
+
+use std::time::Duration;
+
+use iceoryx2::node::NodeWaitFailure;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+
+use crate::wire::{EpisodeMsg, Services};
+
+/// Something went wrong with shared memory.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct IpcError(pub String);
+
+impl std::fmt::Display for IpcError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for IpcError {}
+
+fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
+    move |e| IpcError(format!("{what}: {e:?}"))
+}
+
+/// Services carrying a serialised blob.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BlobService {
+    /// learner → actors: what to run next (history 1: a restarted actor gets the current order).
+    Orders,
+    /// learner → actors: policy parameters (history 1).
+    Policy,
+    /// reward-trainer → learner: encoder + reward-net parameters (history 1).
+    RewardModel,
+    /// reward-trainer → learner, actors: goal book (history 1).
+    GoalBook,
+    /// reward-trainer → learner: which cycle it has ingested, reward updates done.
+    TrainerStatus,
+    /// actors → learner: evaluation results.
+    EvalResults,
+}
+
+impl BlobService {
+    fn name(self) -> &'static str {
+        match self {
+            BlobService::Orders => "orders",
+            BlobService::Policy => "policy",
+            BlobService::RewardModel => "reward-model",
+            BlobService::GoalBook => "goal-book",
+            BlobService::TrainerStatus => "trainer-status",
+            BlobService::EvalResults => "eval-results",
+        }
+    }
+    /// (history, subscriber buffer, initial max payload bytes).
+    fn settings(self) -> (usize, usize, usize) {
+        match self {
+            BlobService::Orders => (1, 16, 1 << 16),
+            BlobService::Policy => (1, 2, 1 << 20),
+            BlobService::RewardModel => (1, 2, 1 << 19),
+            BlobService::GoalBook => (1, 4, 1 << 18),
+            BlobService::TrainerStatus => (1, 64, 1 << 12),
+            BlobService::EvalResults => (0, 256, 1 << 16),
+        }
+    }
+}
+
+/// Roles that can be woken.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Wake {
+    /// The learner.
+    Learner,
+    /// Every actor.
+    Actors,
+    /// The reward-trainer.
+    RewardTrainer,
+}
+
+impl Wake {
+    fn name(self) -> &'static str {
+        match self {
+            Wake::Learner => "wake-learner",
+            Wake::Actors => "wake-actors",
+            Wake::RewardTrainer => "wake-reward-trainer",
+        }
+    }
+}
+
+/// Most processes of one run (actors + learner + reward-trainer + tools).
+pub const MAX_PROCESSES: usize = 72;
+/// Episodes buffered per subscriber (a full cycle fits many times over).
+pub const EPISODE_BUFFER: usize = 256;
+
+/// A publisher of blobs.
+pub struct BlobPublisher {
+    publisher: Publisher<ipc::Service, [u8], ()>,
+    service: BlobService,
+}
+
+impl BlobPublisher {
+    /// Copy `bytes` into a loaned shared-memory sample and send it; returns how many subscribers
+    /// received it.
+    pub fn send(&self, bytes: &[u8]) -> Result<usize, IpcError> {
+        let sample = self
+            .publisher
+            .loan_slice_uninit(bytes.len())
+            .map_err(err(self.service.name()))?;
+        let sample = sample.write_from_slice(bytes);
+        sample.send().map_err(err(self.service.name()))
+    }
+
+    /// Deliver the history to subscribers that joined since the last call (late joiners and
+    /// restarted processes get the latest blob); call it in the owner's main loop.
+    pub fn update_connections(&self) {
+        let _ = self.publisher.update_connections();
+    }
+}
+
+/// A subscriber of blobs.
+pub struct BlobSubscriber {
+    subscriber: Subscriber<ipc::Service, [u8], ()>,
+    service: BlobService,
+}
+
+impl BlobSubscriber {
+    /// Call `f` on every waiting message (in shared memory, no copy), oldest first.
+    pub fn drain(&self, mut f: impl FnMut(&[u8])) -> Result<usize, IpcError> {
+        let mut n = 0;
+        while let Some(s) = self
+            .subscriber
+            .receive()
+            .map_err(err(self.service.name()))?
+        {
+            f(s.payload());
+            n += 1;
+        }
+        Ok(n)
+    }
+
+    /// Only the newest waiting message, if any (parameter services).
+    pub fn latest(&self) -> Result<Option<Vec<u8>>, IpcError> {
+        let mut last = None;
+        self.drain(|b| last = Some(b.to_vec()))?;
+        Ok(last)
+    }
+}
+
+/// A publisher of episodes (fixed-size, written in place).
+pub struct EpisodePublisher {
+    publisher: Publisher<ipc::Service, EpisodeMsg, ()>,
+}
+
+impl EpisodePublisher {
+    /// Loan a sample, let `fill` write the episode into shared memory, send it; returns how
+    /// many subscribers received it.
+    pub fn send_with(&self, fill: impl FnOnce(&mut EpisodeMsg)) -> Result<usize, IpcError> {
+        let sample = self.publisher.loan_uninit().map_err(err("episodes"))?;
+        let mut sample = sample.write_payload(EpisodeMsg::zeroed());
+        fill(sample.payload_mut());
+        sample.send().map_err(err("episodes"))
+    }
+}
+
+/// A subscriber of episodes.
+pub struct EpisodeSubscriber {
+    subscriber: Subscriber<ipc::Service, EpisodeMsg, ()>,
+}
+
+impl EpisodeSubscriber {
+    /// Call `f` on every waiting episode (read in place), oldest first.
+    pub fn drain(&self, mut f: impl FnMut(&EpisodeMsg)) -> Result<usize, IpcError> {
+        let mut n = 0;
+        while let Some(s) = self.subscriber.receive().map_err(err("episodes"))? {
+            f(s.payload());
+            n += 1;
+        }
+        Ok(n)
+    }
+}
+
+/// One process's connection to the run.
+pub struct Ipc {
+    node: Node<ipc::Service>,
+    services: Services,
+}
+
+/// The iceoryx2 root directory of a run.
+pub fn run_root(run_id: &str) -> String {
+    format!("/tmp/imagine-iox2/{run_id}/")
+}
+
+impl Ipc {
+    /// Join run `run_id` as node `name` (e.g. "actor-3"); cleans up dead nodes of the run.
+    pub fn open(run_id: &str, name: &str) -> Result<Ipc, IpcError> {
+        let services = Services::new(run_id).map_err(IpcError)?;
+        let mut cfg = Config::global_config().clone();
+        cfg.global.prefix =
+            FileName::new(services.shm_prefix().as_bytes()).map_err(err("prefix"))?;
+        let root = run_root(run_id);
+        std::fs::create_dir_all(&root).map_err(err("run root"))?;
+        cfg.global
+            .set_root_path(&Path::new(root.as_bytes()).map_err(err("root path"))?);
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(name).map_err(err("node name"))?)
+            .config(&cfg)
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<ipc::Service>()
+            .map_err(err("node"))?;
+        node.try_cleanup_dead_nodes();
+        Ok(Ipc { node, services })
+    }
+
+    /// The run's service names.
+    pub fn services(&self) -> &Services {
+        &self.services
+    }
+
+    fn service_name(&self, s: &str) -> Result<ServiceName, IpcError> {
+        ServiceName::new(&self.services.name(s)).map_err(err("service name"))
+    }
+
+    fn blob_factory(
+        &self,
+        s: BlobService,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], ()>,
+        IpcError,
+    > {
+        let (history, buffer, _) = s.settings();
+        self.node
+            .service_builder(&self.service_name(s.name())?)
+            .publish_subscribe::<[u8]>()
+            .max_publishers(MAX_PROCESSES)
+            .max_subscribers(MAX_PROCESSES)
+            .max_nodes(MAX_PROCESSES)
+            .history_size(history)
+            .subscriber_max_buffer_size(buffer)
+            .enable_safe_overflow(true)
+            .open_or_create()
+            .map_err(err(s.name()))
+    }
+
+    /// A publisher on a blob service.
+    pub fn blob_publisher(&self, s: BlobService) -> Result<BlobPublisher, IpcError> {
+        let (_, _, initial) = s.settings();
+        let publisher = self
+            .blob_factory(s)?
+            .publisher_builder()
+            .initial_max_slice_len(initial)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .create()
+            .map_err(err(s.name()))?;
+        Ok(BlobPublisher {
+            publisher,
+            service: s,
+        })
+    }
+
+    /// A subscriber on a blob service.
+    pub fn blob_subscriber(&self, s: BlobService) -> Result<BlobSubscriber, IpcError> {
+        let (_, buffer, _) = s.settings();
+        let subscriber = self
+            .blob_factory(s)?
+            .subscriber_builder()
+            .buffer_size(buffer)
+            .create()
+            .map_err(err(s.name()))?;
+        Ok(BlobSubscriber {
+            subscriber,
+            service: s,
+        })
+    }
+
+    fn episode_factory(
+        &self,
+    ) -> Result<
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<
+            ipc::Service,
+            EpisodeMsg,
+            (),
+        >,
+        IpcError,
+    > {
+        self.node
+            .service_builder(&self.service_name("episodes")?)
+            .publish_subscribe::<EpisodeMsg>()
+            .max_publishers(MAX_PROCESSES)
+            .max_subscribers(8)
+            .max_nodes(MAX_PROCESSES)
+            .history_size(0)
+            .subscriber_max_buffer_size(EPISODE_BUFFER)
+            .enable_safe_overflow(false)
+            .open_or_create()
+            .map_err(err("episodes"))
+    }
+
+    /// A publisher of episodes. A full subscriber buffer drops the sample for that subscriber;
+    /// `send_with` returns the delivery count so the caller counts and logs every drop.
+    pub fn episode_publisher(&self) -> Result<EpisodePublisher, IpcError> {
+        let publisher = self
+            .episode_factory()?
+            .publisher_builder()
+            .max_loaned_samples(4)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .create()
+            .map_err(err("episodes"))?;
+        Ok(EpisodePublisher { publisher })
+    }
+
+    /// A subscriber of episodes.
+    pub fn episode_subscriber(&self) -> Result<EpisodeSubscriber, IpcError> {
+        let subscriber = self
+            .episode_factory()?
+            .subscriber_builder()
+            .buffer_size(EPISODE_BUFFER)
+            .create()
+            .map_err(err("episodes"))?;
+        Ok(EpisodeSubscriber { subscriber })
+    }
+
+    fn event_factory(
+        &self,
+        w: Wake,
+    ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
+        self.node
+            .service_builder(&self.service_name(w.name())?)
+            .event()
+            .max_notifiers(MAX_PROCESSES)
+            .max_listeners(MAX_PROCESSES)
+            .max_nodes(MAX_PROCESSES)
+            .open_or_create()
+            .map_err(err(w.name()))
+    }
+
+    /// A notifier that wakes role `w`.
+    pub fn notifier(&self, w: Wake) -> Result<Notifier<ipc::Service>, IpcError> {
+        self.event_factory(w)?
+            .notifier_builder()
+            .create()
+            .map_err(err(w.name()))
+    }
+
+    /// A listener for this process's wake-ups.
+    pub fn listener(&self, w: Wake) -> Result<Listener<ipc::Service>, IpcError> {
+        self.event_factory(w)?
+            .listener_builder()
+            .create()
+            .map_err(err(w.name()))
+    }
+
+    /// Block until woken or `timeout` passes (events are drained). Returns false once SIGTERM or
+    /// SIGINT was received: the caller should shut down.
+    pub fn wait(&self, listener: &Listener<ipc::Service>, timeout: Duration) -> bool {
+        let _ = listener.timed_wait(|_| {}, timeout);
+        let _ = listener.try_wait(|_| {});
+        self.alive()
+    }
+
+    /// False once a termination request arrived.
+    pub fn alive(&self) -> bool {
+        !matches!(
+            self.node.wait(Duration::ZERO),
+            Err(NodeWaitFailure::TerminationRequest | NodeWaitFailure::Interrupt)
+        )
+    }
+}
+
+/// Remove every shared-memory file and the iceoryx2 root directory of a run (after all its
+/// processes have exited, or to clear a crashed run's stale state). Returns the files removed.
+pub fn remove_run_files(run_id: &str) -> std::io::Result<usize> {
+    let services = Services::new(run_id).map_err(std::io::Error::other)?;
+    let prefix = services.shm_prefix();
+    let mut n = 0;
+    if let Ok(dir) = std::fs::read_dir("/dev/shm") {
+        for e in dir.flatten() {
+            if e.file_name().to_string_lossy().starts_with(&prefix) {
+                std::fs::remove_file(e.path())?;
+                n += 1;
+            }
+        }
+    }
+    match std::fs::remove_dir_all(run_root(run_id)) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
+        _ => {}
+    }
+    Ok(n)
+}
+
+/// Wake a role, ignoring failures (a wake-up is a hint; the data is in the services).
+pub fn wake(n: &Notifier<ipc::Service>) {
+    let _ = n.notify();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::wire::{BlobKind, decode, encode};
+
+    #[test]
+    fn blobs_and_episodes_cross_between_nodes_of_one_run_only() {
+        let run = format!("ipctest{}", std::process::id());
+        let a = Ipc::open(&run, "a").unwrap();
+        let b = Ipc::open(&run, "b").unwrap();
+        let other = Ipc::open(&format!("{run}x"), "c").unwrap();
+        let pub_ = a.blob_publisher(BlobService::Policy).unwrap();
+        let msg = encode(BlobKind::Policy, 3, &vec![1u8, 2, 3]);
+        pub_.send(&msg).unwrap();
+        // A late subscriber gets the latest (history 1).
+        let sub = b.blob_subscriber(BlobService::Policy).unwrap();
+        pub_.update_connections();
+        let got = sub
+            .latest()
+            .unwrap()
+            .expect("history delivers the last blob");
+        let (v, payload): (u64, Vec<u8>) = decode(BlobKind::Policy, &got).unwrap();
+        assert_eq!((v, payload), (3, vec![1, 2, 3]));
+        let foreign = other.blob_subscriber(BlobService::Policy).unwrap();
+        assert!(foreign.latest().unwrap().is_none(), "runs are isolated");
+
+        let listener = b.listener(Wake::Learner).unwrap();
+        let notifier = a.notifier(Wake::Learner).unwrap();
+        let esub = b.episode_subscriber().unwrap();
+        let epub = a.episode_publisher().unwrap();
+        let delivered = epub
+            .send_with(|m| {
+                m.slot = 7;
+                m.observations[50][3] = 0.25;
+            })
+            .unwrap();
+        assert_eq!(delivered, 1);
+        wake(&notifier);
+        assert!(b.wait(&listener, Duration::from_secs(2)));
+        let mut seen = Vec::new();
+        esub.drain(|m| seen.push((m.slot, m.observations[50][3])))
+            .unwrap();
+        assert_eq!(seen, vec![(7, 0.25)]);
+        drop((
+            pub_, sub, foreign, listener, notifier, esub, epub, a, b, other,
+        ));
+        remove_run_files(&run).unwrap();
+        remove_run_files(&format!("{run}x")).unwrap();
+        let left = std::fs::read_dir("/dev/shm")
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().contains(&run))
+            .count();
+        assert_eq!(left, 0);
+    }
+}
