@@ -21,6 +21,7 @@
 pub mod actor_critic;
 pub mod encoder;
 pub mod flat;
+pub mod import;
 pub(crate) mod init;
 pub mod io;
 pub mod objects;
