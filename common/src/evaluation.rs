@@ -77,9 +77,12 @@ pub struct EvalReport {
     pub sr_test_by_type: BTreeMap<String, f64>,
     /// Success rate of every evaluated goal.
     pub per_goal: BTreeMap<String, f64>,
-    /// Behavioural adaptation on plant-growing goals: fraction of episodes where water (food)
-    /// touched the target at some step.
+    /// Behavioural adaptation on plant-growing **test** goals (the paper's figure): fraction of
+    /// episodes where water (food) touched the target at some step.
     pub adaptation: Adaptation,
+    /// The same on the type-5 test goals only (the 44 predicate-dynamics goals; leaves out the
+    /// 4 "Grow … flower" goals of type 2, which the agent does not recognise).
+    pub adaptation_type5: Adaptation,
     /// Episodes run.
     pub episodes: usize,
     /// Throughput.
@@ -113,6 +116,67 @@ fn touches(o: &Obs, a: usize, b: usize) -> bool {
     (dx * dx + dy * dy).sqrt() < (o[pa + OFF_SIZE] + o[pb + OFF_SIZE]) / 2.0
 }
 
+/// The scene of evaluation episode `rep` of the goal at index `goal_index` of the evaluated
+/// goal list (SP scene organisation; depends only on seed, index and repetition).
+pub fn episode_scene(
+    goal: &str,
+    seed: u64,
+    goal_index: usize,
+    rep: usize,
+) -> [crate::playground::Object; N_OBJECTS] {
+    let mut rng = Rng::derive(seed, (goal_index as u64) << 20 | rep as u64);
+    organise_scene(goal, &mut rng)
+}
+
+/// The goal list [`evaluate`] runs: the train goals, then the test goals (catalog order).
+pub fn evaluation_goals() -> Vec<&'static str> {
+    let c = catalog();
+    c.ids(Split::Train)
+        .chain(c.ids(Split::Test))
+        .map(|id| c.text(id))
+        .collect()
+}
+
+/// One recorded deterministic evaluation episode.
+#[derive(Clone, Debug)]
+pub struct RecordedEpisode {
+    /// o_0 … o_50.
+    pub observations: Vec<Obs>,
+    /// The oracle's verdict on the final state.
+    pub success: bool,
+}
+
+/// Replay evaluation episode `rep` of `goal` exactly as [`evaluate`] runs it with `seed` (the
+/// same scene and actions, when `evaluate` ran the goal's episode `rep`). A goal outside the
+/// train/test sets gets a scene stream of its own.
+pub fn record_episode(policy: &dyn Policy, goal: &str, seed: u64, rep: usize) -> RecordedEpisode {
+    let index = evaluation_goals()
+        .iter()
+        .position(|g| *g == goal)
+        .unwrap_or(usize::MAX >> 20);
+    let mut w = Playground::new(episode_scene(goal, seed, index, rep));
+    let emb = policy.embed(&[goal]).concat();
+    let mut observations = vec![*w.initial_observation()];
+    let mut state = vec![0.0f32; STATE_DIM];
+    for _ in 0..EPISODE_STEPS {
+        let obs = w.observation();
+        let init = w.initial_observation();
+        for j in 0..OBS_DIM {
+            state[j] = obs[j] as f32;
+            state[OBS_DIM + j] = (obs[j] - init[j]) as f32;
+        }
+        let a = policy.act(&state, &emb, 1);
+        w.step([a[0] as f64, a[1] as f64, a[2] as f64]);
+        observations.push(w.observation());
+    }
+    let success = oracle_success(goal, w.initial_observation(), &w.observation())
+        .expect("SP-built scenes are describable");
+    RecordedEpisode {
+        observations,
+        success,
+    }
+}
+
 /// Run `episodes` deterministic episodes of each goal (job = (goal index, repetition)).
 fn run_jobs(
     policy: &dyn Policy,
@@ -128,10 +192,7 @@ fn run_jobs(
             let n = chunk.len();
             let mut worlds: Vec<Playground> = chunk
                 .iter()
-                .map(|&(g, r)| {
-                    let mut rng = Rng::derive(cfg.seed, (g as u64) << 20 | r as u64);
-                    Playground::new(organise_scene(goals[g], &mut rng))
-                })
+                .map(|&(g, r)| Playground::new(episode_scene(goals[g], cfg.seed, g, r)))
                 .collect();
             let mut emb = Vec::with_capacity(n * EMBED_DIM);
             for &(g, _) in chunk {
@@ -186,16 +247,14 @@ fn run_jobs(
 /// Evaluate a policy on all train goals and all test goals.
 pub fn evaluate(policy: &dyn Policy, cfg: &EvalConfig) -> EvalReport {
     let c = catalog();
-    let mut goals: Vec<&str> = Vec::new();
-    let mut reps: Vec<usize> = Vec::new();
-    for id in c.ids(Split::Train) {
-        goals.push(c.text(id));
-        reps.push(cfg.train_episodes);
-    }
-    for id in c.ids(Split::Test) {
-        goals.push(c.text(id));
-        reps.push(cfg.test_episodes);
-    }
+    let goals = evaluation_goals();
+    let reps: Vec<usize> = goals
+        .iter()
+        .map(|g| match c.id(g).map(|id| c.split(id)) {
+            Some(Split::Train) => cfg.train_episodes,
+            _ => cfg.test_episodes,
+        })
+        .collect();
     evaluate_goals(policy, &goals, &reps, cfg)
 }
 
@@ -232,16 +291,27 @@ pub fn evaluate_goals(
     let seconds = start.elapsed().as_secs_f64();
 
     let mut succ = vec![(0usize, 0usize); goals.len()];
-    let mut adapt = (0usize, 0usize, 0usize);
+    // (episodes, water, food) on plant-growing test goals [0] and on those of type 5 [1].
+    let mut adapt = [(0usize, 0usize, 0usize); 2];
     for (&(g, _), o) in jobs.iter().zip(&outcomes) {
         succ[g].0 += o.success as usize;
         succ[g].1 += 1;
-        if is_plant_growing_goal(goals[g]) && c.id(goals[g]).is_some() {
-            adapt.0 += 1;
-            adapt.1 += o.water_touched_target as usize;
-            adapt.2 += o.food_touched_target as usize;
+        let id = c.id(goals[g]);
+        if !is_plant_growing_goal(goals[g]) || id.map(|id| c.split(id)) != Some(Split::Test) {
+            continue;
+        }
+        let type5 = id.and_then(|id| c.test_type(id)) == Some(5);
+        for k in [0, 1].into_iter().filter(|&k| k == 0 || type5) {
+            adapt[k].0 += 1;
+            adapt[k].1 += o.water_touched_target as usize;
+            adapt[k].2 += o.food_touched_target as usize;
         }
     }
+    let adaptation = |(n, w, f): (usize, usize, usize)| Adaptation {
+        episodes: n,
+        water: w as f64 / n.max(1) as f64,
+        food: f as f64 / n.max(1) as f64,
+    };
     let per_goal: BTreeMap<String, f64> = goals
         .iter()
         .zip(&succ)
@@ -280,11 +350,8 @@ pub fn evaluate_goals(
         sr_train_by_predicate: by_pred,
         sr_test_by_type: by_type,
         per_goal,
-        adaptation: Adaptation {
-            episodes: adapt.0,
-            water: adapt.1 as f64 / adapt.0.max(1) as f64,
-            food: adapt.2 as f64 / adapt.0.max(1) as f64,
-        },
+        adaptation: adaptation(adapt[0]),
+        adaptation_type5: adaptation(adapt[1]),
         episodes: jobs.len(),
         episodes_per_second: jobs.len() as f64 / seconds,
     }
@@ -314,12 +381,20 @@ impl EvalReport {
         for (k, v) in &self.sr_test_by_type {
             s += &format!("  {k}: {}", f(*v));
         }
-        s += &format!(
-            "\nplant-growing goals: water touched the target in {:.0}% of {} episodes, food in {:.0}%\n",
-            100.0 * self.adaptation.water,
-            self.adaptation.episodes,
-            100.0 * self.adaptation.food
-        );
+        s += "\n";
+        for (name, a) in [
+            ("test", &self.adaptation),
+            ("type-5 test", &self.adaptation_type5),
+        ] {
+            if a.episodes > 0 {
+                s += &format!(
+                    "plant-growing {name} goals: water touched the target in {:.1}% of {} episodes, food in {:.1}%\n",
+                    100.0 * a.water,
+                    a.episodes,
+                    100.0 * a.food
+                );
+            }
+        }
         let mut failures: Vec<(&String, &f64)> =
             self.per_goal.iter().filter(|(_, v)| **v < 1.0).collect();
         failures.sort_by(|a, b| a.1.total_cmp(b.1));

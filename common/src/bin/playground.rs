@@ -1,17 +1,25 @@
-//! `playground`: replay scenarios, list goal sets, run goal imagination, render episodes.
+//! `playground`: replay scenarios, list goal sets, run goal imagination, render episodes,
+//! evaluate trained agents (the authors' checkpoint or ours) and convert the authors' checkpoint.
 //!
 //! Bad input prints one line naming the field and exits with code 2.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use burn::prelude::Device;
 use clap::{Parser, Subcommand, ValueEnum};
+use imagine_common::evaluation::{EvalConfig, Policy, evaluate, record_episode};
 use imagine_common::grammar::{Split, catalog};
 use imagine_common::imagination::{
     ImaginationConfig, ImaginationMethod, coverage_precision, imagine_from_train,
 };
+use imagine_common::nets::import::{
+    AuthorsAgent, BurnPolicy, load_checkpoint_dir, save_checkpoint_dir,
+};
+use imagine_common::playground::Obs;
 use imagine_common::render::{RenderOptions, render_episode};
 use imagine_common::scenario::{SCENARIO_STEPS, Scenario};
+use imagine_common::social_partner::{Descriptions, describe};
 
 #[derive(Parser)]
 #[command(
@@ -69,11 +77,25 @@ enum Command {
         /// Scenario JSON: {"objects":[{type,color,rgb,size,position} x3],"actions":[[a0,a1,a2] x50]}.
         file: PathBuf,
     },
-    /// Replay a scenario file and render it: PNG frames and an animated GIF, with the social
-    /// partner's final descriptions as the caption.
+    /// Render an episode as PNG frames and an animated GIF, with the social partner's final
+    /// descriptions as the caption: either a scenario file's replay, or one deterministic
+    /// evaluation episode of a trained agent for `--goal` (give exactly one of FILE,
+    /// --authors-checkpoint, --checkpoint).
     Render {
         /// Scenario JSON (as for `replay`).
-        file: PathBuf,
+        file: Option<PathBuf>,
+        /// The authors' checkpoint directory (safetensors + reference.json).
+        #[arg(long)]
+        authors_checkpoint: Option<PathBuf>,
+        /// Our checkpoint directory (actor.bpk + encoder.bpk or reward.bpk).
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Seed of the evaluation scenes (agent episodes).
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Which evaluation episode of the goal (agent episodes).
+        #[arg(long, default_value_t = 0)]
+        episode: usize,
         /// Output directory (created if missing).
         #[arg(long)]
         out: PathBuf,
@@ -83,9 +105,43 @@ enum Command {
         /// Write only the GIF, no per-step PNG frames.
         #[arg(long)]
         no_frames: bool,
-        /// Goal text to show in the header.
+        /// Goal text to show in the header (required for agent episodes: the goal it pursues).
         #[arg(long)]
         goal: Option<String>,
+    },
+    /// Evaluate a trained agent: deterministic episodes with the social partner's scene
+    /// organisation on all train and test goals, oracle success on the final state.
+    Evaluate {
+        /// The authors' checkpoint directory (safetensors + reference.json).
+        #[arg(long)]
+        authors_checkpoint: Option<PathBuf>,
+        /// Our checkpoint directory (actor.bpk + encoder.bpk or reward.bpk).
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Episodes per train goal.
+        #[arg(long, default_value_t = 10)]
+        train_episodes: usize,
+        /// Episodes per test goal.
+        #[arg(long, default_value_t = 30)]
+        test_episodes: usize,
+        /// Seed of the scenes.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Write the report as JSON to this file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Convert the authors' checkpoint into our checkpoint format (actor.bpk, reward.bpk).
+    ConvertAuthors {
+        /// The authors' checkpoint directory.
+        #[arg(long)]
+        authors_checkpoint: PathBuf,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
     },
     /// List goal sets.
     Goals {
@@ -125,6 +181,38 @@ fn load_scenario(path: &PathBuf) -> Result<Scenario, UserError> {
         .map_err(|e| UserError(format!("{}: {e}", path.display())))
 }
 
+/// Exactly one of the two checkpoint options (plus, for `render`, the scenario file).
+fn load_policy(
+    authors: Option<&PathBuf>,
+    ours: Option<&PathBuf>,
+    device: &Device,
+) -> Result<BurnPolicy, UserError> {
+    match (authors, ours) {
+        (Some(d), None) => Ok(AuthorsAgent::load(d, device)
+            .map_err(|e| UserError(e.to_string()))?
+            .policy(device)),
+        (None, Some(d)) => load_checkpoint_dir(d, device).map_err(|e| UserError(e.to_string())),
+        _ => Err(UserError(
+            "give exactly one of --authors-checkpoint and --checkpoint".into(),
+        )),
+    }
+}
+
+fn caption_of(d: &Descriptions) -> Vec<String> {
+    [Split::Train, Split::Test, Split::Extra]
+        .into_iter()
+        .map(|sp| {
+            let v = d.sorted_strings(sp);
+            let list = if v.is_empty() {
+                "(none)".to_string()
+            } else {
+                v.join(", ")
+            };
+            format!("{}: {list}", sp.name())
+        })
+        .collect()
+}
+
 fn run(cli: Cli) -> Result<(), UserError> {
     match cli.command {
         Command::Replay { file } => {
@@ -136,34 +224,60 @@ fn run(cli: Cli) -> Result<(), UserError> {
         }
         Command::Render {
             file,
+            authors_checkpoint,
+            checkpoint,
+            seed,
+            episode,
             out,
             size,
             no_frames,
             goal,
         } => {
-            let s = load_scenario(&file)?;
-            let r = s
-                .replay()
-                .map_err(|e| UserError(format!("{}: {e}", file.display())))?;
-            let d = &r.descriptions;
-            let caption: Vec<String> = [Split::Train, Split::Test, Split::Extra]
-                .into_iter()
-                .map(|sp| {
-                    let v = d.sorted_strings(sp);
-                    let list = if v.is_empty() {
-                        "(none)".to_string()
-                    } else {
-                        v.join(", ")
-                    };
-                    format!("{}: {list}", sp.name())
-                })
-                .collect();
+            let sources = [
+                file.is_some(),
+                authors_checkpoint.is_some(),
+                checkpoint.is_some(),
+            ];
+            if sources.iter().filter(|&&x| x).count() != 1 {
+                return Err(UserError(
+                    "render: give exactly one of FILE, --authors-checkpoint, --checkpoint".into(),
+                ));
+            }
+            let (observations, caption): (Vec<Obs>, Vec<String>) = if let Some(file) = &file {
+                let s = load_scenario(file)?;
+                let r = s
+                    .replay()
+                    .map_err(|e| UserError(format!("{}: {e}", file.display())))?;
+                (r.observations, caption_of(&r.descriptions))
+            } else {
+                let g = goal.as_deref().ok_or_else(|| {
+                    UserError("render: --goal is required with a checkpoint".into())
+                })?;
+                if catalog().id(g).is_none() {
+                    return Err(UserError(format!(
+                        "goal: {g:?} is not a train, test or extra goal"
+                    )));
+                }
+                let device = Device::flex();
+                let policy =
+                    load_policy(authors_checkpoint.as_ref(), checkpoint.as_ref(), &device)?;
+                let ep = record_episode(&policy, g, seed, episode);
+                let first = &ep.observations[0];
+                let last = ep.observations.last().expect("51 observations");
+                let d = describe(first, last).map_err(|e| UserError(e.to_string()))?;
+                let mut caption = caption_of(&d);
+                caption.push(format!(
+                    "goal {g:?} {} (seed {seed}, episode {episode})",
+                    if ep.success { "reached" } else { "NOT reached" }
+                ));
+                (ep.observations, caption)
+            };
             let opts = RenderOptions {
                 size,
                 write_frames: !no_frames,
                 ..RenderOptions::default()
             };
-            let sum = render_episode(&r.observations, goal.as_deref(), &caption, &out, &opts)
+            let sum = render_episode(&observations, goal.as_deref(), &caption, &out, &opts)
                 .map_err(|e| UserError(e.to_string()))?;
             if let (Some(first), Some(last)) = (sum.frames.first(), sum.frames.last()) {
                 println!(
@@ -185,6 +299,48 @@ fn run(cli: Cli) -> Result<(), UserError> {
                     sum.gif_bytes
                 );
             }
+        }
+        Command::Evaluate {
+            authors_checkpoint,
+            checkpoint,
+            train_episodes,
+            test_episodes,
+            seed,
+            json,
+            quiet,
+        } => {
+            let device = Device::flex();
+            let policy = load_policy(authors_checkpoint.as_ref(), checkpoint.as_ref(), &device)?;
+            let cfg = EvalConfig {
+                train_episodes,
+                test_episodes,
+                seed,
+                progress: !quiet,
+                ..EvalConfig::default()
+            };
+            let report = evaluate(&policy as &dyn Policy, &cfg);
+            print!("{}", report.table());
+            if let Some(path) = json {
+                let text = serde_json::to_string_pretty(&report).expect("serialisable report");
+                std::fs::write(&path, text + "\n")
+                    .map_err(|e| UserError(format!("{}: {e}", path.display())))?;
+                println!("wrote {}", path.display());
+            }
+        }
+        Command::ConvertAuthors {
+            authors_checkpoint,
+            out,
+        } => {
+            let device = Device::flex();
+            let agent = AuthorsAgent::load(&authors_checkpoint, &device)
+                .map_err(|e| UserError(e.to_string()))?;
+            save_checkpoint_dir(&agent.actor, &agent.reward, &out)
+                .map_err(|e| UserError(e.to_string()))?;
+            println!(
+                "wrote {} and {}",
+                out.join("actor.bpk").display(),
+                out.join("reward.bpk").display()
+            );
         }
         Command::Goals { split, types } => {
             let c = catalog();
