@@ -9,6 +9,7 @@ pub mod exploration;
 pub mod grammar;
 pub mod imagination;
 pub mod ipc;
+pub mod logging;
 pub mod nets;
 pub mod paths;
 pub mod playground;

@@ -365,3 +365,95 @@ mod tests {
         );
     }
 }
+
+/// One episode to run in a cycle.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SlotOrder {
+    /// Slot in the cycle (decides the replay shard: slot / episodes_per_worker).
+    pub slot: u32,
+    /// Target goal id in the goal book, or [`RANDOM_GOAL`].
+    pub goal_id: i32,
+    /// Target goal sentence (used by the social partner to organise the scene).
+    pub goal: String,
+    /// Goal embedding the policy is conditioned on.
+    pub embedding: Vec<f32>,
+    /// Run without exploration noise.
+    pub exploit: bool,
+    /// Seed of this episode's scene and noise (depends on the cycle and slot only, so results
+    /// do not depend on which actor runs it).
+    pub seed: u64,
+}
+
+/// One deterministic evaluation episode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalJob {
+    /// Goal sentence.
+    pub goal: String,
+    /// Its embedding.
+    pub embedding: Vec<f32>,
+    /// Scene seed.
+    pub seed: u64,
+}
+
+/// What the learner asks the actors to do next.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Order {
+    /// Run the slots of a training cycle with the given policy version.
+    Cycle {
+        /// Run-wide cycle index.
+        cycle: u64,
+        /// Epoch of the cycle.
+        epoch: u64,
+        /// Policy version to act with (actors wait until they have it).
+        policy_version: u64,
+        /// Actor processes sharing the slots (slot k goes to actor k mod n).
+        actors: u32,
+        /// The episodes.
+        slots: Vec<SlotOrder>,
+    },
+    /// Run evaluation episodes (job k goes to actor k mod n).
+    Eval {
+        /// Request id.
+        id: u64,
+        /// Policy version to act with.
+        policy_version: u64,
+        /// Actor processes sharing the jobs.
+        actors: u32,
+        /// The episodes.
+        jobs: Vec<EvalJob>,
+    },
+    /// Finish: exit cleanly.
+    Stop,
+}
+
+/// One actor's answer to an evaluation order.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalResult {
+    /// Request id.
+    pub id: u64,
+    /// Actor that ran the jobs.
+    pub actor: u32,
+    /// (job index, success, water touched the target, food touched the target).
+    pub outcomes: Vec<(u32, bool, bool, bool)>,
+}
+
+/// The reward-trainer's progress, published after every cycle it has ingested.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TrainerStatus {
+    /// Last cycle fully ingested (all its episodes), or `None` before the first.
+    pub cycle: Option<u64>,
+    /// Whether the social partner was present in that cycle.
+    pub sp_present: bool,
+    /// Goal-book version after ingesting it.
+    pub goal_book_version: u64,
+    /// Reward-model version after ingesting it (bumped by each reward update).
+    pub reward_version: u64,
+    /// Mean held-out F1 of the latest reward update (−1 before the first).
+    pub reward_f1: f64,
+    /// Held-out F1 per goal of the latest update: (goal, F1).
+    pub reward_f1_per_goal: Vec<(String, f64)>,
+    /// Reward updates done.
+    pub reward_updates: u64,
+    /// Seconds the latest update took.
+    pub reward_update_seconds: f64,
+}

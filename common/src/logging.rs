@@ -1,0 +1,38 @@
+//! One log file per process: `runs/<id>/logs/<role>-<k>.log`, plain text through `tracing`,
+//! plus warnings and errors on stderr.
+
+use std::path::Path;
+
+use tracing_subscriber::layer::SubscriberExt;
+use tracing_subscriber::util::SubscriberInitExt;
+use tracing_subscriber::{EnvFilter, Layer, fmt};
+
+/// Keeps the log writer alive; drop it last (on exit) so nothing is lost.
+pub struct LogGuard(#[allow(dead_code)] tracing_appender::non_blocking::WorkerGuard);
+
+/// Send this process's logs to `<run_dir>/logs/<name>.log` (level from `RUST_LOG`, default
+/// info) and warnings to stderr.
+pub fn init(run_dir: &Path, name: &str) -> std::io::Result<LogGuard> {
+    let dir = run_dir.join("logs");
+    std::fs::create_dir_all(&dir)?;
+    let file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(dir.join(format!("{name}.log")))?;
+    let (writer, guard) = tracing_appender::non_blocking(file);
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    tracing_subscriber::registry()
+        .with(
+            fmt::layer()
+                .with_ansi(false)
+                .with_writer(writer)
+                .with_filter(filter),
+        )
+        .with(
+            fmt::layer()
+                .with_writer(std::io::stderr)
+                .with_filter(tracing_subscriber::filter::LevelFilter::WARN),
+        )
+        .init();
+    Ok(LogGuard(guard))
+}
