@@ -1,0 +1,628 @@
+//! Replay shards (spec §7.4): one per logical worker, FIFO in episodes, stored compactly, with
+//! the per-goal episode lists of the "modular buffer" and the goal-uniform batch sampler.
+//!
+//! Storage. Within an episode the type one-hot and the RGB of each object never change, so they
+//! are kept once (type index + 3 floats); per observation only the 15 dynamic floats are kept
+//! (agent x, y, gripper; per object x, y, size, grasped). The 51 observations o_0 … o_T include
+//! o_0, from which Δ = o_t − o_0 is rebuilt. Materialising s_t = [o_t, o_t − o_0] reproduces,
+//! bit for bit, the 240-float state built in f32 from the episode's observations (static Δ
+//! entries are x − x = +0.0). See `docs/replay_hindsight.md` for the byte counts.
+//!
+//! Episode indices are absolute (0, 1, 2, … since the shard was created); the slot of absolute
+//! index e is e mod capacity, and e is valid while e ≥ stored − capacity.
+
+use std::collections::VecDeque;
+
+use imagine_common::grammar::N_TYPES;
+use imagine_common::playground::{
+    ACTION_DIM, BODY_DIM, EPISODE_STEPS, N_OBJECTS, OBS_DIM, OFF_GRASPED, OFF_POS, OFF_RGB,
+    OFF_SIZE, STATE_DIM, obj_offset,
+};
+use imagine_common::rng::Rng;
+use imagine_common::wire::{EMBED_DIM, EPISODE_OBS, EpisodeMsg};
+
+/// Dynamic floats per observation: agent x, y, gripper + per object x, y, size, grasped.
+pub const DYN_DIM: usize = BODY_DIM + 4 * N_OBJECTS;
+/// Default FIFO capacity of one shard in episodes (the code's 10^6 transitions / 50).
+pub const DEFAULT_CAPACITY: usize = 20_000;
+/// Default batch size (transitions per worker per update).
+pub const BATCH_SIZE: usize = 256;
+
+/// Bytes one stored episode takes in a shard (excluding the modular lists).
+pub const BYTES_PER_EPISODE: usize = EPISODE_OBS * DYN_DIM * 4 // dynamic part of o_0 … o_T
+    + EPISODE_STEPS * ACTION_DIM * 4 // actions
+    + EMBED_DIM * 4 // goal embedding
+    + 4 // goal id
+    + N_OBJECTS // type indices
+    + N_OBJECTS * 3 * 4; // RGB
+
+/// Bytes one entry of a modular list takes (an absolute episode index).
+pub const BYTES_PER_LIST_ENTRY: usize = 8;
+
+/// A stored episode that does not have the observation layout the compact format relies on.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ReplayError {
+    /// Object `object`'s type block is not an exact one-hot at observation `t`.
+    NotOneHot {
+        /// Observation index.
+        t: usize,
+        /// Object index.
+        object: usize,
+    },
+    /// A static feature (type or RGB) changed within the episode.
+    StaticChanged {
+        /// Observation index.
+        t: usize,
+        /// Object index.
+        object: usize,
+    },
+    /// A checkpoint blob does not decode.
+    Decode(String),
+}
+
+impl std::fmt::Display for ReplayError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ReplayError::NotOneHot { t, object } => {
+                write!(f, "object {object} has no exact type one-hot at o_{t}")
+            }
+            ReplayError::StaticChanged { t, object } => {
+                write!(f, "object {object}'s type or RGB changed at o_{t}")
+            }
+            ReplayError::Decode(e) => write!(f, "replay checkpoint does not decode: {e}"),
+        }
+    }
+}
+
+impl std::error::Error for ReplayError {}
+
+/// One sampled transition: where it lives and which goal it is trained with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub struct TransitionRef {
+    /// Shard (logical worker) index.
+    pub shard: u16,
+    /// Absolute episode index in that shard.
+    pub episode: u64,
+    /// Step t ∈ [0, 49]: the transition is (s_t, a_t, s_{t+1}).
+    pub t: u8,
+    /// Goal id: the episode's stored goal as sampled, or the relabelled goal after hindsight.
+    pub goal_id: i32,
+    /// True: the goal embedding is the one stored with the episode (original goal, possibly
+    /// stale); false: the goal's current cached embedding (relabelled).
+    pub use_stored_embedding: bool,
+}
+
+/// A replay shard: a FIFO ring of compact episodes plus the modular buffer.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ReplayShard {
+    capacity: usize,
+    /// Episodes ever stored (the next absolute index).
+    stored: u64,
+    types: Vec<[u8; N_OBJECTS]>,
+    rgb: Vec<[f32; 3 * N_OBJECTS]>,
+    /// Per slot: EPISODE_OBS × DYN_DIM.
+    dynamic: Vec<f32>,
+    /// Per slot: EPISODE_STEPS × ACTION_DIM.
+    actions: Vec<f32>,
+    /// Per slot: EMBED_DIM.
+    embeddings: Vec<f32>,
+    goal_ids: Vec<i32>,
+    /// Modular buffer: per goal id, the absolute indices of the episodes whose final state
+    /// satisfies it, ascending (duplicates allowed). Evicted entries are popped from the front.
+    lists: Vec<VecDeque<u64>>,
+}
+
+impl ReplayShard {
+    /// An empty shard holding at most `capacity` episodes. The episode storage is reserved
+    /// exactly up front (virtual memory; pages are touched only as episodes arrive).
+    pub fn new(capacity: usize) -> ReplayShard {
+        assert!(capacity > 0, "replay capacity must be positive");
+        ReplayShard {
+            capacity,
+            stored: 0,
+            types: Vec::with_capacity(capacity),
+            rgb: Vec::with_capacity(capacity),
+            dynamic: Vec::with_capacity(capacity * EPISODE_OBS * DYN_DIM),
+            actions: Vec::with_capacity(capacity * EPISODE_STEPS * ACTION_DIM),
+            embeddings: Vec::with_capacity(capacity * EMBED_DIM),
+            goal_ids: Vec::with_capacity(capacity),
+            lists: Vec::new(),
+        }
+    }
+
+    /// Capacity in episodes.
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    /// Episodes currently held.
+    pub fn len(&self) -> usize {
+        (self.stored as usize).min(self.capacity)
+    }
+
+    /// Whether no episode is held.
+    pub fn is_empty(&self) -> bool {
+        self.stored == 0
+    }
+
+    /// Episodes ever stored (= the absolute index the next episode gets).
+    pub fn total_stored(&self) -> u64 {
+        self.stored
+    }
+
+    /// Oldest absolute index still held.
+    pub fn oldest(&self) -> u64 {
+        self.stored.saturating_sub(self.capacity as u64)
+    }
+
+    /// Whether absolute index `episode` is held.
+    pub fn contains(&self, episode: u64) -> bool {
+        episode >= self.oldest() && episode < self.stored
+    }
+
+    #[inline]
+    fn slot(&self, episode: u64) -> usize {
+        debug_assert!(self.contains(episode), "episode {episode} not held");
+        (episode % self.capacity as u64) as usize
+    }
+
+    /// Store an episode and list it under `reached` goal ids (duplicates are kept, as in the
+    /// code). Returns its absolute index. Evicts the oldest episode when full and drops it from
+    /// every goal list.
+    pub fn add_episode(&mut self, msg: &EpisodeMsg, reached: &[u32]) -> Result<u64, ReplayError> {
+        // Static features from o_0, checked constant over the episode.
+        let mut types = [0u8; N_OBJECTS];
+        let mut rgb = [0f32; 3 * N_OBJECTS];
+        let o0 = &msg.observations[0];
+        for i in 0..N_OBJECTS {
+            let b = obj_offset(i);
+            let hot = &o0[b..b + N_TYPES];
+            let mut idx = None;
+            for (k, &v) in hot.iter().enumerate() {
+                if v.to_bits() == 1f32.to_bits() && idx.is_none() {
+                    idx = Some(k);
+                } else if v.to_bits() != 0f32.to_bits() {
+                    return Err(ReplayError::NotOneHot { t: 0, object: i });
+                }
+            }
+            types[i] = idx.ok_or(ReplayError::NotOneHot { t: 0, object: i })? as u8;
+            rgb[3 * i..3 * i + 3].copy_from_slice(&o0[b + OFF_RGB..b + OFF_RGB + 3]);
+        }
+        for (t, o) in msg.observations.iter().enumerate().skip(1) {
+            for i in 0..N_OBJECTS {
+                let b = obj_offset(i);
+                let same = o[b..b + N_TYPES]
+                    .iter()
+                    .zip(&o0[b..b + N_TYPES])
+                    .chain(
+                        o[b + OFF_RGB..b + OFF_RGB + 3]
+                            .iter()
+                            .zip(&rgb[3 * i..3 * i + 3]),
+                    )
+                    .all(|(a, c)| a.to_bits() == c.to_bits());
+                if !same {
+                    return Err(ReplayError::StaticChanged { t, object: i });
+                }
+            }
+        }
+
+        let episode = self.stored;
+        let full = self.stored as usize >= self.capacity;
+        let slot = (episode % self.capacity as u64) as usize;
+        let dyn_len = EPISODE_OBS * DYN_DIM;
+        let act_len = EPISODE_STEPS * ACTION_DIM;
+        if !full {
+            self.types.push(types);
+            self.rgb.push(rgb);
+            self.dynamic.resize(self.dynamic.len() + dyn_len, 0.0);
+            self.actions.resize(self.actions.len() + act_len, 0.0);
+            self.embeddings
+                .resize(self.embeddings.len() + EMBED_DIM, 0.0);
+            self.goal_ids.push(msg.goal_id);
+        } else {
+            self.types[slot] = types;
+            self.rgb[slot] = rgb;
+            self.goal_ids[slot] = msg.goal_id;
+        }
+        let d = &mut self.dynamic[slot * dyn_len..(slot + 1) * dyn_len];
+        for (t, o) in msg.observations.iter().enumerate() {
+            let row = &mut d[t * DYN_DIM..(t + 1) * DYN_DIM];
+            row[..BODY_DIM].copy_from_slice(&o[..BODY_DIM]);
+            for i in 0..N_OBJECTS {
+                let b = obj_offset(i);
+                let r = &mut row[BODY_DIM + 4 * i..BODY_DIM + 4 * i + 4];
+                r[0] = o[b + OFF_POS];
+                r[1] = o[b + OFF_POS + 1];
+                r[2] = o[b + OFF_SIZE];
+                r[3] = o[b + OFF_GRASPED];
+            }
+        }
+        let a = &mut self.actions[slot * act_len..(slot + 1) * act_len];
+        for (t, act) in msg.actions.iter().enumerate() {
+            a[t * ACTION_DIM..(t + 1) * ACTION_DIM].copy_from_slice(act);
+        }
+        self.embeddings[slot * EMBED_DIM..(slot + 1) * EMBED_DIM]
+            .copy_from_slice(&msg.goal_embedding);
+        self.stored += 1;
+
+        if full {
+            let oldest = self.oldest();
+            for list in &mut self.lists {
+                while list.front().is_some_and(|&e| e < oldest) {
+                    list.pop_front();
+                }
+            }
+        }
+        for &g in reached {
+            let g = g as usize;
+            if g >= self.lists.len() {
+                self.lists.resize_with(g + 1, VecDeque::new);
+            }
+            self.lists[g].push_back(episode);
+        }
+        Ok(episode)
+    }
+
+    /// The stored goal id of an episode.
+    pub fn goal_id(&self, episode: u64) -> i32 {
+        self.goal_ids[self.slot(episode)]
+    }
+
+    /// The stored goal embedding of an episode.
+    pub fn goal_embedding(&self, episode: u64) -> &[f32] {
+        let s = self.slot(episode);
+        &self.embeddings[s * EMBED_DIM..(s + 1) * EMBED_DIM]
+    }
+
+    /// The stored (noisy, unclipped) action a_t.
+    pub fn action(&self, episode: u64, t: usize) -> &[f32] {
+        let s = self.slot(episode);
+        let base = s * EPISODE_STEPS * ACTION_DIM + t * ACTION_DIM;
+        &self.actions[base..base + ACTION_DIM]
+    }
+
+    /// The episodes listed under goal `goal` (ascending absolute indices, duplicates kept).
+    pub fn goal_list(&self, goal: u32) -> impl ExactSizeIterator<Item = u64> + '_ {
+        self.lists
+            .get(goal as usize)
+            .map(|l| l.iter())
+            .unwrap_or_default()
+            .copied()
+    }
+
+    /// Ids of the goals whose list is non-empty, ascending.
+    pub fn non_empty_goals(&self) -> Vec<u32> {
+        (0..self.lists.len() as u32)
+            .filter(|&g| !self.lists[g as usize].is_empty())
+            .collect()
+    }
+
+    /// Total entries over all goal lists.
+    pub fn list_entries(&self) -> usize {
+        self.lists.iter().map(VecDeque::len).sum()
+    }
+
+    /// Write o_t (120 floats) into `out`.
+    #[inline]
+    pub fn write_observation(&self, episode: u64, t: usize, out: &mut [f32]) {
+        let s = self.slot(episode);
+        let d = &self.dynamic[(s * EPISODE_OBS + t) * DYN_DIM..(s * EPISODE_OBS + t + 1) * DYN_DIM];
+        let out = &mut out[..OBS_DIM];
+        out.fill(0.0);
+        out[..BODY_DIM].copy_from_slice(&d[..BODY_DIM]);
+        let types = &self.types[s];
+        let rgb = &self.rgb[s];
+        for i in 0..N_OBJECTS {
+            let b = obj_offset(i);
+            let r = &d[BODY_DIM + 4 * i..BODY_DIM + 4 * i + 4];
+            out[b + types[i] as usize] = 1.0;
+            out[b + OFF_POS] = r[0];
+            out[b + OFF_POS + 1] = r[1];
+            out[b + OFF_SIZE] = r[2];
+            out[b + OFF_RGB..b + OFF_RGB + 3].copy_from_slice(&rgb[3 * i..3 * i + 3]);
+            out[b + OFF_GRASPED] = r[3];
+        }
+    }
+
+    /// Write s_t = [o_t, o_t − o_0] (240 floats) into `out`; t ∈ [0, 50].
+    #[inline]
+    pub fn write_state(&self, episode: u64, t: usize, out: &mut [f32]) {
+        debug_assert!(t < EPISODE_OBS);
+        let s = self.slot(episode);
+        let base = s * EPISODE_OBS * DYN_DIM;
+        let d = &self.dynamic[base + t * DYN_DIM..base + (t + 1) * DYN_DIM];
+        let d0 = &self.dynamic[base..base + DYN_DIM];
+        let out = &mut out[..STATE_DIM];
+        self.write_observation(episode, t, &mut out[..OBS_DIM]);
+        let delta = &mut out[OBS_DIM..];
+        delta.fill(0.0);
+        for k in 0..BODY_DIM {
+            delta[k] = d[k] - d0[k];
+        }
+        for i in 0..N_OBJECTS {
+            let b = obj_offset(i);
+            let j = BODY_DIM + 4 * i;
+            delta[b + OFF_POS] = d[j] - d0[j];
+            delta[b + OFF_POS + 1] = d[j + 1] - d0[j + 1];
+            delta[b + OFF_SIZE] = d[j + 2] - d0[j + 2];
+            delta[b + OFF_GRASPED] = d[j + 3] - d0[j + 3];
+        }
+    }
+
+    /// Write the final state s_T (240 floats).
+    pub fn write_final_state(&self, episode: u64, out: &mut [f32]) {
+        self.write_state(episode, EPISODE_STEPS, out);
+    }
+
+    /// Sample a batch (spec §7.4 step 1): `batch` picks of a goal list uniformly (with
+    /// replacement) among the non-empty ones, each followed by a uniform episode of that list;
+    /// if every list is empty, `batch` uniform episodes of the shard. The episode indices are
+    /// shuffled, then t ∈ [0, 49] is drawn for each. The refs carry the stored goal and
+    /// `use_stored_embedding = true`. An empty shard gives an empty batch.
+    pub fn sample(&self, shard: u16, batch: usize, rng: &mut Rng) -> Vec<TransitionRef> {
+        let mut out = Vec::with_capacity(batch);
+        self.sample_into(shard, batch, rng, &mut out);
+        out
+    }
+
+    /// [`ReplayShard::sample`] into a reused vector (cleared first).
+    pub fn sample_into(
+        &self,
+        shard: u16,
+        batch: usize,
+        rng: &mut Rng,
+        out: &mut Vec<TransitionRef>,
+    ) {
+        out.clear();
+        if self.is_empty() {
+            return;
+        }
+        let mut episodes: Vec<u64> = Vec::with_capacity(batch);
+        let non_empty: Vec<&VecDeque<u64>> = self.lists.iter().filter(|l| !l.is_empty()).collect();
+        if non_empty.is_empty() {
+            let oldest = self.oldest();
+            let n = self.len();
+            episodes.extend((0..batch).map(|_| oldest + rng.below(n) as u64));
+        } else {
+            for _ in 0..batch {
+                let list = non_empty[rng.below(non_empty.len())];
+                episodes.push(list[rng.below(list.len())]);
+            }
+        }
+        rng.shuffle(&mut episodes);
+        out.extend(episodes.into_iter().map(|episode| TransitionRef {
+            shard,
+            episode,
+            t: rng.below(EPISODE_STEPS) as u8,
+            goal_id: self.goal_id(episode),
+            use_stored_embedding: true,
+        }));
+    }
+
+    /// Bytes held by the episode storage and the lists (allocated capacity of the episode
+    /// arrays, which are reserved exactly, plus the list entries).
+    pub fn heap_bytes(&self) -> usize {
+        self.types.capacity() * N_OBJECTS
+            + self.rgb.capacity() * 3 * N_OBJECTS * 4
+            + self.dynamic.capacity() * 4
+            + self.actions.capacity() * 4
+            + self.embeddings.capacity() * 4
+            + self.goal_ids.capacity() * 4
+            + self
+                .lists
+                .iter()
+                .map(|l| l.capacity() * BYTES_PER_LIST_ENTRY)
+                .sum::<usize>()
+    }
+
+    // -----------------------------------------------------------------------------------------
+    // Checkpoint format: magic, version, capacity, stored, the held slots in slot order, then
+    // the goal lists; little-endian; a trailing checksum (`wire::checksum`) of all the above.
+
+    /// Serialise the shard (for checkpoints).
+    pub fn to_bytes(&self) -> Vec<u8> {
+        let n = self.len();
+        let mut w = Vec::with_capacity(64 + n * BYTES_PER_EPISODE + self.list_entries() * 8);
+        w.extend_from_slice(SHARD_MAGIC);
+        w.extend_from_slice(&SHARD_FORMAT.to_le_bytes());
+        w.extend_from_slice(&(self.capacity as u64).to_le_bytes());
+        w.extend_from_slice(&self.stored.to_le_bytes());
+        for t in &self.types {
+            w.extend_from_slice(t);
+        }
+        let put_f32 = |w: &mut Vec<u8>, xs: &[f32]| {
+            for x in xs {
+                w.extend_from_slice(&x.to_le_bytes());
+            }
+        };
+        for c in &self.rgb {
+            put_f32(&mut w, c);
+        }
+        put_f32(&mut w, &self.dynamic);
+        put_f32(&mut w, &self.actions);
+        put_f32(&mut w, &self.embeddings);
+        for g in &self.goal_ids {
+            w.extend_from_slice(&g.to_le_bytes());
+        }
+        w.extend_from_slice(&(self.lists.len() as u64).to_le_bytes());
+        for l in &self.lists {
+            w.extend_from_slice(&(l.len() as u64).to_le_bytes());
+            for e in l {
+                w.extend_from_slice(&e.to_le_bytes());
+            }
+        }
+        let sum = imagine_common::wire::checksum(&w);
+        w.extend_from_slice(&sum.to_le_bytes());
+        w
+    }
+
+    /// Read a shard written by [`ReplayShard::to_bytes`].
+    pub fn from_bytes(bytes: &[u8]) -> Result<ReplayShard, ReplayError> {
+        let err = |m: &str| ReplayError::Decode(m.to_string());
+        if bytes.len() < 8 + 4 + 8 + 8 + 8 + 8 {
+            return Err(err("truncated header"));
+        }
+        let (body, sum) = bytes.split_at(bytes.len() - 8);
+        if imagine_common::wire::checksum(body).to_le_bytes() != sum {
+            return Err(err("checksum mismatch (truncated or corrupted)"));
+        }
+        let mut r = Reader { b: body, at: 0 };
+        if r.take(SHARD_MAGIC.len())? != SHARD_MAGIC {
+            return Err(err("bad magic"));
+        }
+        let format = r.u32()?;
+        if format != SHARD_FORMAT {
+            return Err(ReplayError::Decode(format!(
+                "replay format {format}, this build reads {SHARD_FORMAT}"
+            )));
+        }
+        let capacity = r.u64()? as usize;
+        let stored = r.u64()?;
+        if capacity == 0 {
+            return Err(err("zero capacity"));
+        }
+        let n = (stored as usize).min(capacity);
+        let mut shard = ReplayShard::new(capacity);
+        shard.stored = stored;
+        for _ in 0..n {
+            let t = r.take(N_OBJECTS)?;
+            if t.iter().any(|&x| x as usize >= N_TYPES) {
+                return Err(err("type index out of range"));
+            }
+            shard.types.push(t.try_into().expect("N_OBJECTS bytes"));
+        }
+        for _ in 0..n {
+            let mut c = [0f32; 3 * N_OBJECTS];
+            r.f32s(&mut c)?;
+            shard.rgb.push(c);
+        }
+        shard.dynamic.resize(n * EPISODE_OBS * DYN_DIM, 0.0);
+        r.f32s(&mut shard.dynamic)?;
+        shard.actions.resize(n * EPISODE_STEPS * ACTION_DIM, 0.0);
+        r.f32s(&mut shard.actions)?;
+        shard.embeddings.resize(n * EMBED_DIM, 0.0);
+        r.f32s(&mut shard.embeddings)?;
+        for _ in 0..n {
+            shard.goal_ids.push(r.u32()? as i32);
+        }
+        let n_lists = r.u64()? as usize;
+        let oldest = shard.oldest();
+        for _ in 0..n_lists {
+            let len = r.u64()? as usize;
+            if len > r.b.len() / 8 {
+                return Err(err("list longer than the blob"));
+            }
+            let mut l = VecDeque::with_capacity(len);
+            for _ in 0..len {
+                let e = r.u64()?;
+                if e < oldest || e >= stored || l.back().is_some_and(|&p| p > e) {
+                    return Err(err("list entry out of range or out of order"));
+                }
+                l.push_back(e);
+            }
+            shard.lists.push(l);
+        }
+        if r.at != r.b.len() {
+            return Err(err("trailing bytes"));
+        }
+        Ok(shard)
+    }
+}
+
+const SHARD_MAGIC: &[u8; 8] = b"IMGNRPL\0";
+const SHARD_FORMAT: u32 = 1;
+
+struct Reader<'a> {
+    b: &'a [u8],
+    at: usize,
+}
+
+impl<'a> Reader<'a> {
+    fn take(&mut self, n: usize) -> Result<&'a [u8], ReplayError> {
+        if self.b.len() - self.at < n {
+            return Err(ReplayError::Decode("truncated".into()));
+        }
+        let s = &self.b[self.at..self.at + n];
+        self.at += n;
+        Ok(s)
+    }
+    fn u32(&mut self) -> Result<u32, ReplayError> {
+        Ok(u32::from_le_bytes(self.take(4)?.try_into().expect("4")))
+    }
+    fn u64(&mut self) -> Result<u64, ReplayError> {
+        Ok(u64::from_le_bytes(self.take(8)?.try_into().expect("8")))
+    }
+    fn f32s(&mut self, out: &mut [f32]) -> Result<(), ReplayError> {
+        let s = self.take(out.len() * 4)?;
+        for (o, c) in out.iter_mut().zip(s.chunks_exact(4)) {
+            *o = f32::from_le_bytes(c.try_into().expect("4"));
+        }
+        Ok(())
+    }
+}
+
+/// Build s_t = [o_t, o_t − o_0] in f32 straight from an episode message (the reference the
+/// compact storage must reproduce; also s_T for the acceptance tests before storing).
+pub fn state_from_msg(msg: &EpisodeMsg, t: usize, out: &mut [f32]) {
+    let o = &msg.observations[t];
+    let o0 = &msg.observations[0];
+    for k in 0..OBS_DIM {
+        out[k] = o[k];
+        out[OBS_DIM + k] = o[k] - o0[k];
+    }
+}
+
+/// Materialise a batch of transitions from the shards: row i of `s` (240), `a` (3) and `s_next`
+/// (240) get s_t, a_t and s_{t+1} of `refs[i]`. No allocation.
+pub fn materialise(
+    shards: &[ReplayShard],
+    refs: &[TransitionRef],
+    s: &mut [f32],
+    a: &mut [f32],
+    s_next: &mut [f32],
+) {
+    assert!(s.len() >= refs.len() * STATE_DIM && s_next.len() >= refs.len() * STATE_DIM);
+    assert!(a.len() >= refs.len() * ACTION_DIM);
+    for (i, r) in refs.iter().enumerate() {
+        let sh = &shards[r.shard as usize];
+        let t = r.t as usize;
+        sh.write_state(r.episode, t, &mut s[i * STATE_DIM..(i + 1) * STATE_DIM]);
+        sh.write_state(
+            r.episode,
+            t + 1,
+            &mut s_next[i * STATE_DIM..(i + 1) * STATE_DIM],
+        );
+        a[i * ACTION_DIM..(i + 1) * ACTION_DIM].copy_from_slice(sh.action(r.episode, t));
+    }
+}
+
+/// Materialise only the states s_{t + offset} (offset 0: s_t, 1: s_{t+1}) of a batch.
+pub fn materialise_states(
+    shards: &[ReplayShard],
+    refs: &[TransitionRef],
+    offset: usize,
+    s: &mut [f32],
+) {
+    assert!(offset <= 1 && s.len() >= refs.len() * STATE_DIM);
+    for (i, r) in refs.iter().enumerate() {
+        shards[r.shard as usize].write_state(
+            r.episode,
+            r.t as usize + offset,
+            &mut s[i * STATE_DIM..(i + 1) * STATE_DIM],
+        );
+    }
+}
+
+/// Total heap bytes of a full paper run, estimated from the layout: `shards` shards each
+/// holding `episodes_per_shard` episodes (storage reserved for `capacity`) listed under
+/// `lists_per_episode` goals on average.
+pub fn estimated_run_bytes(
+    shards: usize,
+    capacity: usize,
+    episodes_per_shard: usize,
+    lists_per_episode: usize,
+) -> usize {
+    shards
+        * (capacity.max(episodes_per_shard) * BYTES_PER_EPISODE
+            + episodes_per_shard * lists_per_episode * BYTES_PER_LIST_ENTRY)
+}
