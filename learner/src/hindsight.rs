@@ -377,13 +377,13 @@ impl HindsightPlan {
             label,
         };
         // Step 3: positives, greedy in batch order.
-        for i in 0..n {
+        for (i, used) in used_pos.iter_mut().enumerate() {
             if out.len() >= max_pos {
                 break;
             }
             if let Some(g) = relabel(i, true, rng) {
                 out.push(make(i, g, Label::Positive));
-                used_pos[i] = true;
+                *used = true;
             }
         }
         let n_positive = out.len();

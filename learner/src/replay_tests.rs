@@ -157,7 +157,7 @@ fn fifo_eviction_cleans_the_goal_lists() {
     // Episode e reaches goal e % 4, goal 7 twice when e is even (duplicates kept).
     let reached = |e: usize| -> Vec<u32> {
         let mut r = vec![(e % 4) as u32];
-        if e % 2 == 0 {
+        if e.is_multiple_of(2) {
             r.extend([7, 7]);
         }
         r
@@ -630,7 +630,7 @@ fn hindsight_with_empty_memory_keeps_the_stored_goals() {
     for t in &out.transitions {
         let i = t.batch_index as usize;
         assert_eq!(t.transition, batch[i]);
-        assert_eq!(t.reward, if i % 3 == 0 { 0.0 } else { -1.0 });
+        assert_eq!(t.reward, if i.is_multiple_of(3) { 0.0 } else { -1.0 });
     }
     let idx: HashSet<u16> = out.transitions.iter().map(|t| t.batch_index).collect();
     assert_eq!(idx.len(), 256);
@@ -793,7 +793,7 @@ fn cycle_acceptance_on_final_states() {
     let msgs: Vec<_> = (0..6).map(|e| synthetic_msg(&mut rng, 0, e)).collect();
     let sp: Vec<Vec<u32>> = (0..6).map(|e| vec![e as u32, e as u32, 9]).collect();
     // Accept a goal iff its id is a multiple of 3.
-    let f = |_: &[f32], g: &[f32]| (g[0] as u32) % 3 == 0;
+    let f = |_: &[f32], g: &[f32]| (g[0] as u32).is_multiple_of(3);
 
     for sp_available in [true, false] {
         let eps: Vec<CycleEpisode> = (0..6)
