@@ -7,9 +7,9 @@ use imagine_reward_trainer::offline::{OfflineConfig, run};
 
 #[test]
 fn reward_function_reaches_f1_on_train_goals() {
-    let mut cfg = OfflineConfig::new(3000, 1, Architecture::Modular);
+    let mut cfg = OfflineConfig::new(4000, 1, Architecture::Modular);
     cfg.reward.batches_per_epoch = 100;
-    cfg.reward.max_epochs = 25;
+    cfg.reward.max_epochs = 30;
     cfg.reward.patience = 8;
     cfg.eval_steps = 5;
     cfg.eval_episodes_max = 300;
