@@ -94,6 +94,8 @@ pub enum BlobKind {
     Eval = 5,
     /// Stop / checkpoint / heartbeat.
     Control = 6,
+    /// The reward-trainer's progress.
+    Status = 7,
 }
 
 /// Bumped whenever a message layout changes.

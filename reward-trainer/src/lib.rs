@@ -4,4 +4,5 @@
 pub mod memory;
 pub mod offline;
 pub mod scripted;
+pub mod serve;
 pub mod trainer;

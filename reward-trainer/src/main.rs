@@ -32,6 +32,19 @@ enum Arch {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Serve a run: ingest episodes over iceoryx2, keep goals and reward data, imagine goals,
+    /// retrain every second epoch, publish the goal book and the reward model.
+    Serve {
+        /// Run id (namespaces shared memory).
+        #[arg(long)]
+        run_id: String,
+        /// Run directory (logs go to <run-dir>/logs/reward-trainer-0.log).
+        #[arg(long)]
+        run_dir: PathBuf,
+        /// The run's resolved config.toml.
+        #[arg(long)]
+        config: PathBuf,
+    },
     /// Collect scripted episodes, train the reward function on train goals, report F1 per goal
     /// on states of held-out episodes.
     Offline {
@@ -69,6 +82,35 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    let cli = Cli::parse();
+    if let Command::Serve {
+        run_id,
+        run_dir,
+        config,
+    } = &cli.command
+    {
+        let _log = match imagine_common::logging::init(run_dir, "reward-trainer-0") {
+            Ok(g) => g,
+            Err(e) => {
+                eprintln!("imagine-reward-trainer: {}: {e}", run_dir.display());
+                return ExitCode::from(2);
+            }
+        };
+        let cfg = match imagine_common::config::Config::load(config) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("imagine-reward-trainer: {e}");
+                return ExitCode::from(2);
+            }
+        };
+        return match imagine_reward_trainer::serve::serve(cfg, run_id, run_dir) {
+            Ok(()) => ExitCode::SUCCESS,
+            Err(e) => {
+                tracing::error!("reward-trainer failed: {e}");
+                ExitCode::FAILURE
+            }
+        };
+    }
     tracing_subscriber::fmt()
         .with_writer(std::io::stderr)
         .with_env_filter(
@@ -76,8 +118,8 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
         )
         .init();
-    let cli = Cli::parse();
     match cli.command {
+        Command::Serve { .. } => unreachable!("handled above"),
         Command::Offline {
             episodes,
             seed,

@@ -139,6 +139,32 @@ impl<M: RewardModule> RewardTrainer<M> {
         v.chunks(EMBED_DIM).map(|c| c.to_vec()).collect()
     }
 
+    /// Embeddings of arbitrary goal sentences (imagined ones included: they are built from known
+    /// words), `[n][100]`; errors name the unknown word.
+    pub fn embed_texts(
+        &self,
+        texts: &[&str],
+    ) -> Result<Vec<Vec<f32>>, imagine_common::grammar::EncodeError> {
+        if texts.is_empty() {
+            return Ok(Vec::new());
+        }
+        let mut v = Vec::with_capacity(texts.len() * MAX_TOKENS * VOCAB_SIZE);
+        for t in texts {
+            v.extend_from_slice(&encode_goal(t)?);
+        }
+        let codes = Tensor::<3>::from_data(
+            TensorData::new(v, [texts.len(), MAX_TOKENS, VOCAB_SIZE]),
+            &self.device,
+        );
+        let h = self.model.encoder().forward(codes).detach();
+        Ok(h.into_data()
+            .try_to_vec::<f32>()
+            .expect("f32")
+            .chunks(EMBED_DIM)
+            .map(|c| c.to_vec())
+            .collect())
+    }
+
     /// Reward probabilities for (state, goal embedding) pairs, chunked; runs an inference copy
     /// on the plain device (no autodiff graph).
     pub fn probabilities(&self, states: &[f32], embeddings: &[f32]) -> Vec<f32> {

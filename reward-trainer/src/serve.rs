@@ -1,0 +1,336 @@
+//! The reward-trainer process of a run: ingests every cycle's episodes (in slot order, once all
+//! of them arrived), lets the social partner give feedback, keeps the known goals and the
+//! reward memory, runs goal imagination from its onset, retrains the reward function at the end
+//! of every second epoch, and publishes the goal book, the reward model and its status.
+//!
+//! Main loop: wait for a wake-up → drain episodes into their cycle → while the next cycle is
+//! complete: ingest it, maybe imagine, maybe retrain, publish → repeat until SIGTERM.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::Path;
+use std::time::{Duration, Instant};
+
+use burn::prelude::Device;
+use imagine_common::config::{Architecture, Config, HeldOut};
+use imagine_common::grammar::{DescrId, Split, catalog};
+use imagine_common::imagination::GoalGenerator;
+use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
+use imagine_common::nets::{FlatRewardConfig, LanguageEncoderConfig, RewardNetConfig};
+use imagine_common::playground::{OBS_DIM, STATE_DIM};
+use imagine_common::rng::Rng;
+use imagine_common::wire::{BlobKind, EpisodeMsg, GoalBook, GoalEntry, TrainerStatus, encode};
+
+use crate::memory::{MemoryConfig, RewardMemory};
+use crate::trainer::{RewardModule, RewardTrainer};
+
+/// What the trainer keeps of an episode.
+struct Final {
+    state: [f32; STATE_DIM],
+    descriptions: Vec<DescrId>,
+}
+
+fn final_state(m: &EpisodeMsg) -> [f32; STATE_DIM] {
+    let (first, last) = (
+        &m.observations[0],
+        &m.observations[m.observations.len() - 1],
+    );
+    let mut s = [0.0f32; STATE_DIM];
+    for k in 0..OBS_DIM {
+        s[k] = last[k];
+        s[OBS_DIM + k] = last[k] - first[k];
+    }
+    s
+}
+
+/// The trainer's state across cycles.
+struct Trainer<M: RewardModule> {
+    cfg: Config,
+    trainer: RewardTrainer<M>,
+    memory: RewardMemory,
+    book: GoalBook,
+    by_text: HashMap<String, usize>,
+    known: Vec<DescrId>,
+    generator: GoalGenerator,
+    imagination_started: bool,
+    rng: Rng,
+    sp_rng: Rng,
+    reward_version: u64,
+    status: TrainerStatus,
+    states_at_last_update: u64,
+}
+
+impl<M: RewardModule> Trainer<M> {
+    fn embed(&mut self, texts: &[&str]) -> Vec<Vec<f32>> {
+        // Imagined sentences are built from known words, so they always encode.
+        self.trainer
+            .embed_texts(texts)
+            .expect("goal words are in the vocabulary")
+    }
+
+    fn add_goal(&mut self, text: &str, imagined: bool) {
+        if let Some(&i) = self.by_text.get(text) {
+            if !imagined && self.book.goals[i].imagined {
+                self.book.goals[i].imagined = false; // described by the SP: no longer imagined
+                self.book.version += 1;
+            }
+            return;
+        }
+        let embedding = self.embed(&[text]).remove(0);
+        let id = self.book.goals.len();
+        self.book.goals.push(GoalEntry {
+            id: id as u32,
+            text: text.to_string(),
+            imagined,
+            embedding,
+        });
+        self.by_text.insert(text.to_string(), id);
+        self.book.version += 1;
+    }
+
+    fn refresh_embeddings(&mut self) {
+        let texts: Vec<String> = self.book.goals.iter().map(|g| g.text.clone()).collect();
+        if texts.is_empty() {
+            return;
+        }
+        let refs: Vec<&str> = texts.iter().map(|s| s.as_str()).collect();
+        let emb = self.embed(&refs);
+        for (g, e) in self.book.goals.iter_mut().zip(emb) {
+            g.embedding = e;
+        }
+        self.book.reward_version = self.reward_version;
+        self.book.version += 1;
+    }
+
+    /// Ingest one complete cycle (episodes in slot order).
+    fn ingest(&mut self, cycle: u64, episodes: &[Final]) -> bool {
+        let per_epoch = self.cfg.run.cycles_per_epoch;
+        let epoch = cycle / per_epoch;
+        let episodes_before = cycle * self.cfg.run.episodes_per_cycle() as u64;
+        let present =
+            self.cfg
+                .social_partner
+                .availability
+                .present(cycle, episodes_before, &mut self.sp_rng);
+        let book_before = self.book.version;
+        let mut new_goals = false;
+        if present {
+            let known_before = self.known.clone();
+            for e in episodes {
+                let train: Vec<DescrId> = e
+                    .descriptions
+                    .iter()
+                    .copied()
+                    .filter(|&d| catalog().split(d) == Split::Train)
+                    .collect();
+                let fb =
+                    self.cfg
+                        .social_partner
+                        .feedback
+                        .feedback(&train, &known_before, &mut self.rng);
+                self.memory.add(&e.state, &fb.positives, &fb.negatives);
+                for g in fb.positives {
+                    if !self.known.contains(&g) {
+                        self.known.push(g);
+                        new_goals = true;
+                        self.add_goal(catalog().text(g), false);
+                    }
+                }
+            }
+            let active = self.cfg.imagination.active(epoch);
+            let onset =
+                active && !self.imagination_started && self.cfg.imagination.imagine_on_onset;
+            if active && (new_goals || onset) {
+                let known: Vec<&str> = self.known.iter().map(|&g| catalog().text(g)).collect();
+                let imagined = self.generator.imagine(&known);
+                for s in imagined {
+                    self.add_goal(&s, true);
+                }
+                self.imagination_started = true;
+                tracing::info!(
+                    cycle,
+                    imagined = self.book.goals.iter().filter(|g| g.imagined).count(),
+                    "goal imagination ran"
+                );
+            }
+        }
+        let end_of_epoch = cycle % per_epoch == per_epoch - 1;
+        if end_of_epoch {
+            self.end_of_epoch(epoch);
+        }
+        self.status.cycle = Some(cycle);
+        self.status.sp_present = present;
+        self.status.goal_book_version = self.book.version;
+        self.status.reward_version = self.reward_version;
+        self.book.version != book_before || end_of_epoch
+    }
+
+    fn end_of_epoch(&mut self, epoch: u64) {
+        let added = self.memory.next_id() - self.states_at_last_update;
+        let k = match self.cfg.reward.held_out {
+            HeldOut::Code => added.min((0.2 * self.cfg.run.episodes_per_epoch() as f64) as u64),
+            HeldOut::Paper => (0.2 * 1200.0) as u64,
+        }
+        .min(self.memory.len() as u64);
+        let held_out_from = self.memory.next_id() - k;
+        self.states_at_last_update = self.memory.next_id();
+        if epoch % self.cfg.reward.update_every_epochs != 0 || self.memory.is_empty() {
+            return;
+        }
+        let t = Instant::now();
+        let report =
+            self.trainer
+                .update(&self.memory, held_out_from, &mut self.rng, |e, loss, f1| {
+                    tracing::debug!(epoch = e, loss, f1, "reward epoch")
+                });
+        match report {
+            Ok(r) => {
+                self.reward_version += 1;
+                self.refresh_embeddings();
+                self.status.reward_f1 = r.best_f1;
+                self.status.reward_f1_per_goal = r
+                    .per_goal
+                    .iter()
+                    .map(|(g, f, _)| (catalog().text(*g).to_string(), *f))
+                    .collect();
+                self.status.reward_updates += 1;
+                self.status.reward_update_seconds = t.elapsed().as_secs_f64();
+                tracing::info!(
+                    epoch,
+                    version = self.reward_version,
+                    f1 = r.best_f1,
+                    train_epochs = r.epochs,
+                    seconds = self.status.reward_update_seconds,
+                    "reward function updated"
+                );
+                for (g, f1) in &self.status.reward_f1_per_goal {
+                    tracing::info!(goal = %g, f1, "reward F1 per goal");
+                }
+            }
+            Err(e) => tracing::error!("reward update failed: {e}"),
+        }
+    }
+}
+
+/// Run the reward-trainer process until SIGTERM.
+pub fn serve(cfg: Config, run_id: &str, _run_dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
+    let device = Device::flex().autodiff();
+    let mut rng = Rng::derive(cfg.run.seed, 0xBEEF);
+    let encoder = LanguageEncoderConfig::new().with_init(cfg.reward.lstm_init);
+    match cfg.reward.arch {
+        Architecture::Modular => {
+            let m = RewardNetConfig::new()
+                .with_encoder(encoder)
+                .init(&device, &mut rng)?;
+            serve_with(m, cfg, run_id, device, rng)
+        }
+        Architecture::Flat => {
+            let m = FlatRewardConfig::new()
+                .with_encoder(encoder)
+                .init(&device, &mut rng);
+            serve_with(m, cfg, run_id, device, rng)
+        }
+    }
+}
+
+fn serve_with<M: RewardModule>(
+    model: M,
+    cfg: Config,
+    run_id: &str,
+    device: Device,
+    rng: Rng,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let ipc = Ipc::open(run_id, "reward-trainer")?;
+    let episodes = ipc.episode_subscriber()?;
+    let book_pub = ipc.blob_publisher(BlobService::GoalBook)?;
+    let model_pub = ipc.blob_publisher(BlobService::RewardModel)?;
+    let status_pub = ipc.blob_publisher(BlobService::TrainerStatus)?;
+    let wake_learner = ipc.notifier(Wake::Learner)?;
+    let wake_actors = ipc.notifier(Wake::Actors)?;
+    let listener = ipc.listener(Wake::RewardTrainer)?;
+    let per_cycle = cfg.run.episodes_per_cycle();
+    let mut t = Trainer {
+        trainer: RewardTrainer::new(model, cfg.reward.clone(), device),
+        memory: RewardMemory::new(
+            MemoryConfig {
+                capacity: cfg.reward.memory,
+                batch_goals: cfg.reward.batch_goals,
+                p_positive: cfg.reward.p_positive,
+            },
+            catalog().strings.len(),
+        ),
+        book: GoalBook::default(),
+        by_text: HashMap::new(),
+        known: Vec::new(),
+        generator: GoalGenerator::new(cfg.imagination.generator(), cfg.run.seed ^ 0x1A61),
+        imagination_started: false,
+        rng,
+        sp_rng: Rng::derive(cfg.run.seed, 0x5A),
+        reward_version: 0,
+        status: TrainerStatus {
+            reward_f1: -1.0,
+            ..Default::default()
+        },
+        states_at_last_update: 0,
+        cfg,
+    };
+    let publish = |t: &Trainer<M>, model_too: bool| -> Result<(), Box<dyn std::error::Error>> {
+        if model_too {
+            model_pub.send(&encode(
+                BlobKind::RewardModel,
+                t.reward_version,
+                &t.trainer.model_bytes()?,
+            ))?;
+        }
+        book_pub.send(&encode(BlobKind::GoalBook, t.book.version, &t.book))?;
+        status_pub.send(&encode(
+            BlobKind::Status,
+            t.status.cycle.unwrap_or(0),
+            &t.status,
+        ))?;
+        Ok(())
+    };
+    publish(&t, true)?;
+    wake(&wake_learner);
+    let mut pending: BTreeMap<u64, Vec<Option<Final>>> = BTreeMap::new();
+    let mut next_cycle = 0u64;
+    tracing::info!(run = run_id, "reward-trainer started");
+    while ipc.wait(&listener, Duration::from_millis(500)) {
+        book_pub.update_connections();
+        model_pub.update_connections();
+        status_pub.update_connections();
+        episodes.drain(|m| {
+            if m.cycle < next_cycle || m.slot as usize >= per_cycle {
+                return; // a duplicate from a restarted actor, or garbage
+            }
+            let slots = pending
+                .entry(m.cycle)
+                .or_insert_with(|| (0..per_cycle).map(|_| None).collect());
+            slots[m.slot as usize] = Some(Final {
+                state: final_state(m),
+                descriptions: m.description_ids().collect(),
+            });
+        })?;
+        while pending
+            .get(&next_cycle)
+            .is_some_and(|s| s.iter().all(|e| e.is_some()))
+        {
+            let slots = pending.remove(&next_cycle).expect("checked");
+            let eps: Vec<Final> = slots.into_iter().map(|e| e.expect("complete")).collect();
+            let before = t.reward_version;
+            let changed = t.ingest(next_cycle, &eps);
+            if changed || t.reward_version != before {
+                tracing::debug!(
+                    cycle = next_cycle,
+                    goals = t.book.goals.len(),
+                    "goal book changed"
+                );
+            }
+            publish(&t, t.reward_version != before)?;
+            wake(&wake_learner);
+            wake(&wake_actors);
+            next_cycle += 1;
+        }
+    }
+    tracing::info!(cycles = next_cycle, "reward-trainer stopped");
+    Ok(())
+}
