@@ -1,0 +1,383 @@
+use super::*;
+use burn::tensor::Gradients;
+
+/// Host-side owned transitions for building [`Batch`]es.
+struct Owned {
+    s: Vec<f32>,
+    a: Vec<f32>,
+    r: Vec<f32>,
+    s2: Vec<f32>,
+    g: Vec<f32>,
+}
+
+impl Owned {
+    fn batch(&self) -> Batch<'_> {
+        Batch {
+            states: &self.s,
+            actions: &self.a,
+            rewards: &self.r,
+            next_states: &self.s2,
+            goals: &self.g,
+        }
+    }
+}
+
+fn uniform(n: usize, rng: &mut Rng) -> Vec<f32> {
+    (0..n).map(|_| rng.range(-1.0, 1.0) as f32).collect()
+}
+
+/// Random states whose Δ one-hot / Δ RGB blocks are zero (as in the playground).
+fn states(n: usize, rng: &mut Rng) -> Vec<f32> {
+    let mut s = uniform(n * STATE_DIM, rng);
+    for row in s.chunks_exact_mut(STATE_DIM) {
+        for i in 0..N_OBJECTS {
+            let d = OBS_DIM + obj_offset(i);
+            row[d..d + N_TYPES].fill(0.0);
+            row[d + OFF_RGB..d + OFF_GRASPED].fill(0.0);
+        }
+    }
+    s
+}
+
+fn owned(n: usize, rng: &mut Rng) -> Owned {
+    Owned {
+        s: states(n, rng),
+        a: uniform(n * ACTION_DIM, rng),
+        r: (0..n)
+            .map(|_| if rng.bernoulli(0.5) { 0.0 } else { -1.0 })
+            .collect(),
+        s2: states(n, rng),
+        g: uniform(n * EMBED_DIM, rng),
+    }
+}
+
+fn flat<M: Module>(m: &M) -> Vec<f32> {
+    let mut c = Collect(Vec::new());
+    m.valid().visit(&mut c);
+    c.0.into_iter()
+        .flat_map(|t| t.into_data().try_to_vec::<f32>().unwrap())
+        .collect()
+}
+
+struct GradCollect<'a>(&'a Gradients, Vec<f32>, usize);
+
+impl ModuleVisitor for GradCollect<'_> {
+    fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+        let n = p.val().dims().iter().product::<usize>();
+        match p.val().grad(self.0) {
+            Some(g) => {
+                self.2 += 1;
+                self.1
+                    .extend(g.reshape([n]).into_data().try_to_vec::<f32>().unwrap())
+            }
+            None => self.1.extend(std::iter::repeat_n(0.0, n)),
+        }
+    }
+}
+
+/// (flattened gradient, number of parameters that got one).
+fn grads_of<M: Module>(m: &M, g: &Gradients) -> (Vec<f32>, usize) {
+    let mut c = GradCollect(g, Vec::new(), 0);
+    m.visit(&mut c);
+    (c.1, c.2)
+}
+
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+fn max_abs(a: &[f32]) -> f32 {
+    a.iter().fold(0.0, |m, x| m.max(x.abs()))
+}
+
+fn vals<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().unwrap()
+}
+
+fn ma(seed: u64) -> Ddpg<MaArch> {
+    Ddpg::new(DdpgConfig::default(), &mut Rng::new(seed))
+}
+
+/// Target critic forced to output the constant `c` (last layer weight 0, bias c).
+fn constant_target_critic(d: &mut Ddpg<MaArch>, c: f32) {
+    let dev = d.plain.clone();
+    let l4 = &mut d.target_critic.l4;
+    l4.weight = Param::from_tensor(Tensor::zeros(l4.weight.val().dims(), &dev));
+    l4.bias = Some(Param::from_tensor(Tensor::from_data(
+        TensorData::new(vec![c], [1]),
+        &dev,
+    )));
+}
+
+#[test]
+fn target_is_clamped_and_has_no_terminal_mask() {
+    let mut rng = Rng::new(1);
+    let o = owned(4, &mut rng);
+    let r = [0.0f32, -1.0, 0.0, -1.0];
+    let mut d = ma(1);
+    // Q' = −10: y = r − 9.8 for every row (no row is treated as terminal).
+    constant_target_critic(&mut d, -10.0);
+    let y = d.targets(&r, &o.s2, &o.g);
+    let want = [-9.8f32, -10.8, -9.8, -10.8];
+    assert!(max_diff(&y, &want) < 1e-5, "{y:?}");
+    // Q' = +100: clamped to the upper bound 0.
+    constant_target_critic(&mut d, 100.0);
+    assert_eq!(d.targets(&r, &o.s2, &o.g), vec![0.0; 4]);
+    // Q' = −100: clamped to −1/(1−γ) = −50.
+    constant_target_critic(&mut d, -100.0);
+    let y = d.targets(&r, &o.s2, &o.g);
+    assert!(max_diff(&y, &[-50.0; 4]) < 1e-4, "{y:?}");
+    // The update uses the same targets.
+    constant_target_critic(&mut d, -10.0);
+    let stats = d.update(&[Batch {
+        rewards: &r,
+        ..o.batch()
+    }]);
+    assert!((stats.mean_target - (-10.3)).abs() < 1e-5, "{stats:?}");
+}
+
+#[test]
+fn fast_path_equals_reference_networks() {
+    let mut rng = Rng::new(2);
+    let o = owned(37, &mut rng);
+    let d = ma(2);
+    let fast = d.prepare(&o.s, &o.g);
+    assert!(matches!(fast, MaInputs::Packed { .. }));
+    let full = MaArch::prepare(&o.s, &o.g, false, &d.device);
+    assert!(matches!(full, MaInputs::Full { .. }));
+    let a = tensor2(o.a.clone(), [37, ACTION_DIM], &d.device);
+    let pa = vals(MaArch::actor(&d.actor, &fast));
+    let pr = vals(MaArch::actor(&d.actor, &full));
+    assert!(max_diff(&pa, &pr) < 1e-5, "actor {}", max_diff(&pa, &pr));
+    let qa = vals(MaArch::critic(&d.critic, &fast, a.clone()));
+    let qr = vals(MaArch::critic(&d.critic, &full, a));
+    assert!(max_diff(&qa, &qr) < 1e-4 * max_abs(&qr).max(1.0), "critic");
+    // A state with a non-zero Δ one-hot entry falls back to the reference path.
+    let mut s = o.s.clone();
+    s[OBS_DIM + obj_offset(1) + 3] = 1.0;
+    assert!(matches!(d.prepare(&s, &o.g), MaInputs::Full { .. }));
+
+    // Losses and gradients agree with and without the fast path and the frozen critic.
+    let bs = [o.batch()];
+    let mut runs = Vec::new();
+    for (fast, freeze) in [(true, true), (false, false), (true, false), (false, true)] {
+        let mut d = ma(3);
+        d.options = UpdateOptions {
+            fast_inputs: fast,
+            freeze_critic_in_actor: freeze,
+        };
+        let p = d.prepare_batches(&bs);
+        let (y, _) = d.target_tensor(&bs, &p);
+        let (lc, _) = d.critic_loss(&p, y);
+        let la = d.actor_loss(&p);
+        let (vc, va) = (scalar(lc.clone()), scalar(la.clone()));
+        let gc = grads_of(&d.critic, &lc.backward()).0;
+        let ga = grads_of(&d.actor, &la.backward()).0;
+        runs.push((vc, va, gc, ga));
+    }
+    let r0 = &runs[0];
+    for r in &runs[1..] {
+        assert!((r.0 - r0.0).abs() < 1e-4 * r0.0.abs().max(1.0));
+        assert!((r.1 - r0.1).abs() < 1e-4 * r0.1.abs().max(1.0));
+        assert!(
+            max_diff(&r.2, &r0.2) < 1e-4 * max_abs(&r0.2),
+            "critic grads"
+        );
+        assert!(max_diff(&r.3, &r0.3) < 1e-4 * max_abs(&r0.3), "actor grads");
+    }
+}
+
+#[test]
+fn loss_and_gradient_are_sums_over_shards() {
+    let mut rng = Rng::new(4);
+    let (b1, b2) = (owned(5, &mut rng), owned(11, &mut rng));
+    let d = ma(4);
+    let both = [b1.batch(), b2.batch()];
+    let eval = |bs: &[Batch]| {
+        let p = d.prepare_batches(bs);
+        let (y, _) = d.target_tensor(bs, &p);
+        let (lc, _) = d.critic_loss(&p, y);
+        let la = d.actor_loss(&p);
+        let (vc, va) = (scalar(lc.clone()), scalar(la.clone()));
+        let gc = grads_of(&d.critic, &lc.backward()).0;
+        let ga = grads_of(&d.actor, &la.backward()).0;
+        (vc, va, gc, ga)
+    };
+    let (c12, a12, gc12, ga12) = eval(&both);
+    let (c1, a1, gc1, ga1) = eval(&both[..1]);
+    let (c2, a2, gc2, ga2) = eval(&both[1..]);
+    assert!(
+        (c12 - (c1 + c2)).abs() < 1e-4 * c12.abs().max(1.0),
+        "{c12} vs {c1} + {c2}"
+    );
+    assert!(
+        (a12 - (a1 + a2)).abs() < 1e-4 * a12.abs().max(1.0),
+        "{a12} vs {a1} + {a2}"
+    );
+    // Not the mean over the 16 rows: with unequal shards that would differ.
+    let p = d.prepare_batches(&both);
+    assert!(p.total == 16);
+    let sum = |a: &[f32], b: &[f32]| a.iter().zip(b).map(|(x, y)| x + y).collect::<Vec<_>>();
+    let (sc, sa) = (sum(&gc1, &gc2), sum(&ga1, &ga2));
+    assert!(max_abs(&gc12) > 0.0 && max_abs(&ga12) > 0.0);
+    assert!(max_diff(&gc12, &sc) < 1e-4 * max_abs(&sc), "critic grads");
+    assert!(max_diff(&ga12, &sa) < 1e-4 * max_abs(&sa), "actor grads");
+    // The shards' sum is the objective, not the mean: the 2-shard loss is ≈ twice one shard's.
+    assert!(c12 > 1.2 * c1.max(c2) || a12.abs() > 1.2 * a1.abs().max(a2.abs()));
+}
+
+#[test]
+fn actor_and_critic_steps_are_independent() {
+    let mut rng = Rng::new(5);
+    let o = owned(32, &mut rng);
+    let d0 = ma(5);
+    // The actor loss gives no critic gradient (frozen copy), the critic loss no actor gradient.
+    let bs = [o.batch()];
+    let p = d0.prepare_batches(&bs);
+    let (y, _) = d0.target_tensor(&bs, &p);
+    let ga = d0.actor_loss(&p).backward();
+    assert_eq!(grads_of(&d0.critic, &ga).1, 0);
+    assert_eq!(grads_of(&d0.actor, &ga).1, 10);
+    let gc = d0.critic_loss(&p, y.clone()).0.backward();
+    assert_eq!(grads_of(&d0.actor, &gc).1, 0);
+    assert_eq!(grads_of(&d0.critic, &gc).1, 10);
+    // A full update = actor-only step + critic-only step from the same start.
+    let mut d = d0.clone();
+    d.update(&bs);
+    let mut only_actor = d0.clone();
+    only_actor.actor_step(&p);
+    let mut only_critic = d0.clone();
+    only_critic.critic_step(&p, y);
+    assert_eq!(flat(&only_actor.critic), flat(&d0.critic));
+    assert_eq!(flat(&only_critic.actor), flat(&d0.actor));
+    assert_eq!(flat(&d.actor), flat(&only_actor.actor));
+    assert_eq!(flat(&d.critic), flat(&only_critic.critic));
+    assert_ne!(flat(&d.actor), flat(&d0.actor));
+    assert_ne!(flat(&d.critic), flat(&d0.critic));
+    // Targets are untouched by the update.
+    assert_eq!(flat(&d.target_actor), flat(&d0.target_actor));
+    assert_eq!(flat(&d.target_critic), flat(&d0.target_critic));
+}
+
+#[test]
+fn soft_update_moves_targets_five_percent() {
+    let mut rng = Rng::new(6);
+    let o = owned(16, &mut rng);
+    let mut d = ma(6);
+    assert_eq!(flat(&d.actor), flat(&d.target_actor));
+    for _ in 0..3 {
+        d.update(&[o.batch()]);
+    }
+    let (ta, tc) = (flat(&d.target_actor), flat(&d.target_critic));
+    let (ma_, mc) = (flat(&d.actor), flat(&d.critic));
+    d.soft_update();
+    for (t, m, new) in [
+        (ta, ma_, flat(&d.target_actor)),
+        (tc, mc, flat(&d.target_critic)),
+    ] {
+        let want: Vec<f32> = t.iter().zip(&m).map(|(t, m)| 0.95 * t + 0.05 * m).collect();
+        assert!(max_diff(&new, &want) < 1e-6);
+        assert!(max_diff(&new, &t) > 1e-6, "targets moved");
+    }
+}
+
+#[test]
+fn critic_learns_constant_reward_fixed_point() {
+    // r = −1 everywhere, γ = 0.5: Q* = −1/(1−γ) = −2 (inside the clamp [−2, 0]).
+    let mut rng = Rng::new(7);
+    let mut o = owned(64, &mut rng);
+    o.r = vec![-1.0; 64];
+    let mut d = Ddpg::<MaArch>::new(
+        DdpgConfig {
+            gamma: 0.5,
+            clip_return: 2.0,
+            polyak: 0.8,
+            ..DdpgConfig::default()
+        },
+        &mut Rng::new(7),
+    );
+    let mut last = UpdateStats::default();
+    for _ in 0..150 {
+        last = d.update(&[o.batch()]);
+        d.soft_update();
+    }
+    assert!((last.mean_q + 2.0).abs() < 0.25, "{last:?}");
+    assert!(last.critic_loss < 0.05, "{last:?}");
+}
+
+#[test]
+fn save_load_round_trip_is_exact() {
+    let mut rng = Rng::new(8);
+    let (o1, o2) = (owned(20, &mut rng), owned(20, &mut rng));
+    let mut d = ma(8);
+    d.update(&[o1.batch()]);
+    d.soft_update();
+    d.update(&[o2.batch()]);
+    let bytes = d.to_bytes().unwrap();
+    let mut e = Ddpg::<MaArch>::from_bytes(&bytes).unwrap();
+    assert_eq!(e.config, d.config);
+    for (a, b) in [
+        (flat(&d.actor), flat(&e.actor)),
+        (flat(&d.critic), flat(&e.critic)),
+        (flat(&d.target_actor), flat(&e.target_actor)),
+        (flat(&d.target_critic), flat(&e.target_critic)),
+    ] {
+        assert_eq!(a, b);
+    }
+    let x = d.prepare(&o1.s, &o1.g);
+    assert_eq!(
+        vals(MaArch::actor(&d.actor, &x)),
+        vals(MaArch::actor(&e.actor, &x))
+    );
+    // The next update (Adam moments included) is identical.
+    let sd = d.update(&[o1.batch(), o2.batch()]);
+    let se = e.update(&[o1.batch(), o2.batch()]);
+    assert_eq!(sd.critic_loss, se.critic_loss);
+    assert_eq!(flat(&d.actor), flat(&e.actor));
+    assert_eq!(flat(&d.critic), flat(&e.critic));
+    // ... and differs from an update with fresh Adam state (so the test can fail).
+    let mut fresh_opt = Ddpg::<MaArch>::from_bytes(&bytes).unwrap();
+    fresh_opt.opt_actor = adam();
+    fresh_opt.update(&[o1.batch(), o2.batch()]);
+    assert_ne!(flat(&fresh_opt.actor), flat(&d.actor));
+    // The broadcast bytes load into a plain actor.
+    let plain = imagine_common::nets::load_bytes(
+        ActorConfig::new().init(&Device::flex(), &mut Rng::new(0)),
+        &d.actor_bytes().unwrap(),
+    )
+    .unwrap();
+    assert_eq!(flat(&plain), flat(&d.actor));
+}
+
+#[test]
+fn malformed_state_bytes_are_errors() {
+    let d = ma(9);
+    let bytes = d.to_bytes().unwrap();
+    assert!(Ddpg::<MaArch>::from_bytes(&bytes[..bytes.len() - 1]).is_err());
+    assert!(Ddpg::<MaArch>::from_bytes(b"nonsense").is_err());
+    assert!(Ddpg::<FlatArch>::from_bytes(&bytes).is_err());
+    let mut bad = bytes.clone();
+    let mid = bad.len() / 2;
+    bad[mid..mid + 64].fill(0xA5);
+    let _ = Ddpg::<MaArch>::from_bytes(&bad); // must not panic (Ok only if padding was hit)
+}
+
+#[test]
+fn flat_architecture_updates_and_round_trips() {
+    let mut rng = Rng::new(10);
+    let o = owned(24, &mut rng);
+    let mut d = Ddpg::<FlatArch>::new(DdpgConfig::default(), &mut Rng::new(10));
+    let before = flat(&d.actor);
+    let st = d.update(&[o.batch(), o.batch()]);
+    assert!(st.critic_loss.is_finite() && st.actor_loss.is_finite());
+    assert_ne!(flat(&d.actor), before);
+    d.soft_update();
+    let mut e = Ddpg::<FlatArch>::from_bytes(&d.to_bytes().unwrap()).unwrap();
+    d.update(&[o.batch()]);
+    e.update(&[o.batch()]);
+    assert_eq!(flat(&d.critic), flat(&e.critic));
+}
