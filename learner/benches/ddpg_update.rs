@@ -1,1 +1,190 @@
-fn main() {}
+//! DDPG update benchmark (MA actor/critic, flex CPU backend).
+//!
+//! `cargo bench -p imagine-learner --bench ddpg_update` runs the full benchmark (B = 1536 = 6 ×
+//! 256 and B = 256, every implementation variant, ≥ 10 timed iterations after warm-up); without
+//! `--bench` (e.g. `cargo test --benches`) it runs a tiny smoke pass. Options:
+//! `--threads N` (rayon threads, default 2), `--iters N`, `--warmup N`, `--variant NAME` (repeatable),
+//! `--batch B` (repeatable; B is split into shards of 256), `--no-tune-alloc` (keep glibc's
+//! malloc defaults instead of [`imagine_learner::tune_allocator`]).
+//!
+//! One iteration = `Ddpg::update` (host prepare, target forward, actor step through the critic,
+//! critic step) + `soft_update` (Polyak on both targets; IMAGINE does it once per 50 updates,
+//! timed here every iteration as a separate phase).
+
+use std::time::Instant;
+
+use imagine_common::grammar::N_TYPES;
+use imagine_common::nets::EMBED_DIM;
+use imagine_common::playground::{
+    ACTION_DIM, N_OBJECTS, OBS_DIM, OFF_GRASPED, OFF_RGB, STATE_DIM, obj_offset,
+};
+use imagine_common::rng::Rng;
+use imagine_learner::{Batch, Ddpg, DdpgConfig, MaArch, UpdateOptions};
+
+struct Owned {
+    s: Vec<f32>,
+    a: Vec<f32>,
+    r: Vec<f32>,
+    s2: Vec<f32>,
+    g: Vec<f32>,
+}
+
+fn uniform(n: usize, rng: &mut Rng) -> Vec<f32> {
+    (0..n).map(|_| rng.range(-1.0, 1.0) as f32).collect()
+}
+
+fn states(n: usize, rng: &mut Rng) -> Vec<f32> {
+    let mut s = uniform(n * STATE_DIM, rng);
+    for row in s.chunks_exact_mut(STATE_DIM) {
+        for i in 0..N_OBJECTS {
+            let d = OBS_DIM + obj_offset(i);
+            row[d..d + N_TYPES].fill(0.0);
+            row[d + OFF_RGB..d + OFF_GRASPED].fill(0.0);
+        }
+    }
+    s
+}
+
+fn shard(n: usize, rng: &mut Rng) -> Owned {
+    Owned {
+        s: states(n, rng),
+        a: uniform(n * ACTION_DIM, rng),
+        r: (0..n)
+            .map(|_| if rng.bernoulli(0.5) { 0.0 } else { -1.0 })
+            .collect(),
+        s2: states(n, rng),
+        g: uniform(n * EMBED_DIM, rng),
+    }
+}
+
+/// Process CPU time (all threads, user + system) in ms, from /proc/self/stat (10 ms ticks).
+fn cpu_ms() -> f64 {
+    let s = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let rest = s.rsplit_once(") ").map_or("", |r| r.1);
+    let f: Vec<f64> = rest
+        .split_whitespace()
+        .map(|x| x.parse().unwrap_or(0.0))
+        .collect();
+    if f.len() > 12 {
+        (f[11] + f[12]) * 10.0
+    } else {
+        f64::NAN
+    }
+}
+
+fn stats(v: &mut [f64]) -> (f64, f64) {
+    v.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    (v[0], v[v.len() / 2])
+}
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let full = args.iter().any(|a| a == "--bench");
+    let get = |name: &str| -> Vec<String> {
+        args.windows(2)
+            .filter(|w| w[0] == name)
+            .map(|w| w[1].clone())
+            .collect()
+    };
+    let num = |name: &str, d: usize| get(name).last().map_or(d, |v| v.parse().expect(name));
+    let threads = num("--threads", 2);
+    let iters = num("--iters", if full { 12 } else { 1 });
+    let warmup = num("--warmup", if full { 3 } else { 0 });
+    let mut batches: Vec<usize> = get("--batch").iter().map(|v| v.parse().unwrap()).collect();
+    if batches.is_empty() {
+        batches = if full { vec![1536, 256] } else { vec![32] };
+    }
+    let all = [
+        ("baseline", false, false),
+        ("frozen-critic", false, true),
+        ("fast-inputs", true, false),
+        ("fast+frozen", true, true),
+    ];
+    let wanted = get("--variant");
+    let tuned = !args.iter().any(|a| a == "--no-tune-alloc") && imagine_learner::tune_allocator();
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .expect("rayon pool");
+    println!(
+        "# DDPG update, MA actor/critic, burn 0.22.1 flex, {threads} rayon threads, {iters} timed iterations after {warmup} warm-up, allocator tuned: {tuned}"
+    );
+    println!(
+        "# baseline      = reference Actor/Critic::forward, critic weight grads in the actor step"
+    );
+    println!("# frozen-critic = no_grad critic copy in the actor loss");
+    println!(
+        "# fast-inputs   = packed MA inputs (zero Δ one-hot/Δ RGB columns skipped, shared first-layer part once per sample)"
+    );
+    println!(
+        "{:>5} {:<14} {:>9} {:>9} {:>9} {:>9} {:>8} {:>10} {:>10} {:>8}",
+        "B",
+        "variant",
+        "prep",
+        "target",
+        "actor",
+        "critic",
+        "polyak",
+        "total min",
+        "total med",
+        "cpu/upd"
+    );
+    for &b in &batches {
+        let mut rng = Rng::new(b as u64);
+        let n_shards = b.div_ceil(256);
+        let owned: Vec<Owned> = (0..n_shards)
+            .map(|k| shard((b - 256 * k).min(256), &mut rng))
+            .collect();
+        let views: Vec<Batch> = owned
+            .iter()
+            .map(|o| Batch {
+                states: &o.s,
+                actions: &o.a,
+                rewards: &o.r,
+                next_states: &o.s2,
+                goals: &o.g,
+            })
+            .collect();
+        for &(name, fast, freeze) in &all {
+            if !wanted.is_empty() && !wanted.iter().any(|w| w == name) {
+                continue;
+            }
+            let mut d = Ddpg::<MaArch>::new(DdpgConfig::default(), &mut Rng::new(1));
+            d.options = UpdateOptions {
+                fast_inputs: fast,
+                freeze_critic_in_actor: freeze,
+            };
+            let mut ph: [Vec<f64>; 6] = Default::default();
+            let mut cpu0 = 0.0;
+            for it in 0..warmup + iters {
+                if it == warmup {
+                    cpu0 = cpu_ms();
+                }
+                let t0 = Instant::now();
+                let st = d.update(&views);
+                let t1 = Instant::now();
+                d.soft_update();
+                let t2 = Instant::now();
+                if it >= warmup {
+                    let t = st.times;
+                    ph[0].push(t.prepare_ms);
+                    ph[1].push(t.target_ms);
+                    ph[2].push(t.actor_ms);
+                    ph[3].push(t.critic_ms);
+                    ph[4].push((t2 - t1).as_secs_f64() * 1e3);
+                    ph[5].push((t2 - t0).as_secs_f64() * 1e3);
+                }
+            }
+            let cpu = (cpu_ms() - cpu0) / iters as f64;
+            let med: Vec<f64> = ph.iter_mut().map(|v| stats(v).1).collect();
+            let (tmin, tmed) = stats(&mut ph[5]);
+            println!(
+                "{b:>5} {name:<14} {:>9.2} {:>9.2} {:>9.2} {:>9.2} {:>8.2} {tmin:>10.2} {tmed:>10.2} {cpu:>8.1}",
+                med[0], med[1], med[2], med[3], med[4]
+            );
+        }
+    }
+    println!(
+        "# phases: median wall ms; total = update + soft_update; cpu/upd = process CPU ms per iteration (all threads, 10 ms ticks)"
+    );
+}

@@ -6,3 +6,24 @@ pub use ddpg::{
     Arch, Batch, Ddpg, DdpgConfig, DdpgError, FlatArch, MaArch, PhaseTimes, UpdateOptions,
     UpdateStats,
 };
+
+/// Keep freed tensor buffers in the process heap (glibc only; a no-op elsewhere).
+///
+/// burn allocates and frees multi-MB buffers on every operation. With glibc's defaults these
+/// come from fresh `mmap`s (or are trimmed back to the OS), so each one is page-faulted and
+/// zeroed again: ~150k page faults and ~7 % of the CPU time of a B = 1536 update. Raising the
+/// mmap and trim thresholds (to 256 MiB / 1 GiB) makes the heap reuse them. Call once at
+/// process start, before the first tensor operation. Returns false if glibc refused.
+pub fn tune_allocator() -> bool {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    unsafe {
+        // SAFETY: mallopt only changes allocator parameters; it is called before other threads
+        // allocate heavily, and glibc serialises it with its arena locks anyway.
+        libc::mallopt(libc::M_MMAP_THRESHOLD, 256 << 20) == 1
+            && libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30) == 1
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    {
+        false
+    }
+}
