@@ -203,6 +203,8 @@ impl Ipc {
     /// Join run `run_id` as node `name` (e.g. "actor-3"); cleans up dead nodes of the run.
     pub fn open(run_id: &str, name: &str) -> Result<Ipc, IpcError> {
         let services = Services::new(run_id).map_err(IpcError)?;
+        // Our logs go through tracing; iceoryx2's own notices (e.g. "no config file") are noise.
+        set_log_level(LogLevel::Error);
         let mut cfg = Config::global_config().clone();
         cfg.global.prefix =
             FileName::new(services.shm_prefix().as_bytes()).map_err(err("prefix"))?;

@@ -95,6 +95,15 @@ impl Default for Descriptions {
 }
 
 impl Descriptions {
+    /// Descriptions from ids (as carried by an episode message); extra ids beyond the capacity
+    /// are ignored.
+    pub fn from_ids(ids: &[DescrId]) -> Descriptions {
+        let mut d = Descriptions::default();
+        let n = ids.len().min(MAX_DESCRIPTIONS);
+        d.extend(&ids[..n]);
+        d
+    }
+
     #[inline]
     fn extend(&mut self, ids: &[DescrId]) {
         let n = self.len as usize;

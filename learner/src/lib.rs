@@ -2,6 +2,7 @@
 //! reward-guided goal substitution with the s_T acceptance tests (`hindsight`), the DDPG update
 //! over the MA or flat actor/critic (`ddpg`), and the cycle coordinator (`coordinator`).
 
+pub mod coordinator;
 pub mod ddpg;
 pub mod hindsight;
 pub mod replay;

@@ -1,0 +1,77 @@
+//! `imagine-config`: resolve a run configuration (preset file + overrides), validate it, and
+//! write it out with every default spelled out. Used by `deploy/run_local.sh`.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use imagine_common::config::{Config, Schedule};
+
+#[derive(Parser)]
+#[command(
+    name = "imagine-config",
+    version,
+    about = "Resolve and validate an IMAGINE run config"
+)]
+struct Args {
+    /// Preset or config file (TOML); omitted = all defaults.
+    #[arg(long)]
+    file: Option<PathBuf>,
+    /// Override run.epochs.
+    #[arg(long)]
+    epochs: Option<u64>,
+    /// Override run.seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Override run.actors.
+    #[arg(long)]
+    actors: Option<usize>,
+    /// Use the free-running schedule.
+    #[arg(long)]
+    free_running: bool,
+    /// Where to write the resolved config.
+    #[arg(long)]
+    out: PathBuf,
+}
+
+fn main() -> ExitCode {
+    let a = Args::parse();
+    let cfg = match &a.file {
+        Some(f) => Config::load(f),
+        None => Ok(Config::default()),
+    };
+    let mut cfg = match cfg {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("imagine-config: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Some(e) = a.epochs {
+        cfg.run.epochs = e;
+    }
+    if let Some(s) = a.seed {
+        cfg.run.seed = s;
+    }
+    if let Some(n) = a.actors {
+        cfg.run.actors = n;
+    }
+    if a.free_running {
+        cfg.run.schedule = Schedule::FreeRunning;
+    }
+    if let Err((key, why)) = cfg.validate() {
+        eprintln!("imagine-config: {key}: {why}");
+        return ExitCode::from(2);
+    }
+    if cfg.run.schedule == Schedule::FreeRunning {
+        eprintln!(
+            "imagine-config: run.schedule: free_running is not implemented yet; use lock_step"
+        );
+        return ExitCode::from(2);
+    }
+    if let Err(e) = std::fs::write(&a.out, cfg.to_toml()) {
+        eprintln!("imagine-config: {}: {e}", a.out.display());
+        return ExitCode::from(2);
+    }
+    ExitCode::SUCCESS
+}

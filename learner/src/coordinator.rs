@@ -1,0 +1,743 @@
+//! The learner process: coordinates lock-step cycles, stores episodes in the replay shards,
+//! runs hindsight + DDPG, broadcasts the policy, evaluates, writes metrics and checkpoints.
+//!
+//! One epoch, top to bottom (spec §7.7):
+//! for each of the 50 cycles: sample the 12 targets → publish the order → wait for the 12
+//! episodes and for the reward-trainer to have ingested them → store them (modular buffer) →
+//! 50 updates (from epoch 1) → soft target update → publish the new policy. Then: evaluate the
+//! train goals (and every 10 epochs the test goals) on the actors, write a metrics row, and
+//! checkpoint.
+
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use burn::prelude::*;
+use imagine_common::config::{Config, HindsightState};
+use imagine_common::exploration::InteractionCounts;
+use imagine_common::grammar::{DescrId, Split, catalog};
+use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
+use imagine_common::nets::{RewardNet, RewardNetConfig, binary_reward, load_bytes};
+use imagine_common::playground::{ACTION_DIM, STATE_DIM};
+use imagine_common::rng::Rng;
+use imagine_common::social_partner::Descriptions;
+use imagine_common::wire::{
+    BlobKind, EMBED_DIM, EpisodeMsg, EvalJob, EvalResult, GoalBook, Order, RANDOM_GOAL, SlotOrder,
+    TrainerStatus, decode, encode,
+};
+use serde::{Deserialize, Serialize};
+
+use crate::ddpg::{Arch, Batch, Ddpg, DdpgConfig};
+use crate::hindsight::{
+    CycleEpisode, GoalMemory, HindsightConfig, RandomGoalScoring, ScoreQuery, ScoreState,
+    cycle_reached_goals, materialise_training_batch, relabel,
+};
+use crate::replay::{BATCH_SIZE, ReplayShard};
+
+type Error = Box<dyn std::error::Error>;
+
+/// Counters that a checkpoint restores.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Counters {
+    epoch: u64,
+    cycle: u64,
+    policy_version: u64,
+    eval_id: u64,
+    updates: u64,
+    rng: Rng,
+    worker_rngs: Vec<Rng>,
+    rank0_rng: Rng,
+}
+
+/// Scores (state, goal) pairs with the learned reward function (inference copy).
+struct Scorer {
+    net: RewardNet,
+    device: Device,
+}
+
+impl Scorer {
+    fn probs(&self, states: Vec<f32>, goals: Vec<f32>, n: usize) -> Vec<f32> {
+        let s = Tensor::<2>::from_data(TensorData::new(states, [n, STATE_DIM]), &self.device);
+        let g = Tensor::<2>::from_data(TensorData::new(goals, [n, EMBED_DIM]), &self.device);
+        self.net
+            .forward_embedding(s, g)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32")
+    }
+}
+
+impl crate::hindsight::RewardScorer for Scorer {
+    fn score(&mut self, q: &ScoreQuery, out: &mut [bool]) {
+        let n = q.pairs.len();
+        let mut states = Vec::with_capacity(n * STATE_DIM);
+        let mut goals = Vec::with_capacity(n * EMBED_DIM);
+        for &(i, j) in &q.pairs {
+            states.extend_from_slice(q.state(i as usize));
+            goals.extend_from_slice(q.goal(j as usize));
+        }
+        for (o, p) in out.iter_mut().zip(self.probs(states, goals, n)) {
+            *o = binary_reward(p);
+        }
+    }
+}
+
+/// Per-epoch accumulators for the metrics row.
+#[derive(Default)]
+struct EpochStats {
+    critic_loss: f64,
+    actor_loss: f64,
+    mean_q: f64,
+    positive_ratio: f64,
+    updates: u64,
+    t_rollout: f64,
+    t_trainer: f64,
+    t_store: f64,
+    t_update: f64,
+    episodes: u64,
+    lag: u64,
+}
+
+/// The learner.
+pub struct Learner<A: Arch> {
+    cfg: Config,
+    run_dir: PathBuf,
+    ipc: Ipc,
+    ddpg: Ddpg<A>,
+    shards: Vec<ReplayShard>,
+    c: Counters,
+    book: GoalBook,
+    book_ids: BTreeMap<String, u32>,
+    scorer: Scorer,
+    status: TrainerStatus,
+    hindsight: HindsightConfig,
+    metrics: std::fs::File,
+    reward_loaded: bool,
+}
+
+fn ddpg_config(cfg: &Config) -> DdpgConfig {
+    let p = &cfg.policy;
+    DdpgConfig {
+        lr_actor: p.lr_actor,
+        lr_critic: p.lr_critic,
+        gamma: p.gamma,
+        clip_return: 1.0 / (1.0 - p.gamma),
+        action_l2: p.action_l2,
+        polyak: p.polyak,
+    }
+}
+
+/// Metrics CSV header (one row per epoch; documented in the README).
+pub const METRICS_HEADER: &str = "epoch,episodes,cycles,updates,sr_train,sr_test,sr_test_type1,\
+sr_test_type2,sr_test_type3,sr_test_type4,sr_test_type5,i2c_train,i2c_test,i2c_extra,\
+known_goals,imagined_goals,imagined_in_test,reward_f1,reward_updates,critic_loss,actor_loss,\
+mean_q,pos_rew_ratio,episodes_per_s,updates_per_s,policy_lag,seconds_rollout,seconds_trainer,\
+seconds_store,seconds_update,seconds_eval,epoch_seconds";
+
+impl<A: Arch> Learner<A> {
+    /// Connect to the run, resuming from `checkpoints/learner.bin` when it exists.
+    pub fn new(cfg: Config, run_id: &str, run_dir: &Path) -> Result<Self, Error> {
+        crate::tune_allocator();
+        let ipc = Ipc::open(run_id, "learner")?;
+        let mut rng = Rng::derive(cfg.run.seed, 0x1EA);
+        let ddpg = Ddpg::<A>::new(ddpg_config(&cfg), &mut rng);
+        let workers = cfg.run.logical_workers;
+        let shards = (0..workers)
+            .map(|_| ReplayShard::new(cfg.policy.buffer_episodes))
+            .collect();
+        let c = Counters {
+            epoch: 0,
+            cycle: 0,
+            policy_version: 0,
+            eval_id: 0,
+            updates: 0,
+            worker_rngs: (0..workers as u64)
+                .map(|w| Rng::derive(cfg.run.seed, 0x3000 + w))
+                .collect(),
+            rank0_rng: Rng::derive(cfg.run.seed, 0x2000),
+            rng,
+        };
+        let device = Device::flex();
+        let net = RewardNetConfig::new().init(&device, &mut Rng::new(0))?;
+        let metrics_dir = run_dir.join("metrics");
+        std::fs::create_dir_all(&metrics_dir)?;
+        std::fs::create_dir_all(run_dir.join("checkpoints"))?;
+        let metrics_path = metrics_dir.join("epochs.csv");
+        let fresh = !metrics_path.exists();
+        let mut metrics = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(&metrics_path)?;
+        if fresh {
+            writeln!(metrics, "{METRICS_HEADER}")?;
+        }
+        let hindsight = HindsightConfig {
+            max_candidates: cfg.hindsight.candidates,
+            positive_ratio: cfg.hindsight.positive_ratio,
+            score_state: match cfg.hindsight.score_state {
+                HindsightState::Before => ScoreState::Current,
+                HindsightState::After => ScoreState::Next,
+            },
+            random_goal: RandomGoalScoring::LastCached,
+        };
+        let mut l = Learner {
+            cfg,
+            run_dir: run_dir.to_path_buf(),
+            ipc,
+            ddpg,
+            shards,
+            c,
+            book: GoalBook::default(),
+            book_ids: BTreeMap::new(),
+            scorer: Scorer { net, device },
+            status: TrainerStatus::default(),
+            hindsight,
+            metrics,
+            reward_loaded: false,
+        };
+        l.resume()?;
+        Ok(l)
+    }
+
+    fn checkpoint_path(&self) -> PathBuf {
+        self.run_dir.join("checkpoints").join("learner.bin")
+    }
+
+    /// Save networks, optimisers, replay and counters atomically (write then rename).
+    fn checkpoint(&self) -> Result<(), Error> {
+        let shards: Vec<Vec<u8>> = self.shards.iter().map(|s| s.to_bytes()).collect();
+        let blob = (self.ddpg.to_bytes()?, shards, self.c.clone());
+        let bytes = encode(BlobKind::Control, self.c.epoch, &blob);
+        let tmp = self.checkpoint_path().with_extension("tmp");
+        std::fs::write(&tmp, &bytes)?;
+        std::fs::rename(&tmp, self.checkpoint_path())?;
+        Ok(())
+    }
+
+    fn resume(&mut self) -> Result<(), Error> {
+        let path = self.checkpoint_path();
+        if !path.exists() {
+            return Ok(());
+        }
+        let bytes = std::fs::read(&path)?;
+        let (_, (ddpg, shards, c)): (u64, (Vec<u8>, Vec<Vec<u8>>, Counters)) =
+            decode(BlobKind::Control, &bytes)
+                .map_err(|e| format!("{}: corrupted checkpoint: {e}", path.display()))?;
+        self.ddpg = Ddpg::from_bytes(&ddpg).map_err(|e| format!("{}: {e}", path.display()))?;
+        self.shards = shards
+            .iter()
+            .map(|b| ReplayShard::from_bytes(b))
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("{}: replay: {e:?}", path.display()))?;
+        self.c = c;
+        tracing::info!(
+            epoch = self.c.epoch,
+            cycle = self.c.cycle,
+            "resumed from checkpoint"
+        );
+        Ok(())
+    }
+
+    /// Read the latest goal book, reward model and trainer status.
+    fn refresh(&mut self, subs: &Subs) -> Result<(), Error> {
+        if let Some(b) = subs.book.latest()? {
+            let (_, book): (u64, GoalBook) = decode(BlobKind::GoalBook, &b)?;
+            self.book_ids = book.goals.iter().map(|g| (g.text.clone(), g.id)).collect();
+            self.book = book;
+        }
+        if let Some(b) = subs.model.latest()? {
+            let (v, params): (u64, Vec<u8>) = decode(BlobKind::RewardModel, &b)?;
+            self.scorer.net = load_bytes(self.scorer.net.clone(), &params)?;
+            self.reward_loaded = true;
+            tracing::info!(version = v, "reward model loaded");
+        }
+        if let Some(b) = subs.status.latest()? {
+            let (_, s): (u64, TrainerStatus) = decode(BlobKind::Status, &b)?;
+            self.status = s;
+        }
+        Ok(())
+    }
+
+    fn publish_policy(&self, subs: &Subs) -> Result<(), Error> {
+        let bytes = self.ddpg.actor_bytes()?;
+        subs.policy
+            .send(&encode(BlobKind::Policy, self.c.policy_version, &bytes))?;
+        Ok(())
+    }
+
+    /// Targets of one cycle (spec §7.6): all imagined or all known, per cycle.
+    fn targets(&mut self) -> Vec<(i32, String, Vec<f32>)> {
+        let n = self.cfg.run.episodes_per_cycle();
+        let known: Vec<&_> = self.book.goals.iter().filter(|g| !g.imagined).collect();
+        let imagined: Vec<&_> = self.book.goals.iter().filter(|g| g.imagined).collect();
+        let rng = &mut self.c.rng;
+        if known.is_empty() {
+            return (0..n)
+                .map(|_| {
+                    let e = (0..EMBED_DIM).map(|_| rng.normal() as f32).collect();
+                    (RANDOM_GOAL, "Random Goal".to_string(), e)
+                })
+                .collect();
+        }
+        let use_imagined = self.cfg.imagination.active(self.c.epoch)
+            && !imagined.is_empty()
+            && rng.bernoulli(self.cfg.imagination.p_imagined_targets);
+        let pool = if use_imagined { &imagined } else { &known };
+        (0..n)
+            .map(|_| {
+                let g = pool[rng.below(pool.len())];
+                (g.id as i32, g.text.clone(), g.embedding.clone())
+            })
+            .collect()
+    }
+
+    /// Run the whole training schedule until the configured epoch count or SIGTERM.
+    pub fn run(&mut self) -> Result<(), Error> {
+        let subs = Subs::open(&self.ipc)?;
+        let per_cycle = self.cfg.run.episodes_per_cycle();
+        let per_worker = self.cfg.run.episodes_per_worker;
+        let actors = self.cfg.run.actors as u32;
+        // Wait for the reward-trainer's first model (it publishes one at start-up).
+        while !self.reward_loaded {
+            if !self.ipc.wait(&subs.listener, Duration::from_millis(200)) {
+                return Ok(());
+            }
+            self.refresh(&subs)?;
+        }
+        self.refresh(&subs)?;
+        self.publish_policy(&subs)?;
+        let mut i2c = InteractionCounts::new();
+        let mut st = EpochStats::default();
+        let mut epoch_start = Instant::now();
+        while self.c.epoch < self.cfg.run.epochs {
+            let epoch = self.c.epoch;
+            // 1. Orders.
+            let t0 = Instant::now();
+            let targets = self.targets();
+            let exploit: Vec<bool> = (0..self.cfg.run.logical_workers)
+                .map(|_| self.c.rng.bernoulli(self.cfg.policy.p_exploit))
+                .collect();
+            let slots: Vec<SlotOrder> = targets
+                .into_iter()
+                .enumerate()
+                .map(|(k, (goal_id, goal, embedding))| SlotOrder {
+                    slot: k as u32,
+                    goal_id,
+                    goal,
+                    embedding,
+                    exploit: exploit[k / per_worker],
+                    seed: Rng::derive(self.cfg.run.seed, (self.c.cycle << 8) | k as u64).next_u64(),
+                })
+                .collect();
+            let order = Order::Cycle {
+                cycle: self.c.cycle,
+                epoch,
+                policy_version: self.c.policy_version,
+                actors,
+                slots,
+            };
+            subs.orders
+                .send(&encode(BlobKind::CycleOrder, self.c.cycle, &order))?;
+            wake(&subs.wake_actors);
+            // 2. Wait for every slot's episode, then for the reward-trainer.
+            let mut got: Vec<Option<Box<EpisodeMsg>>> = (0..per_cycle).map(|_| None).collect();
+            let cycle = self.c.cycle;
+            let mut last_resend = Instant::now();
+            while got.iter().any(|e| e.is_none()) {
+                if !self.ipc.wait(&subs.listener, Duration::from_millis(500)) {
+                    return Ok(());
+                }
+                subs.policy.update_connections();
+                subs.orders.update_connections();
+                subs.episodes.drain(|m| {
+                    if m.cycle == cycle && (m.slot as usize) < per_cycle {
+                        got[m.slot as usize] = Some(Box::new(*m));
+                    }
+                })?;
+                // A restarted actor gets the order through history; nudge it now and then.
+                if last_resend.elapsed() > Duration::from_secs(2) {
+                    wake(&subs.wake_actors);
+                    last_resend = Instant::now();
+                }
+            }
+            st.t_rollout += t0.elapsed().as_secs_f64();
+            let t1 = Instant::now();
+            while self.status.cycle.is_none_or(|c| c < cycle) {
+                if !self.ipc.wait(&subs.listener, Duration::from_millis(500)) {
+                    return Ok(());
+                }
+                self.refresh(&subs)?;
+            }
+            self.refresh(&subs)?;
+            st.t_trainer += t1.elapsed().as_secs_f64();
+            // 3. Store (modular buffer: SP descriptions, plus imagined goals the learned reward
+            // accepts on s_T).
+            let t2 = Instant::now();
+            let episodes: Vec<Box<EpisodeMsg>> = got.into_iter().map(|e| e.expect("all")).collect();
+            let sp_reached: Vec<Vec<u32>> = episodes
+                .iter()
+                .map(|m| {
+                    m.description_ids()
+                        .filter(|&d| catalog().split(d) == Split::Train)
+                        .filter_map(|d| self.book_ids.get(catalog().text(d)).copied())
+                        .collect()
+                })
+                .collect();
+            for m in &episodes {
+                let ids: Vec<DescrId> = m.description_ids().collect();
+                i2c.add_episode(&Descriptions::from_ids(&ids));
+                st.lag = st.lag.max(self.c.policy_version - m.policy_version);
+            }
+            let reached = {
+                let memory = GoalMemory::from_book(&self.book);
+                let ce: Vec<CycleEpisode> = episodes
+                    .iter()
+                    .zip(&sp_reached)
+                    .map(|(m, r)| CycleEpisode {
+                        worker: m.slot as usize / per_worker,
+                        msg: m,
+                        sp_reached: self.status.sp_present.then_some(r.as_slice()),
+                    })
+                    .collect();
+                cycle_reached_goals(
+                    &ce,
+                    &memory,
+                    50,
+                    &mut self.c.rank0_rng,
+                    &mut self.c.worker_rngs,
+                    &mut self.scorer,
+                )
+            };
+            for (m, r) in episodes.iter().zip(&reached) {
+                let w = m.slot as usize / per_worker;
+                self.shards[w]
+                    .add_episode(m, r)
+                    .map_err(|e| format!("replay: {e:?}"))?;
+            }
+            st.episodes += per_cycle as u64;
+            st.t_store += t2.elapsed().as_secs_f64();
+            // 4. Updates.
+            let t3 = Instant::now();
+            if epoch >= self.cfg.policy.first_update_epoch {
+                for _ in 0..self.cfg.policy.updates_per_cycle {
+                    self.update_once(&mut st);
+                }
+                self.ddpg.soft_update();
+            }
+            st.t_update += t3.elapsed().as_secs_f64();
+            self.c.policy_version += 1;
+            self.publish_policy(&subs)?;
+            self.c.cycle += 1;
+            // 5. End of epoch.
+            if self.c.cycle % self.cfg.run.cycles_per_epoch == 0 {
+                let te = Instant::now();
+                let eval = self.evaluate(&subs, epoch)?;
+                let Some(eval) = eval else { return Ok(()) };
+                let t_eval = te.elapsed().as_secs_f64();
+                self.c.epoch += 1;
+                self.write_metrics(
+                    epoch,
+                    &st,
+                    &i2c,
+                    &eval,
+                    t_eval,
+                    epoch_start.elapsed().as_secs_f64(),
+                )?;
+                self.checkpoint()?;
+                i2c.clear();
+                st = EpochStats::default();
+                epoch_start = Instant::now();
+            }
+        }
+        subs.orders
+            .send(&encode(BlobKind::CycleOrder, u64::MAX, &Order::Stop))?;
+        wake(&subs.wake_actors);
+        tracing::info!(epochs = self.c.epoch, "training finished");
+        Ok(())
+    }
+
+    fn update_once(&mut self, st: &mut EpochStats) {
+        let n = self.cfg.policy.batch_per_worker.min(BATCH_SIZE);
+        let memory = GoalMemory::from_book(&self.book);
+        let active = self.cfg.imagination.active(self.c.epoch);
+        let workers = self.shards.len();
+        let mut s = vec![0.0f32; workers * n * STATE_DIM];
+        let mut a = vec![0.0f32; workers * n * ACTION_DIM];
+        let mut s2 = vec![0.0f32; workers * n * STATE_DIM];
+        let mut g = vec![0.0f32; workers * n * EMBED_DIM];
+        let mut r = vec![0.0f32; workers * n];
+        let mut pos = 0.0;
+        for w in 0..workers {
+            let rng = &mut self.c.worker_rngs[w];
+            let refs = self.shards[w].sample(w as u16, n, rng);
+            let batch = relabel(
+                &self.shards,
+                &refs,
+                &memory,
+                active,
+                &self.hindsight,
+                &mut self.scorer,
+                rng,
+            );
+            pos += batch.positive_ratio();
+            materialise_training_batch(
+                &self.shards,
+                &batch,
+                &memory,
+                &mut s[w * n * STATE_DIM..],
+                &mut a[w * n * ACTION_DIM..],
+                &mut s2[w * n * STATE_DIM..],
+                &mut g[w * n * EMBED_DIM..],
+                &mut r[w * n..],
+            );
+        }
+        let batches: Vec<Batch> = (0..workers)
+            .map(|w| Batch {
+                states: &s[w * n * STATE_DIM..(w + 1) * n * STATE_DIM],
+                actions: &a[w * n * ACTION_DIM..(w + 1) * n * ACTION_DIM],
+                rewards: &r[w * n..(w + 1) * n],
+                next_states: &s2[w * n * STATE_DIM..(w + 1) * n * STATE_DIM],
+                goals: &g[w * n * EMBED_DIM..(w + 1) * n * EMBED_DIM],
+            })
+            .collect();
+        let stats = self.ddpg.update(&batches);
+        st.critic_loss += stats.critic_loss;
+        st.actor_loss += stats.actor_loss;
+        st.mean_q += stats.mean_q;
+        st.positive_ratio += pos / workers as f64;
+        st.updates += 1;
+        self.c.updates += 1;
+    }
+
+    /// Evaluate on the actors: each train goal `eval.train_episodes` times, and every
+    /// `test_every` epochs each test goal `test_episodes` times. `None` if shut down meanwhile.
+    fn evaluate(&mut self, subs: &Subs, epoch: u64) -> Result<Option<EvalOutcome>, Error> {
+        let c = catalog();
+        let mut goals: Vec<(DescrId, usize)> = c
+            .ids(Split::Train)
+            .map(|id| (id, self.cfg.eval.train_episodes))
+            .collect();
+        let test_now = (epoch + 1) % self.cfg.eval.test_every == 0;
+        if test_now {
+            goals.extend(
+                c.ids(Split::Test)
+                    .map(|id| (id, self.cfg.eval.test_episodes)),
+            );
+        }
+        let texts: Vec<&str> = goals.iter().map(|(g, _)| c.text(*g)).collect();
+        let emb = self.embed(&texts);
+        let mut jobs = Vec::new();
+        let mut job_goal = Vec::new();
+        for (k, ((g, reps), e)) in goals.iter().zip(&emb).enumerate() {
+            for rep in 0..*reps {
+                jobs.push(EvalJob {
+                    goal: c.text(*g).to_string(),
+                    embedding: e.clone(),
+                    seed: Rng::derive(
+                        self.cfg.run.seed ^ 0xE7A1,
+                        (epoch << 32) | ((k as u64) << 12) | rep as u64,
+                    )
+                    .next_u64(),
+                });
+                job_goal.push(*g);
+            }
+        }
+        self.c.eval_id += 1;
+        let id = self.c.eval_id;
+        let order = Order::Eval {
+            id,
+            policy_version: self.c.policy_version,
+            actors: self.cfg.run.actors as u32,
+            jobs,
+        };
+        subs.orders
+            .send(&encode(BlobKind::CycleOrder, id, &order))?;
+        wake(&subs.wake_actors);
+        let mut results: BTreeMap<u32, (bool, bool, bool)> = BTreeMap::new();
+        let mut last = Instant::now();
+        while results.len() < job_goal.len() {
+            if !self.ipc.wait(&subs.listener, Duration::from_millis(500)) {
+                return Ok(None);
+            }
+            subs.orders.update_connections();
+            subs.policy.update_connections();
+            subs.results
+                .drain(|b| match decode::<EvalResult>(BlobKind::Eval, b) {
+                    Ok((_, r)) if r.id == id => {
+                        for (k, s, w, f) in r.outcomes {
+                            results.insert(k, (s, w, f));
+                        }
+                    }
+                    Ok(_) => {}
+                    Err(e) => tracing::error!("bad eval result: {e}"),
+                })?;
+            if last.elapsed() > Duration::from_secs(2) {
+                wake(&subs.wake_actors);
+                last = Instant::now();
+            }
+        }
+        let mut per_goal: BTreeMap<DescrId, (usize, usize)> = BTreeMap::new();
+        for (k, (s, _, _)) in &results {
+            let e = per_goal.entry(job_goal[*k as usize]).or_default();
+            e.0 += *s as usize;
+            e.1 += 1;
+        }
+        let sr = |filter: &dyn Fn(DescrId) -> bool| {
+            let v: Vec<f64> = per_goal
+                .iter()
+                .filter(|(g, _)| filter(**g))
+                .map(|(_, (s, n))| *s as f64 / *n as f64)
+                .collect();
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        let sr_train = sr(&|g| c.split(g) == Split::Train);
+        let sr_test = sr(&|g| c.split(g) == Split::Test);
+        let by_type: Vec<f64> = (1..=5u8)
+            .map(|t| sr(&|g| c.test_type(g) == Some(t)))
+            .collect();
+        tracing::info!(epoch, sr_train, sr_test, "evaluation");
+        Ok(Some(EvalOutcome {
+            sr_train,
+            sr_test,
+            by_type,
+        }))
+    }
+
+    /// Goal embeddings with the current reward-trainer encoder.
+    fn embed(&self, texts: &[&str]) -> Vec<Vec<f32>> {
+        let x =
+            imagine_common::nets::goals_tensor(texts, &self.scorer.device).expect("catalog goals");
+        self.scorer
+            .net
+            .encoder
+            .forward(x)
+            .into_data()
+            .try_to_vec::<f32>()
+            .expect("f32")
+            .chunks(EMBED_DIM)
+            .map(|c| c.to_vec())
+            .collect()
+    }
+
+    fn write_metrics(
+        &mut self,
+        epoch: u64,
+        st: &EpochStats,
+        i2c: &InteractionCounts,
+        ev: &EvalOutcome,
+        t_eval: f64,
+        epoch_seconds: f64,
+    ) -> Result<(), Error> {
+        let c = catalog();
+        let known = self.book.goals.iter().filter(|g| !g.imagined).count();
+        let imagined: Vec<&str> = self
+            .book
+            .goals
+            .iter()
+            .filter(|g| g.imagined)
+            .map(|g| g.text.as_str())
+            .collect();
+        let in_test = imagined
+            .iter()
+            .filter(|t| c.id(t).is_some_and(|id| c.split(id) == Split::Test))
+            .count();
+        let u = st.updates.max(1) as f64;
+        let f = |x: f64| {
+            if x.is_nan() {
+                String::new()
+            } else {
+                format!("{x:.6}")
+            }
+        };
+        let row = [
+            epoch.to_string(),
+            (self.c.cycle * self.cfg.run.episodes_per_cycle() as u64).to_string(),
+            self.c.cycle.to_string(),
+            self.c.updates.to_string(),
+            f(ev.sr_train),
+            f(ev.sr_test),
+            f(ev.by_type[0]),
+            f(ev.by_type[1]),
+            f(ev.by_type[2]),
+            f(ev.by_type[3]),
+            f(ev.by_type[4]),
+            i2c.i2c(Split::Train).to_string(),
+            i2c.i2c(Split::Test).to_string(),
+            i2c.i2c(Split::Extra).to_string(),
+            known.to_string(),
+            imagined.len().to_string(),
+            in_test.to_string(),
+            f(self.status.reward_f1),
+            self.status.reward_updates.to_string(),
+            f(st.critic_loss / u),
+            f(st.actor_loss / u),
+            f(st.mean_q / u),
+            f(st.positive_ratio / u),
+            f(st.episodes as f64 / epoch_seconds),
+            f(st.updates as f64 / st.t_update.max(1e-9)),
+            st.lag.to_string(),
+            f(st.t_rollout),
+            f(st.t_trainer),
+            f(st.t_store),
+            f(st.t_update),
+            f(t_eval),
+            f(epoch_seconds),
+        ]
+        .join(",");
+        writeln!(self.metrics, "{row}")?;
+        self.metrics.flush()?;
+        // One line for the launcher's status display.
+        let status = format!(
+            "epoch {} cycle {} episodes {} sr_train {} known {} imagined {} eps/s {:.1}\n",
+            epoch + 1,
+            self.c.cycle,
+            self.c.cycle * self.cfg.run.episodes_per_cycle() as u64,
+            f(ev.sr_train),
+            known,
+            imagined.len(),
+            st.episodes as f64 / epoch_seconds
+        );
+        std::fs::write(self.run_dir.join("status.txt"), status)?;
+        Ok(())
+    }
+}
+
+struct EvalOutcome {
+    sr_train: f64,
+    sr_test: f64,
+    by_type: Vec<f64>,
+}
+
+/// The learner's ports.
+struct Subs {
+    orders: imagine_common::ipc::BlobPublisher,
+    policy: imagine_common::ipc::BlobPublisher,
+    episodes: imagine_common::ipc::EpisodeSubscriber,
+    book: imagine_common::ipc::BlobSubscriber,
+    model: imagine_common::ipc::BlobSubscriber,
+    status: imagine_common::ipc::BlobSubscriber,
+    results: imagine_common::ipc::BlobSubscriber,
+    wake_actors: iceoryx2::port::notifier::Notifier<iceoryx2::prelude::ipc::Service>,
+    listener: iceoryx2::port::listener::Listener<iceoryx2::prelude::ipc::Service>,
+}
+
+impl Subs {
+    fn open(ipc: &Ipc) -> Result<Subs, Error> {
+        Ok(Subs {
+            orders: ipc.blob_publisher(BlobService::Orders)?,
+            policy: ipc.blob_publisher(BlobService::Policy)?,
+            episodes: ipc.episode_subscriber()?,
+            book: ipc.blob_subscriber(BlobService::GoalBook)?,
+            model: ipc.blob_subscriber(BlobService::RewardModel)?,
+            status: ipc.blob_subscriber(BlobService::TrainerStatus)?,
+            results: ipc.blob_subscriber(BlobService::EvalResults)?,
+            wake_actors: ipc.notifier(Wake::Actors)?,
+            listener: ipc.listener(Wake::Learner)?,
+        })
+    }
+}
