@@ -1,1 +1,105 @@
-//! Helpers for the end-to-end tests.
+//! Helpers for the end-to-end tests: build the role binaries, launch a run through
+//! `deploy/run_local.sh`, and inspect what it left behind.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Once;
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// Make sure the release binaries exist and are up to date (`cargo build --release --bins`);
+/// called once per test process.
+pub fn build_binaries() {
+    static BUILD: Once = Once::new();
+    BUILD.call_once(|| {
+        let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+        let st = Command::new(cargo)
+            .current_dir(repo_root())
+            .args(["build", "--release", "--workspace", "--bins", "-q"])
+            .status()
+            .expect("cargo runs");
+        assert!(st.success(), "building the role binaries failed");
+    });
+}
+
+/// The outcome of a launched run.
+pub struct RunOutcome {
+    /// Exit status of run_local.sh.
+    pub status: std::process::ExitStatus,
+    /// The run directory.
+    pub dir: PathBuf,
+    /// What the launcher printed on stderr.
+    pub stderr: String,
+}
+
+/// Run `deploy/run_local.sh --no-build` with `args` and run id `run_id` (fresh directory).
+pub fn launch(run_id: &str, args: &[&str]) -> RunOutcome {
+    build_binaries();
+    let dir = repo_root().join("runs").join(run_id);
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = Command::new(repo_root().join("deploy/run_local.sh"))
+        .args(["--no-build", "--run-id", run_id])
+        .args(args)
+        .output()
+        .expect("run_local.sh starts");
+    RunOutcome {
+        status: out.status,
+        dir,
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
+/// Files in /dev/shm that belong to `run_id`.
+pub fn shm_files(run_id: &str) -> Vec<String> {
+    let prefix = format!("iox2_im_{run_id}_");
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.flatten()
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with(&prefix))
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// Processes whose command line mentions `run_id` (left-overs of a run).
+pub fn processes_of(run_id: &str) -> Vec<String> {
+    let mut out = Vec::new();
+    if let Ok(d) = std::fs::read_dir("/proc") {
+        for e in d.flatten() {
+            let cmd = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+            let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+            if cmd.contains("imagine-") && cmd.contains(run_id) {
+                out.push(cmd);
+            }
+        }
+    }
+    out
+}
+
+/// The metrics CSV as rows of fields (header first).
+pub fn metrics(dir: &Path) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(dir.join("metrics/epochs.csv")).expect("metrics written");
+    text.lines()
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect()
+}
+
+/// Metrics without the wall-clock columns (for determinism comparisons).
+pub fn metrics_without_timing(dir: &Path) -> Vec<Vec<String>> {
+    let rows = metrics(dir);
+    let keep: Vec<usize> = rows[0]
+        .iter()
+        .enumerate()
+        .filter(|(_, h)| {
+            !(h.starts_with("seconds") || h.ends_with("per_s") || *h == "epoch_seconds")
+        })
+        .map(|(i, _)| i)
+        .collect();
+    rows.iter()
+        .map(|r| keep.iter().map(|&i| r[i].clone()).collect())
+        .collect()
+}
