@@ -77,8 +77,12 @@ start_actor() {
 }
 "$bin/imagine-reward-trainer" serve "${common[@]}" 2>>"$run_dir/logs/reward-trainer-0.stderr" &
 pids[trainer]=$!
-"$bin/imagine-learner" "${common[@]}" 2>>"$run_dir/logs/learner-0.stderr" &
-pids[learner]=$!
+start_learner() {
+  "$bin/imagine-learner" "${common[@]}" 2>>"$run_dir/logs/learner-0.stderr" &
+  pids[learner]=$!
+}
+learner_restarts=0
+start_learner
 for ((k = 0; k < n_actors; k++)); do restarts[$k]=0; start_actor "$k"; done
 echo "run $run_id: $n_actors actors + learner + reward-trainer; logs in runs/$run_id/logs" >&2
 
@@ -107,6 +111,14 @@ while :; do
   sleep 1
   if ! kill -0 "${pids[learner]}" 2>/dev/null; then
     wait "${pids[learner]}"; learner_rc=$?
+    # A learner that finished exits 0; one that died resumes from its last checkpoint.
+    if [ "$learner_rc" != 0 ] && [ "$learner_restarts" -lt "$max_restarts" ]; then
+      learner_restarts=$((learner_restarts + 1))
+      echo "$(date -Is) learner exited (status $learner_rc); restart $learner_restarts/$max_restarts from its checkpoint" \
+        | tee -a "$run_dir/logs/launcher.log" >&2
+      start_learner
+      continue
+    fi
     break
   fi
   if ! kill -0 "${pids[trainer]}" 2>/dev/null; then

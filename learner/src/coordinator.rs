@@ -95,6 +95,7 @@ struct EpochStats {
     t_trainer: f64,
     t_store: f64,
     t_update: f64,
+    t_hindsight: f64,
     episodes: u64,
     lag: u64,
 }
@@ -131,9 +132,9 @@ fn ddpg_config(cfg: &Config) -> DdpgConfig {
 /// Metrics CSV header (one row per epoch; documented in the README).
 pub const METRICS_HEADER: &str = "epoch,episodes,cycles,updates,sr_train,sr_test,sr_test_type1,\
 sr_test_type2,sr_test_type3,sr_test_type4,sr_test_type5,i2c_train,i2c_test,i2c_extra,\
-known_goals,imagined_goals,imagined_in_test,reward_f1,reward_updates,critic_loss,actor_loss,\
+sr_train_go,sr_train_grasp,sr_train_grow,known_goals,imagined_goals,imagined_in_test,reward_f1,reward_updates,critic_loss,actor_loss,\
 mean_q,pos_rew_ratio,episodes_per_s,updates_per_s,policy_lag,seconds_rollout,seconds_trainer,\
-seconds_store,seconds_update,seconds_eval,epoch_seconds";
+seconds_store,seconds_update,seconds_hindsight,seconds_eval,epoch_seconds";
 
 impl<A: Arch> Learner<A> {
     /// Connect to the run, resuming from `checkpoints/learner.bin` when it exists.
@@ -468,6 +469,7 @@ impl<A: Arch> Learner<A> {
         let mut g = vec![0.0f32; workers * n * EMBED_DIM];
         let mut r = vec![0.0f32; workers * n];
         let mut pos = 0.0;
+        let th = Instant::now();
         for w in 0..workers {
             let rng = &mut self.c.worker_rngs[w];
             let refs = self.shards[w].sample(w as u16, n, rng);
@@ -501,6 +503,7 @@ impl<A: Arch> Learner<A> {
                 goals: &g[w * n * EMBED_DIM..(w + 1) * n * EMBED_DIM],
             })
             .collect();
+        st.t_hindsight += th.elapsed().as_secs_f64();
         let stats = self.ddpg.update(&batches);
         st.critic_loss += stats.critic_loss;
         st.actor_loss += stats.actor_loss;
@@ -600,11 +603,16 @@ impl<A: Arch> Learner<A> {
         let by_type: Vec<f64> = (1..=5u8)
             .map(|t| sr(&|g| c.test_type(g) == Some(t)))
             .collect();
+        let by_predicate: Vec<f64> = ["Go ", "Grasp ", "Grow "]
+            .iter()
+            .map(|p| sr(&|g| c.split(g) == Split::Train && c.text(g).starts_with(p)))
+            .collect();
         tracing::info!(epoch, sr_train, sr_test, "evaluation");
         Ok(Some(EvalOutcome {
             sr_train,
             sr_test,
             by_type,
+            by_predicate,
         }))
     }
 
@@ -669,6 +677,9 @@ impl<A: Arch> Learner<A> {
             i2c.i2c(Split::Train).to_string(),
             i2c.i2c(Split::Test).to_string(),
             i2c.i2c(Split::Extra).to_string(),
+            f(ev.by_predicate[0]),
+            f(ev.by_predicate[1]),
+            f(ev.by_predicate[2]),
             known.to_string(),
             imagined.len().to_string(),
             in_test.to_string(),
@@ -685,6 +696,7 @@ impl<A: Arch> Learner<A> {
             f(st.t_trainer),
             f(st.t_store),
             f(st.t_update),
+            f(st.t_hindsight),
             f(t_eval),
             f(epoch_seconds),
         ]
@@ -711,6 +723,7 @@ struct EvalOutcome {
     sr_train: f64,
     sr_test: f64,
     by_type: Vec<f64>,
+    by_predicate: Vec<f64>,
 }
 
 /// The learner's ports.

@@ -1,0 +1,102 @@
+//! Reliability: a killed actor is restarted and the run finishes with the same metrics (episodes
+//! depend only on the cycle and slot, so a restart changes nothing); a killed learner resumes
+//! from its last checkpoint; stale shared memory of a crashed run does not block a restart.
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use imagine_e2e::{build_binaries, metrics, metrics_without_timing, processes_of, repo_root, shm_files};
+
+fn pid_of(run: &str, role: &str) -> Option<u32> {
+    let d = std::fs::read_dir("/proc").ok()?;
+    for e in d.flatten() {
+        let cmd = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+        if cmd.contains(role) && cmd.contains(run) && !cmd.contains("run_local") {
+            return e.file_name().to_string_lossy().parse().ok();
+        }
+    }
+    None
+}
+
+fn launch_bg(run: &str, epochs: &str) -> std::process::Child {
+    build_binaries();
+    let _ = std::fs::remove_dir_all(repo_root().join("runs").join(run));
+    Command::new(repo_root().join("deploy/run_local.sh"))
+        .args(["--no-build", "--preset", "smoke", "--actors", "2", "--epochs", epochs, "--run-id", run])
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("launcher starts")
+}
+
+fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
+    let t = Instant::now();
+    while !f() {
+        assert!(t.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+#[test]
+fn killed_actor_is_restarted_and_changes_nothing() {
+    let run = format!("e2e-kill-actor-{}", std::process::id());
+    let reference = format!("e2e-kill-ref-{}", std::process::id());
+    let mut child = launch_bg(&run, "6");
+    let dir = repo_root().join("runs").join(&run);
+    // Kill actor 1 once the first epoch is done.
+    wait_for("the first epoch", Duration::from_secs(120), || {
+        std::fs::read_to_string(dir.join("metrics/epochs.csv")).is_ok_and(|t| t.lines().count() >= 2)
+    });
+    let pid = pid_of(&run, "imagine-actor --run-id").expect("actor running");
+    let pid1 = pid_of(&run, "--actor 1").unwrap_or(pid);
+    Command::new("kill").args(["-KILL", &pid1.to_string()]).status().unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "run failed after an actor was killed: {stderr}");
+    let launcher = std::fs::read_to_string(dir.join("logs/launcher.log")).unwrap_or_default();
+    assert!(launcher.contains("restart 1/"), "no restart logged: {launcher}");
+    assert_eq!(metrics(&dir).len(), 7, "all 6 epochs written");
+    // The same run without a kill gives the same metrics.
+    let mut r = launch_bg(&reference, "6");
+    assert!(r.wait().unwrap().success());
+    let rdir = repo_root().join("runs").join(&reference);
+    assert_eq!(metrics_without_timing(&dir), metrics_without_timing(&rdir));
+    assert!(shm_files(&run).is_empty() && processes_of(&run).is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&rdir);
+}
+
+#[test]
+fn killed_learner_resumes_from_its_checkpoint() {
+    let run = format!("e2e-kill-learner-{}", std::process::id());
+    let mut child = launch_bg(&run, "6");
+    let dir = repo_root().join("runs").join(&run);
+    wait_for("a checkpoint", Duration::from_secs(120), || {
+        dir.join("checkpoints/learner.bin").exists()
+            && std::fs::read_to_string(dir.join("metrics/epochs.csv")).is_ok_and(|t| t.lines().count() >= 3)
+    });
+    let pid = pid_of(&run, "imagine-learner").expect("learner running");
+    Command::new("kill").args(["-KILL", &pid.to_string()]).status().unwrap();
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "run did not finish after the learner was killed: {stderr}");
+    let learner = std::fs::read_to_string(dir.join("logs/learner-0.log")).unwrap();
+    assert!(learner.contains("resumed from checkpoint"), "the learner did not resume");
+    let rows = metrics(&dir);
+    let last = rows.last().unwrap();
+    assert_eq!(last[0], "5", "the last epoch was written");
+    assert!(shm_files(&run).is_empty() && processes_of(&run).is_empty());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn stale_shared_memory_does_not_block_a_restart() {
+    let run = format!("e2e-stale-{}", std::process::id());
+    // Fake a crashed run: files under the run's prefix and root.
+    std::fs::write(format!("/dev/shm/iox2_im_{run}_stale_node"), b"x").unwrap();
+    std::fs::create_dir_all(format!("/tmp/imagine-iox2/{run}/nodes")).unwrap();
+    let out = imagine_e2e::launch(&run, &["--preset", "smoke", "--actors", "1"]);
+    assert!(out.status.success(), "{}", out.stderr);
+    assert!(shm_files(&run).is_empty());
+    let _ = std::fs::remove_dir_all(&out.dir);
+}
