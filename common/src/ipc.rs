@@ -96,6 +96,22 @@ impl Wake {
     }
 }
 
+/// Processes of a run start together and race to create the same services; iceoryx2 then
+/// reports a creation failure to the loser, which succeeds when it simply tries again.
+fn retry<T, E: std::fmt::Debug>(what: &str, mut f: impl FnMut() -> Result<T, E>) -> Result<T, IpcError> {
+    let mut last = None;
+    for _ in 0..100 {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) => {
+                last = Some(e);
+                std::thread::sleep(Duration::from_millis(10));
+            }
+        }
+    }
+    Err(IpcError(format!("{what}: {:?}", last.expect("tried"))))
+}
+
 /// Most processes of one run (actors + learner + reward-trainer + tools).
 pub const MAX_PROCESSES: usize = 72;
 /// Episodes buffered per subscriber (a full cycle fits many times over).
@@ -239,17 +255,19 @@ impl Ipc {
         IpcError,
     > {
         let (history, buffer, _) = s.settings();
-        self.node
-            .service_builder(&self.service_name(s.name())?)
-            .publish_subscribe::<[u8]>()
-            .max_publishers(MAX_PROCESSES)
-            .max_subscribers(MAX_PROCESSES)
-            .max_nodes(MAX_PROCESSES)
-            .history_size(history)
-            .subscriber_max_buffer_size(buffer)
-            .enable_safe_overflow(true)
-            .open_or_create()
-            .map_err(err(s.name()))
+        let name = self.service_name(s.name())?;
+        retry(s.name(), || {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<[u8]>()
+                .max_publishers(MAX_PROCESSES)
+                .max_subscribers(MAX_PROCESSES)
+                .max_nodes(MAX_PROCESSES)
+                .history_size(history)
+                .subscriber_max_buffer_size(buffer)
+                .enable_safe_overflow(true)
+                .open_or_create()
+        })
     }
 
     /// A publisher on a blob service.
@@ -293,17 +311,19 @@ impl Ipc {
         >,
         IpcError,
     > {
-        self.node
-            .service_builder(&self.service_name("episodes")?)
-            .publish_subscribe::<EpisodeMsg>()
-            .max_publishers(MAX_PROCESSES)
-            .max_subscribers(8)
-            .max_nodes(MAX_PROCESSES)
-            .history_size(0)
-            .subscriber_max_buffer_size(EPISODE_BUFFER)
-            .enable_safe_overflow(false)
-            .open_or_create()
-            .map_err(err("episodes"))
+        let name = self.service_name("episodes")?;
+        retry("episodes", || {
+            self.node
+                .service_builder(&name)
+                .publish_subscribe::<EpisodeMsg>()
+                .max_publishers(MAX_PROCESSES)
+                .max_subscribers(8)
+                .max_nodes(MAX_PROCESSES)
+                .history_size(0)
+                .subscriber_max_buffer_size(EPISODE_BUFFER)
+                .enable_safe_overflow(false)
+                .open_or_create()
+        })
     }
 
     /// A publisher of episodes. A full subscriber buffer drops the sample for that subscriber;
@@ -334,14 +354,16 @@ impl Ipc {
         &self,
         w: Wake,
     ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, IpcError> {
-        self.node
-            .service_builder(&self.service_name(w.name())?)
-            .event()
-            .max_notifiers(MAX_PROCESSES)
-            .max_listeners(MAX_PROCESSES)
-            .max_nodes(MAX_PROCESSES)
-            .open_or_create()
-            .map_err(err(w.name()))
+        let name = self.service_name(w.name())?;
+        retry(w.name(), || {
+            self.node
+                .service_builder(&name)
+                .event()
+                .max_notifiers(MAX_PROCESSES)
+                .max_listeners(MAX_PROCESSES)
+                .max_nodes(MAX_PROCESSES)
+                .open_or_create()
+        })
     }
 
     /// A notifier that wakes role `w`.

@@ -41,7 +41,7 @@ fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
 fn killed_actor_is_restarted_and_changes_nothing() {
     let run = format!("e2e-kill-actor-{}", std::process::id());
     let reference = format!("e2e-kill-ref-{}", std::process::id());
-    let mut child = launch_bg(&run, "6");
+    let child = launch_bg(&run, "6");
     let dir = repo_root().join("runs").join(&run);
     // Kill actor 1 once the first epoch is done.
     wait_for("the first epoch", Duration::from_secs(120), || {
@@ -69,7 +69,7 @@ fn killed_actor_is_restarted_and_changes_nothing() {
 #[test]
 fn killed_learner_resumes_from_its_checkpoint() {
     let run = format!("e2e-kill-learner-{}", std::process::id());
-    let mut child = launch_bg(&run, "6");
+    let child = launch_bg(&run, "6");
     let dir = repo_root().join("runs").join(&run);
     wait_for("a checkpoint", Duration::from_secs(120), || {
         dir.join("checkpoints/learner.bin").exists()
