@@ -95,10 +95,11 @@ fn main() {
         batches = if full { vec![1536, 256] } else { vec![32] };
     }
     let all = [
-        ("baseline", false, false),
-        ("frozen-critic", false, true),
-        ("fast-inputs", true, false),
-        ("fast+frozen", true, true),
+        ("baseline", false, false, false),
+        ("frozen-critic", false, true, false),
+        ("fast-inputs", true, false, false),
+        ("fast+frozen", true, true, false),
+        ("all+overlap", true, true, true),
     ];
     let wanted = get("--variant");
     let tuned = !args.iter().any(|a| a == "--no-tune-alloc") && imagine_learner::tune_allocator();
@@ -145,7 +146,7 @@ fn main() {
                 goals: &o.g,
             })
             .collect();
-        for &(name, fast, freeze) in &all {
+        for &(name, fast, freeze, overlap) in &all {
             if !wanted.is_empty() && !wanted.iter().any(|w| w == name) {
                 continue;
             }
@@ -153,6 +154,7 @@ fn main() {
             d.options = UpdateOptions {
                 fast_inputs: fast,
                 freeze_critic_in_actor: freeze,
+                overlap_target: overlap,
             };
             let mut ph: [Vec<f64>; 6] = Default::default();
             let mut cpu0 = 0.0;

@@ -79,6 +79,8 @@ pub struct UpdateOptions {
     pub freeze_critic_in_actor: bool,
     /// MA only: the packed fast path (zero columns skipped, shared first-layer part once per sample).
     pub fast_inputs: bool,
+    /// Run the target forward on a second thread, concurrently with the actor step.
+    pub overlap_target: bool,
 }
 
 impl Default for UpdateOptions {
@@ -86,6 +88,7 @@ impl Default for UpdateOptions {
         UpdateOptions {
             freeze_critic_in_actor: true,
             fast_inputs: true,
+            overlap_target: true,
         }
     }
 }
@@ -143,9 +146,11 @@ impl Batch<'_> {
 pub struct PhaseTimes {
     /// Host-side concatenation and tensor creation.
     pub prepare_ms: f64,
-    /// Target actor + target critic forward and the clamp.
+    /// Target actor + target critic forward and the clamp (its own thread's time when
+    /// overlapped with the actor step).
     pub target_ms: f64,
-    /// Actor forward through the critic, backward, Adam step.
+    /// Actor forward through the critic, backward, Adam step (when the target is overlapped:
+    /// the wall time of both together).
     pub actor_ms: f64,
     /// Critic forward, backward, Adam step.
     pub critic_ms: f64,
@@ -552,6 +557,27 @@ pub struct Ddpg<A: Arch> {
     plain: Device,
 }
 
+/// Clamped targets y = clamp(r + γ·Q'(s', π'(s'), g), −clip_return, 0) on the plain device.
+#[allow(clippy::too_many_arguments)]
+fn compute_targets<A: Arch>(
+    target_actor: &A::Actor,
+    target_critic: &A::Critic,
+    config: &DdpgConfig,
+    fast: bool,
+    plain: &Device,
+    rewards: &[f32],
+    next_states: &[f32],
+    goals: &[f32],
+) -> Vec<f32> {
+    let n = rewards.len();
+    let x2 = A::prepare(next_states, goals, fast, plain);
+    let a2 = A::actor(target_actor, &x2);
+    let q2 = A::critic(target_critic, &x2, a2).reshape([n]);
+    let r = Tensor::<1>::from_data(TensorData::new(rewards.to_vec(), [n]), plain);
+    let y = (r + q2.mul_scalar(config.gamma)).clamp(-config.clip_return, 0.0);
+    y.into_data().try_to_vec::<f32>().expect("f32 tensor")
+}
+
 /// One update's tensors on the training device.
 struct Prepared<A: Arch> {
     x: A::Inputs,
@@ -657,13 +683,16 @@ impl<A: Arch> Ddpg<A> {
 
     /// The clamped targets y for one set of transitions (host vectors), with the current targets.
     pub fn targets(&self, rewards: &[f32], next_states: &[f32], goals: &[f32]) -> Vec<f32> {
-        let n = rewards.len();
-        let x2 = A::prepare(next_states, goals, self.options.fast_inputs, &self.plain);
-        let a2 = A::actor(&self.target_actor, &x2);
-        let q2 = A::critic(&self.target_critic, &x2, a2).reshape([n]);
-        let r = Tensor::<1>::from_data(TensorData::new(rewards.to_vec(), [n]), &self.plain);
-        let y = (r + q2.mul_scalar(self.config.gamma)).clamp(-self.config.clip_return, 0.0);
-        y.into_data().try_to_vec::<f32>().expect("f32 tensor")
+        compute_targets::<A>(
+            &self.target_actor,
+            &self.target_critic,
+            &self.config,
+            self.options.fast_inputs,
+            &self.plain,
+            rewards,
+            next_states,
+            goals,
+        )
     }
 
     /// Concatenate the workers' batches, build the tensors and the clamped targets.
@@ -751,10 +780,53 @@ impl<A: Arch> Ddpg<A> {
         let t0 = Instant::now();
         let p = self.prepare_batches(batches);
         let t1 = Instant::now();
-        let (y, mean_target) = self.target_tensor(batches, &p);
-        let t2 = Instant::now();
-        let actor_loss = self.actor_step(&p);
-        let t3 = Instant::now();
+        let (y, mean_target, target_ms, actor_loss, actor_ms, t3);
+        if self.options.overlap_target {
+            // The target needs only the target networks and the next states, the actor step
+            // only the main networks: run the target forward on a second thread meanwhile, so
+            // that its single-threaded element-wise work fills the core gemm leaves idle.
+            let (ta, tc) = (self.target_actor.clone(), self.target_critic.clone());
+            let (cfg, fast, plain) = (
+                self.config.clone(),
+                self.options.fast_inputs,
+                self.plain.clone(),
+            );
+            let goals = &p.goals;
+            let (y_host, tms, al) = std::thread::scope(|sc| {
+                let h = sc.spawn(move || {
+                    let s = Instant::now();
+                    let rewards = concat(batches, |b| b.rewards);
+                    let next_states = concat(batches, |b| b.next_states);
+                    let y = compute_targets::<A>(
+                        &ta,
+                        &tc,
+                        &cfg,
+                        fast,
+                        &plain,
+                        &rewards,
+                        &next_states,
+                        goals,
+                    );
+                    (y, s.elapsed().as_secs_f64() * 1e3)
+                });
+                let al = self.actor_step(&p);
+                let (y, tms) = h.join().expect("target thread panicked");
+                (y, tms, al)
+            });
+            t3 = Instant::now();
+            mean_target = y_host.iter().map(|&v| v as f64).sum::<f64>() / p.total as f64;
+            y = tensor2(y_host, [p.total, 1], &self.device);
+            target_ms = tms;
+            actor_loss = al;
+            actor_ms = (t3 - t1).as_secs_f64() * 1e3;
+        } else {
+            (y, mean_target) = self.target_tensor(batches, &p);
+            let t2 = Instant::now();
+            actor_loss = self.actor_step(&p);
+            t3 = Instant::now();
+            target_ms = (t2 - t1).as_secs_f64() * 1e3;
+            actor_ms = (t3 - t2).as_secs_f64() * 1e3;
+        }
         let (critic_loss, mean_q) = self.critic_step(&p, y);
         let t4 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
@@ -765,8 +837,8 @@ impl<A: Arch> Ddpg<A> {
             mean_target,
             times: PhaseTimes {
                 prepare_ms: ms(t0, t1),
-                target_ms: ms(t1, t2),
-                actor_ms: ms(t2, t3),
+                target_ms,
+                actor_ms,
                 critic_ms: ms(t3, t4),
             },
         }

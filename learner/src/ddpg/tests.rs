@@ -169,6 +169,7 @@ fn fast_path_equals_reference_networks() {
         d.options = UpdateOptions {
             fast_inputs: fast,
             freeze_critic_in_actor: freeze,
+            ..UpdateOptions::default()
         };
         let p = d.prepare_batches(&bs);
         let (y, _) = d.target_tensor(&bs, &p);
@@ -258,6 +259,17 @@ fn actor_and_critic_steps_are_independent() {
     assert_eq!(flat(&d.critic), flat(&only_critic.critic));
     assert_ne!(flat(&d.actor), flat(&d0.actor));
     assert_ne!(flat(&d.critic), flat(&d0.critic));
+    // The overlapped (default) and sequential target computations give the same update.
+    let mut seq = d0.clone();
+    seq.options.overlap_target = false;
+    let (s_seq, s_ovl) = (seq.update(&bs), d0.clone().update(&bs));
+    assert!(d0.options.overlap_target);
+    assert_eq!(flat(&seq.actor), flat(&d.actor));
+    assert_eq!(flat(&seq.critic), flat(&d.critic));
+    assert_eq!(
+        (s_seq.critic_loss, s_seq.mean_target),
+        (s_ovl.critic_loss, s_ovl.mean_target)
+    );
     // Targets are untouched by the update.
     assert_eq!(flat(&d.target_actor), flat(&d0.target_actor));
     assert_eq!(flat(&d.target_critic), flat(&d0.target_critic));
