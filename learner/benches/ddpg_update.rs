@@ -99,7 +99,7 @@ fn main() {
         ("frozen-critic", false, true, false),
         ("fast-inputs", true, false, false),
         ("fast+frozen", true, true, false),
-        ("all+overlap", true, true, true),
+        ("all+concurrent", true, true, true),
     ];
     let wanted = get("--variant");
     let tuned = !args.iter().any(|a| a == "--no-tune-alloc") && imagine_learner::tune_allocator();
@@ -146,7 +146,7 @@ fn main() {
                 goals: &o.g,
             })
             .collect();
-        for &(name, fast, freeze, overlap) in &all {
+        for &(name, fast, freeze, concurrent) in &all {
             if !wanted.is_empty() && !wanted.iter().any(|w| w == name) {
                 continue;
             }
@@ -154,7 +154,7 @@ fn main() {
             d.options = UpdateOptions {
                 fast_inputs: fast,
                 freeze_critic_in_actor: freeze,
-                overlap_target: overlap,
+                concurrent_steps: concurrent,
             };
             let mut ph: [Vec<f64>; 6] = Default::default();
             let mut cpu0 = 0.0;

@@ -71,16 +71,18 @@ impl Default for DdpgConfig {
     }
 }
 
-/// Implementation switches, for benchmarking and ablation only: the defaults (all `true`) are
-/// the fast path, and every combination computes the same update up to float rounding.
+/// Implementation switches, for benchmarking and ablation only: every combination computes the
+/// same update up to float rounding. Defaults: frozen critic and packed inputs on (measured
+/// wins), concurrent steps off (no gain measurable on the shared 2-core machine; see
+/// docs/ddpg.md).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct UpdateOptions {
     /// Use a `no_grad` critic copy in the actor loss (no critic weight gradients).
     pub freeze_critic_in_actor: bool,
     /// MA only: the packed fast path (zero columns skipped, shared first-layer part once per sample).
     pub fast_inputs: bool,
-    /// Run the target forward on a second thread, concurrently with the actor step.
-    pub overlap_target: bool,
+    /// Run target + critic step on a second thread, concurrently with the actor step.
+    pub concurrent_steps: bool,
 }
 
 impl Default for UpdateOptions {
@@ -88,7 +90,7 @@ impl Default for UpdateOptions {
         UpdateOptions {
             freeze_critic_in_actor: true,
             fast_inputs: true,
-            overlap_target: true,
+            concurrent_steps: false,
         }
     }
 }
@@ -146,14 +148,15 @@ impl Batch<'_> {
 pub struct PhaseTimes {
     /// Host-side concatenation and tensor creation.
     pub prepare_ms: f64,
-    /// Target actor + target critic forward and the clamp (its own thread's time when
-    /// overlapped with the actor step).
+    /// Target actor + target critic forward and the clamp.
     pub target_ms: f64,
-    /// Actor forward through the critic, backward, Adam step (when the target is overlapped:
-    /// the wall time of both together).
+    /// Actor forward through the critic, backward, Adam step.
     pub actor_ms: f64,
     /// Critic forward, backward, Adam step.
     pub critic_ms: f64,
+    /// The whole update. With `concurrent_steps` (target + critic) ∥ actor overlap, so this is
+    /// less than the sum of the phases.
+    pub total_ms: f64,
 }
 
 /// Statistics of one update (losses are the minimised objectives Σ_k L_k, computed with the
@@ -204,11 +207,11 @@ impl From<NetIoError> for DdpgError {
 /// An actor/critic architecture: how to build it and run it on a prepared batch.
 pub trait Arch: Sized + 'static {
     /// Policy network.
-    type Actor: Module + Clone;
+    type Actor: Module + Clone + Send + Sync;
     /// Critic network.
-    type Critic: Module + Clone;
+    type Critic: Module + Clone + Send + Sync;
     /// States and goals prepared as tensors for this architecture.
-    type Inputs: Clone;
+    type Inputs: Clone + Send + Sync;
     /// Short name stored in saved states.
     const NAME: &'static str;
     /// Build fresh networks.
@@ -578,6 +581,72 @@ fn compute_targets<A: Arch>(
     y.into_data().try_to_vec::<f32>().expect("f32 tensor")
 }
 
+fn actor_loss_of<A: Arch>(
+    actor: &A::Actor,
+    critic: &A::Critic,
+    config: &DdpgConfig,
+    options: UpdateOptions,
+    p: &Prepared<A>,
+) -> Tensor<1> {
+    let critic = if options.freeze_critic_in_actor {
+        critic.clone().no_grad()
+    } else {
+        critic.clone()
+    };
+    let pi = A::actor(actor, &p.x);
+    let q_pi = A::critic(&critic, &p.x, pi.clone());
+    let l2 = (pi.clone() * pi)
+        .sum_dim(1)
+        .mul_scalar(config.action_l2 / ACTION_DIM as f64);
+    ((l2 - q_pi) * p.w.clone()).sum()
+}
+
+fn critic_loss_of<A: Arch>(
+    critic: &A::Critic,
+    p: &Prepared<A>,
+    y: Tensor<2>,
+) -> (Tensor<1>, Tensor<2>) {
+    let q = A::critic(critic, &p.x, p.a.clone());
+    let d = y - q.clone();
+    ((d.clone() * d * p.w.clone()).sum(), q)
+}
+
+/// Actor loss through `critic` (pre-update), backward, one Adam step of `actor`.
+fn actor_step_on<A: Arch>(
+    actor: &mut A::Actor,
+    opt: &mut burn::optim::ModuleOptimizer,
+    critic: &A::Critic,
+    config: &DdpgConfig,
+    options: UpdateOptions,
+    p: &Prepared<A>,
+) -> f64 {
+    let loss = actor_loss_of::<A>(actor, critic, config, options, p);
+    let v = scalar(loss.clone());
+    let mut grads = loss.backward();
+    let g = GradientsParams::from_module(&mut grads, &*actor);
+    drop(grads);
+    *actor = opt.step(config.lr_actor, actor.clone(), g);
+    v
+}
+
+/// Critic loss against `y`, backward, one Adam step of `critic`; (loss, mean Q).
+fn critic_step_on<A: Arch>(
+    critic: &mut A::Critic,
+    opt: &mut burn::optim::ModuleOptimizer,
+    config: &DdpgConfig,
+    p: &Prepared<A>,
+    y: Tensor<2>,
+) -> (f64, f64) {
+    let (loss, q) = critic_loss_of::<A>(critic, p, y);
+    let v = scalar(loss.clone());
+    let mean_q = scalar(q.mean().detach());
+    let mut grads = loss.backward();
+    let g = GradientsParams::from_module(&mut grads, &*critic);
+    drop(grads);
+    *critic = opt.step(config.lr_critic, critic.clone(), g);
+    (v, mean_q)
+}
+
 /// One update's tensors on the training device.
 struct Prepared<A: Arch> {
     x: A::Inputs,
@@ -727,120 +796,120 @@ impl<A: Arch> Ddpg<A> {
     }
 
     /// Σ_k [−mean_k Q(s, π(s)) + action_l2 · mean_k π²] as a weighted sum over all rows.
+    #[cfg(test)]
     fn actor_loss(&self, p: &Prepared<A>) -> Tensor<1> {
-        let critic = if self.options.freeze_critic_in_actor {
-            self.critic.clone().no_grad()
-        } else {
-            self.critic.clone()
-        };
-        let pi = A::actor(&self.actor, &p.x);
-        let q_pi = A::critic(&critic, &p.x, pi.clone());
-        let l2 = (pi.clone() * pi)
-            .sum_dim(1)
-            .mul_scalar(self.config.action_l2 / ACTION_DIM as f64);
-        ((l2 - q_pi) * p.w.clone()).sum()
+        actor_loss_of::<A>(&self.actor, &self.critic, &self.config, self.options, p)
     }
 
     /// Σ_k mean_k (y − Q(s, a))² as a weighted sum over all rows, and Q `[B, 1]`.
+    #[cfg(test)]
     fn critic_loss(&self, p: &Prepared<A>, y: Tensor<2>) -> (Tensor<1>, Tensor<2>) {
-        let q = A::critic(&self.critic, &p.x, p.a.clone());
-        let d = y - q.clone();
-        ((d.clone() * d * p.w.clone()).sum(), q)
+        critic_loss_of::<A>(&self.critic, p, y)
     }
 
     fn actor_step(&mut self, p: &Prepared<A>) -> f64 {
-        let loss = self.actor_loss(p);
-        let v = scalar(loss.clone());
-        let mut grads = loss.backward();
-        let g = GradientsParams::from_module(&mut grads, &self.actor);
-        drop(grads);
-        self.actor = self
-            .opt_actor
-            .step(self.config.lr_actor, self.actor.clone(), g);
-        v
+        let critic = self.critic.clone();
+        actor_step_on::<A>(
+            &mut self.actor,
+            &mut self.opt_actor,
+            &critic,
+            &self.config,
+            self.options,
+            p,
+        )
     }
 
     fn critic_step(&mut self, p: &Prepared<A>, y: Tensor<2>) -> (f64, f64) {
-        let (loss, q) = self.critic_loss(p, y);
-        let v = scalar(loss.clone());
-        let mean_q = scalar(q.mean().detach());
-        let mut grads = loss.backward();
-        let g = GradientsParams::from_module(&mut grads, &self.critic);
-        drop(grads);
-        self.critic = self
-            .opt_critic
-            .step(self.config.lr_critic, self.critic.clone(), g);
-        (v, mean_q)
+        critic_step_on::<A>(&mut self.critic, &mut self.opt_critic, &self.config, p, y)
     }
 
     /// One DDPG update on the workers' batches: minimises Σ_k L_k (one backward and one Adam
-    /// step per network; the actor step first, both losses from the pre-update networks).
+    /// step per network; both losses from the pre-update networks, the actor step first).
     /// Panics if a batch's slices disagree in length or there is no transition at all.
     pub fn update(&mut self, batches: &[Batch]) -> UpdateStats {
         let t0 = Instant::now();
         let p = self.prepare_batches(batches);
         let t1 = Instant::now();
-        let (y, mean_target, target_ms, actor_loss, actor_ms, t3);
-        if self.options.overlap_target {
-            // The target needs only the target networks and the next states, the actor step
-            // only the main networks: run the target forward on a second thread meanwhile, so
-            // that its single-threaded element-wise work fills the core gemm leaves idle.
-            let (ta, tc) = (self.target_actor.clone(), self.target_critic.clone());
-            let (cfg, fast, plain) = (
-                self.config.clone(),
-                self.options.fast_inputs,
-                self.plain.clone(),
-            );
-            let goals = &p.goals;
-            let (y_host, tms, al) = std::thread::scope(|sc| {
+        let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
+        let (actor_loss, critic_loss, mean_q, mean_target, times);
+        if self.options.concurrent_steps {
+            // The critic step needs only the target networks and the (pre-update) critic, the
+            // actor step only the actor and the pre-update critic: run target + critic step on
+            // a second thread while this one does the actor step. flex runs element-wise ops
+            // on the calling thread, so this fills the core that gemm alone leaves idle. Same
+            // update as the sequential order (the steps touch disjoint parameters).
+            let critic_before = self.critic.clone();
+            let Ddpg {
+                config,
+                options,
+                actor,
+                critic,
+                target_actor,
+                target_critic,
+                opt_actor,
+                opt_critic,
+                device,
+                plain,
+            } = self;
+            let (config, options, plain, device) = (&*config, *options, &*plain, &*device);
+            let (ta, tc) = (&*target_actor, &*target_critic);
+            let p = &p;
+            let ((y_mean, tms, cl, mq, cms), (al, ams)) = std::thread::scope(|sc| {
                 let h = sc.spawn(move || {
                     let s = Instant::now();
                     let rewards = concat(batches, |b| b.rewards);
                     let next_states = concat(batches, |b| b.next_states);
                     let y = compute_targets::<A>(
-                        &ta,
-                        &tc,
-                        &cfg,
-                        fast,
-                        &plain,
+                        ta,
+                        tc,
+                        config,
+                        options.fast_inputs,
+                        plain,
                         &rewards,
                         &next_states,
-                        goals,
+                        &p.goals,
                     );
-                    (y, s.elapsed().as_secs_f64() * 1e3)
+                    let mean = y.iter().map(|&v| v as f64).sum::<f64>() / p.total as f64;
+                    let y = tensor2(y, [p.total, 1], device);
+                    let s2 = Instant::now();
+                    let (cl, mq) = critic_step_on::<A>(critic, opt_critic, config, p, y);
+                    (mean, ms(s, s2), cl, mq, ms(s2, Instant::now()))
                 });
-                let al = self.actor_step(&p);
-                let (y, tms) = h.join().expect("target thread panicked");
-                (y, tms, al)
+                let s = Instant::now();
+                let al = actor_step_on::<A>(actor, opt_actor, &critic_before, config, options, p);
+                let ams = ms(s, Instant::now());
+                (h.join().expect("critic thread panicked"), (al, ams))
             });
-            t3 = Instant::now();
-            mean_target = y_host.iter().map(|&v| v as f64).sum::<f64>() / p.total as f64;
-            y = tensor2(y_host, [p.total, 1], &self.device);
-            target_ms = tms;
-            actor_loss = al;
-            actor_ms = (t3 - t1).as_secs_f64() * 1e3;
+            (actor_loss, critic_loss, mean_q, mean_target) = (al, cl, mq, y_mean);
+            times = PhaseTimes {
+                prepare_ms: ms(t0, t1),
+                target_ms: tms,
+                actor_ms: ams,
+                critic_ms: cms,
+                total_ms: ms(t0, Instant::now()),
+            };
         } else {
-            (y, mean_target) = self.target_tensor(batches, &p);
+            let (y, mt) = self.target_tensor(batches, &p);
             let t2 = Instant::now();
             actor_loss = self.actor_step(&p);
-            t3 = Instant::now();
-            target_ms = (t2 - t1).as_secs_f64() * 1e3;
-            actor_ms = (t3 - t2).as_secs_f64() * 1e3;
+            let t3 = Instant::now();
+            (critic_loss, mean_q) = self.critic_step(&p, y);
+            let t4 = Instant::now();
+            mean_target = mt;
+            times = PhaseTimes {
+                prepare_ms: ms(t0, t1),
+                target_ms: ms(t1, t2),
+                actor_ms: ms(t2, t3),
+                critic_ms: ms(t3, t4),
+                total_ms: ms(t0, t4),
+            };
         }
-        let (critic_loss, mean_q) = self.critic_step(&p, y);
-        let t4 = Instant::now();
-        let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
         UpdateStats {
             critic_loss,
             actor_loss,
             mean_q,
             mean_target,
-            times: PhaseTimes {
-                prepare_ms: ms(t0, t1),
-                target_ms,
-                actor_ms,
-                critic_ms: ms(t3, t4),
-            },
+            times,
         }
     }
 

@@ -259,16 +259,27 @@ fn actor_and_critic_steps_are_independent() {
     assert_eq!(flat(&d.critic), flat(&only_critic.critic));
     assert_ne!(flat(&d.actor), flat(&d0.actor));
     assert_ne!(flat(&d.critic), flat(&d0.critic));
-    // The overlapped (default) and sequential target computations give the same update.
-    let mut seq = d0.clone();
-    seq.options.overlap_target = false;
-    let (s_seq, s_ovl) = (seq.update(&bs), d0.clone().update(&bs));
-    assert!(d0.options.overlap_target);
+    // The concurrent and sequential step orders give the same update.
+    let (mut seq, mut conc) = (d0.clone(), d0.clone());
+    seq.options.concurrent_steps = false;
+    conc.options.concurrent_steps = true;
+    let (s_seq, s_conc) = (seq.update(&bs), conc.update(&bs));
     assert_eq!(flat(&seq.actor), flat(&d.actor));
-    assert_eq!(flat(&seq.critic), flat(&d.critic));
+    assert_eq!(flat(&conc.actor), flat(&d.actor));
+    assert_eq!(flat(&conc.critic), flat(&d.critic));
     assert_eq!(
-        (s_seq.critic_loss, s_seq.mean_target),
-        (s_ovl.critic_loss, s_ovl.mean_target)
+        (
+            s_seq.critic_loss,
+            s_seq.actor_loss,
+            s_seq.mean_q,
+            s_seq.mean_target
+        ),
+        (
+            s_conc.critic_loss,
+            s_conc.actor_loss,
+            s_conc.mean_q,
+            s_conc.mean_target
+        )
     );
     // Targets are untouched by the update.
     assert_eq!(flat(&d.target_actor), flat(&d0.target_actor));
