@@ -71,14 +71,18 @@ impl Default for DdpgConfig {
     }
 }
 
-/// Implementation switches, for benchmarking and ablation only: the defaults (all `true`) are
-/// the fast path, and every combination computes the same update up to float rounding.
+/// Implementation switches, for benchmarking and ablation only: every combination computes the
+/// same update up to float rounding. Defaults: frozen critic and packed inputs on (measured
+/// wins), concurrent steps off (no gain measurable on the shared 2-core machine; see
+/// docs/ddpg.md).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct UpdateOptions {
     /// Use a `no_grad` critic copy in the actor loss (no critic weight gradients).
     pub freeze_critic_in_actor: bool,
     /// MA only: the packed fast path (zero columns skipped, shared first-layer part once per sample).
     pub fast_inputs: bool,
+    /// Run target + critic step on a second thread, concurrently with the actor step.
+    pub concurrent_steps: bool,
 }
 
 impl Default for UpdateOptions {
@@ -86,6 +90,7 @@ impl Default for UpdateOptions {
         UpdateOptions {
             freeze_critic_in_actor: true,
             fast_inputs: true,
+            concurrent_steps: false,
         }
     }
 }
@@ -149,6 +154,9 @@ pub struct PhaseTimes {
     pub actor_ms: f64,
     /// Critic forward, backward, Adam step.
     pub critic_ms: f64,
+    /// The whole update. With `concurrent_steps` (target + critic) ∥ actor overlap, so this is
+    /// less than the sum of the phases.
+    pub total_ms: f64,
 }
 
 /// Statistics of one update (losses are the minimised objectives Σ_k L_k, computed with the
@@ -199,11 +207,11 @@ impl From<NetIoError> for DdpgError {
 /// An actor/critic architecture: how to build it and run it on a prepared batch.
 pub trait Arch: Sized + 'static {
     /// Policy network.
-    type Actor: Module + Clone;
+    type Actor: Module + Clone + Send + Sync;
     /// Critic network.
-    type Critic: Module + Clone;
+    type Critic: Module + Clone + Send + Sync;
     /// States and goals prepared as tensors for this architecture.
-    type Inputs: Clone;
+    type Inputs: Clone + Send + Sync;
     /// Short name stored in saved states.
     const NAME: &'static str;
     /// Build fresh networks.
@@ -552,6 +560,93 @@ pub struct Ddpg<A: Arch> {
     plain: Device,
 }
 
+/// Clamped targets y = clamp(r + γ·Q'(s', π'(s'), g), −clip_return, 0) on the plain device.
+#[allow(clippy::too_many_arguments)]
+fn compute_targets<A: Arch>(
+    target_actor: &A::Actor,
+    target_critic: &A::Critic,
+    config: &DdpgConfig,
+    fast: bool,
+    plain: &Device,
+    rewards: &[f32],
+    next_states: &[f32],
+    goals: &[f32],
+) -> Vec<f32> {
+    let n = rewards.len();
+    let x2 = A::prepare(next_states, goals, fast, plain);
+    let a2 = A::actor(target_actor, &x2);
+    let q2 = A::critic(target_critic, &x2, a2).reshape([n]);
+    let r = Tensor::<1>::from_data(TensorData::new(rewards.to_vec(), [n]), plain);
+    let y = (r + q2.mul_scalar(config.gamma)).clamp(-config.clip_return, 0.0);
+    y.into_data().try_to_vec::<f32>().expect("f32 tensor")
+}
+
+fn actor_loss_of<A: Arch>(
+    actor: &A::Actor,
+    critic: &A::Critic,
+    config: &DdpgConfig,
+    options: UpdateOptions,
+    p: &Prepared<A>,
+) -> Tensor<1> {
+    let critic = if options.freeze_critic_in_actor {
+        critic.clone().no_grad()
+    } else {
+        critic.clone()
+    };
+    let pi = A::actor(actor, &p.x);
+    let q_pi = A::critic(&critic, &p.x, pi.clone());
+    let l2 = (pi.clone() * pi)
+        .sum_dim(1)
+        .mul_scalar(config.action_l2 / ACTION_DIM as f64);
+    ((l2 - q_pi) * p.w.clone()).sum()
+}
+
+fn critic_loss_of<A: Arch>(
+    critic: &A::Critic,
+    p: &Prepared<A>,
+    y: Tensor<2>,
+) -> (Tensor<1>, Tensor<2>) {
+    let q = A::critic(critic, &p.x, p.a.clone());
+    let d = y - q.clone();
+    ((d.clone() * d * p.w.clone()).sum(), q)
+}
+
+/// Actor loss through `critic` (pre-update), backward, one Adam step of `actor`.
+fn actor_step_on<A: Arch>(
+    actor: &mut A::Actor,
+    opt: &mut burn::optim::ModuleOptimizer,
+    critic: &A::Critic,
+    config: &DdpgConfig,
+    options: UpdateOptions,
+    p: &Prepared<A>,
+) -> f64 {
+    let loss = actor_loss_of::<A>(actor, critic, config, options, p);
+    let v = scalar(loss.clone());
+    let mut grads = loss.backward();
+    let g = GradientsParams::from_module(&mut grads, &*actor);
+    drop(grads);
+    *actor = opt.step(config.lr_actor, actor.clone(), g);
+    v
+}
+
+/// Critic loss against `y`, backward, one Adam step of `critic`; (loss, mean Q).
+fn critic_step_on<A: Arch>(
+    critic: &mut A::Critic,
+    opt: &mut burn::optim::ModuleOptimizer,
+    config: &DdpgConfig,
+    p: &Prepared<A>,
+    y: Tensor<2>,
+) -> (f64, f64) {
+    let (loss, q) = critic_loss_of::<A>(critic, p, y);
+    let v = scalar(loss.clone());
+    let mean_q = scalar(q.mean().detach());
+    let mut grads = loss.backward();
+    let g = GradientsParams::from_module(&mut grads, &*critic);
+    drop(grads);
+    *critic = opt.step(config.lr_critic, critic.clone(), g);
+    (v, mean_q)
+}
+
 /// One update's tensors on the training device.
 struct Prepared<A: Arch> {
     x: A::Inputs,
@@ -657,13 +752,16 @@ impl<A: Arch> Ddpg<A> {
 
     /// The clamped targets y for one set of transitions (host vectors), with the current targets.
     pub fn targets(&self, rewards: &[f32], next_states: &[f32], goals: &[f32]) -> Vec<f32> {
-        let n = rewards.len();
-        let x2 = A::prepare(next_states, goals, self.options.fast_inputs, &self.plain);
-        let a2 = A::actor(&self.target_actor, &x2);
-        let q2 = A::critic(&self.target_critic, &x2, a2).reshape([n]);
-        let r = Tensor::<1>::from_data(TensorData::new(rewards.to_vec(), [n]), &self.plain);
-        let y = (r + q2.mul_scalar(self.config.gamma)).clamp(-self.config.clip_return, 0.0);
-        y.into_data().try_to_vec::<f32>().expect("f32 tensor")
+        compute_targets::<A>(
+            &self.target_actor,
+            &self.target_critic,
+            &self.config,
+            self.options.fast_inputs,
+            &self.plain,
+            rewards,
+            next_states,
+            goals,
+        )
     }
 
     /// Concatenate the workers' batches, build the tensors and the clamped targets.
@@ -698,77 +796,120 @@ impl<A: Arch> Ddpg<A> {
     }
 
     /// Σ_k [−mean_k Q(s, π(s)) + action_l2 · mean_k π²] as a weighted sum over all rows.
+    #[cfg(test)]
     fn actor_loss(&self, p: &Prepared<A>) -> Tensor<1> {
-        let critic = if self.options.freeze_critic_in_actor {
-            self.critic.clone().no_grad()
-        } else {
-            self.critic.clone()
-        };
-        let pi = A::actor(&self.actor, &p.x);
-        let q_pi = A::critic(&critic, &p.x, pi.clone());
-        let l2 = (pi.clone() * pi)
-            .sum_dim(1)
-            .mul_scalar(self.config.action_l2 / ACTION_DIM as f64);
-        ((l2 - q_pi) * p.w.clone()).sum()
+        actor_loss_of::<A>(&self.actor, &self.critic, &self.config, self.options, p)
     }
 
     /// Σ_k mean_k (y − Q(s, a))² as a weighted sum over all rows, and Q `[B, 1]`.
+    #[cfg(test)]
     fn critic_loss(&self, p: &Prepared<A>, y: Tensor<2>) -> (Tensor<1>, Tensor<2>) {
-        let q = A::critic(&self.critic, &p.x, p.a.clone());
-        let d = y - q.clone();
-        ((d.clone() * d * p.w.clone()).sum(), q)
+        critic_loss_of::<A>(&self.critic, p, y)
     }
 
     fn actor_step(&mut self, p: &Prepared<A>) -> f64 {
-        let loss = self.actor_loss(p);
-        let v = scalar(loss.clone());
-        let mut grads = loss.backward();
-        let g = GradientsParams::from_module(&mut grads, &self.actor);
-        drop(grads);
-        self.actor = self
-            .opt_actor
-            .step(self.config.lr_actor, self.actor.clone(), g);
-        v
+        let critic = self.critic.clone();
+        actor_step_on::<A>(
+            &mut self.actor,
+            &mut self.opt_actor,
+            &critic,
+            &self.config,
+            self.options,
+            p,
+        )
     }
 
     fn critic_step(&mut self, p: &Prepared<A>, y: Tensor<2>) -> (f64, f64) {
-        let (loss, q) = self.critic_loss(p, y);
-        let v = scalar(loss.clone());
-        let mean_q = scalar(q.mean().detach());
-        let mut grads = loss.backward();
-        let g = GradientsParams::from_module(&mut grads, &self.critic);
-        drop(grads);
-        self.critic = self
-            .opt_critic
-            .step(self.config.lr_critic, self.critic.clone(), g);
-        (v, mean_q)
+        critic_step_on::<A>(&mut self.critic, &mut self.opt_critic, &self.config, p, y)
     }
 
     /// One DDPG update on the workers' batches: minimises Σ_k L_k (one backward and one Adam
-    /// step per network; the actor step first, both losses from the pre-update networks).
+    /// step per network; both losses from the pre-update networks, the actor step first).
     /// Panics if a batch's slices disagree in length or there is no transition at all.
     pub fn update(&mut self, batches: &[Batch]) -> UpdateStats {
         let t0 = Instant::now();
         let p = self.prepare_batches(batches);
         let t1 = Instant::now();
-        let (y, mean_target) = self.target_tensor(batches, &p);
-        let t2 = Instant::now();
-        let actor_loss = self.actor_step(&p);
-        let t3 = Instant::now();
-        let (critic_loss, mean_q) = self.critic_step(&p, y);
-        let t4 = Instant::now();
         let ms = |a: Instant, b: Instant| (b - a).as_secs_f64() * 1e3;
+        let (actor_loss, critic_loss, mean_q, mean_target, times);
+        if self.options.concurrent_steps {
+            // The critic step needs only the target networks and the (pre-update) critic, the
+            // actor step only the actor and the pre-update critic: run target + critic step on
+            // a second thread while this one does the actor step. flex runs element-wise ops
+            // on the calling thread, so this fills the core that gemm alone leaves idle. Same
+            // update as the sequential order (the steps touch disjoint parameters).
+            let critic_before = self.critic.clone();
+            let Ddpg {
+                config,
+                options,
+                actor,
+                critic,
+                target_actor,
+                target_critic,
+                opt_actor,
+                opt_critic,
+                device,
+                plain,
+            } = self;
+            let (config, options, plain, device) = (&*config, *options, &*plain, &*device);
+            let (ta, tc) = (&*target_actor, &*target_critic);
+            let p = &p;
+            let ((y_mean, tms, cl, mq, cms), (al, ams)) = std::thread::scope(|sc| {
+                let h = sc.spawn(move || {
+                    let s = Instant::now();
+                    let rewards = concat(batches, |b| b.rewards);
+                    let next_states = concat(batches, |b| b.next_states);
+                    let y = compute_targets::<A>(
+                        ta,
+                        tc,
+                        config,
+                        options.fast_inputs,
+                        plain,
+                        &rewards,
+                        &next_states,
+                        &p.goals,
+                    );
+                    let mean = y.iter().map(|&v| v as f64).sum::<f64>() / p.total as f64;
+                    let y = tensor2(y, [p.total, 1], device);
+                    let s2 = Instant::now();
+                    let (cl, mq) = critic_step_on::<A>(critic, opt_critic, config, p, y);
+                    (mean, ms(s, s2), cl, mq, ms(s2, Instant::now()))
+                });
+                let s = Instant::now();
+                let al = actor_step_on::<A>(actor, opt_actor, &critic_before, config, options, p);
+                let ams = ms(s, Instant::now());
+                (h.join().expect("critic thread panicked"), (al, ams))
+            });
+            (actor_loss, critic_loss, mean_q, mean_target) = (al, cl, mq, y_mean);
+            times = PhaseTimes {
+                prepare_ms: ms(t0, t1),
+                target_ms: tms,
+                actor_ms: ams,
+                critic_ms: cms,
+                total_ms: ms(t0, Instant::now()),
+            };
+        } else {
+            let (y, mt) = self.target_tensor(batches, &p);
+            let t2 = Instant::now();
+            actor_loss = self.actor_step(&p);
+            let t3 = Instant::now();
+            (critic_loss, mean_q) = self.critic_step(&p, y);
+            let t4 = Instant::now();
+            mean_target = mt;
+            times = PhaseTimes {
+                prepare_ms: ms(t0, t1),
+                target_ms: ms(t1, t2),
+                actor_ms: ms(t2, t3),
+                critic_ms: ms(t3, t4),
+                total_ms: ms(t0, t4),
+            };
+        }
         UpdateStats {
             critic_loss,
             actor_loss,
             mean_q,
             mean_target,
-            times: PhaseTimes {
-                prepare_ms: ms(t0, t1),
-                target_ms: ms(t1, t2),
-                actor_ms: ms(t2, t3),
-                critic_ms: ms(t3, t4),
-            },
+            times,
         }
     }
 

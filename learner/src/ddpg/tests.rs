@@ -169,6 +169,7 @@ fn fast_path_equals_reference_networks() {
         d.options = UpdateOptions {
             fast_inputs: fast,
             freeze_critic_in_actor: freeze,
+            ..UpdateOptions::default()
         };
         let p = d.prepare_batches(&bs);
         let (y, _) = d.target_tensor(&bs, &p);
@@ -258,6 +259,28 @@ fn actor_and_critic_steps_are_independent() {
     assert_eq!(flat(&d.critic), flat(&only_critic.critic));
     assert_ne!(flat(&d.actor), flat(&d0.actor));
     assert_ne!(flat(&d.critic), flat(&d0.critic));
+    // The concurrent and sequential step orders give the same update.
+    let (mut seq, mut conc) = (d0.clone(), d0.clone());
+    seq.options.concurrent_steps = false;
+    conc.options.concurrent_steps = true;
+    let (s_seq, s_conc) = (seq.update(&bs), conc.update(&bs));
+    assert_eq!(flat(&seq.actor), flat(&d.actor));
+    assert_eq!(flat(&conc.actor), flat(&d.actor));
+    assert_eq!(flat(&conc.critic), flat(&d.critic));
+    assert_eq!(
+        (
+            s_seq.critic_loss,
+            s_seq.actor_loss,
+            s_seq.mean_q,
+            s_seq.mean_target
+        ),
+        (
+            s_conc.critic_loss,
+            s_conc.actor_loss,
+            s_conc.mean_q,
+            s_conc.mean_target
+        )
+    );
     // Targets are untouched by the update.
     assert_eq!(flat(&d.target_actor), flat(&d0.target_actor));
     assert_eq!(flat(&d.target_critic), flat(&d0.target_critic));
