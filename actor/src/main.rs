@@ -71,7 +71,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     let mut net = PolicyNet::new(cfg.policy.arch, &device);
     let mut version: Option<u64> = None;
     let mut pending: Option<Order> = None;
-    let (mut done_cycle, mut done_eval): (Option<u64>, Option<u64>) = (None, None);
+    let (mut done_cycle, mut done_eval): (Option<(u64, u64)>, Option<(u64, u64)>) = (None, None);
     let noise = Noise {
         gaussian: cfg.policy.noise_eps,
         random: cfg.policy.random_eps,
@@ -102,13 +102,14 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 break;
             }
             Order::Cycle {
+                incarnation,
                 cycle,
                 policy_version,
                 actors,
                 slots,
                 epoch,
             } => {
-                if done_cycle.is_some_and(|d| d >= cycle) || version != Some(policy_version) {
+                if done_cycle == Some((incarnation, cycle)) || version != Some(policy_version) {
                     continue;
                 }
                 let mine: Vec<_> = slots.iter().filter(|s| s.slot % actors == me).collect();
@@ -155,18 +156,19 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                         );
                     }
                 }
-                done_cycle = Some(cycle);
+                done_cycle = Some((incarnation, cycle));
                 tracing::debug!(cycle, epoch, episodes = mine.len(), "cycle done");
                 wake(&wake_learner);
                 wake(&wake_trainer);
             }
             Order::Eval {
+                incarnation,
                 id,
                 policy_version,
                 actors,
                 jobs,
             } => {
-                if done_eval.is_some_and(|d| d >= id) || version != Some(policy_version) {
+                if done_eval == Some((incarnation, id)) || version != Some(policy_version) {
                     continue;
                 }
                 let mine: Vec<(usize, _)> = jobs
@@ -196,7 +198,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                     outcomes,
                 };
                 results.send(&encode(BlobKind::Eval, id, &msg))?;
-                done_eval = Some(id);
+                done_eval = Some((incarnation, id));
                 tracing::info!(id, episodes = mine.len(), "evaluation done");
                 wake(&wake_learner);
             }

@@ -98,7 +98,10 @@ impl Wake {
 
 /// Processes of a run start together and race to create the same services; iceoryx2 then
 /// reports a creation failure to the loser, which succeeds when it simply tries again.
-fn retry<T, E: std::fmt::Debug>(what: &str, mut f: impl FnMut() -> Result<T, E>) -> Result<T, IpcError> {
+fn retry<T, E: std::fmt::Debug>(
+    what: &str,
+    mut f: impl FnMut() -> Result<T, E>,
+) -> Result<T, IpcError> {
     let mut last = None;
     for _ in 0..100 {
         match f() {

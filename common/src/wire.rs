@@ -402,6 +402,9 @@ pub struct EvalJob {
 pub enum Order {
     /// Run the slots of a training cycle with the given policy version.
     Cycle {
+        /// Identifies the learner process that issued it (a restarted learner re-issues cycles
+        /// the actors already ran; they must run them again).
+        incarnation: u64,
         /// Run-wide cycle index.
         cycle: u64,
         /// Epoch of the cycle.
@@ -415,6 +418,8 @@ pub enum Order {
     },
     /// Run evaluation episodes (job k goes to actor k mod n).
     Eval {
+        /// Identifies the learner process that issued it.
+        incarnation: u64,
         /// Request id.
         id: u64,
         /// Policy version to act with.

@@ -115,6 +115,7 @@ pub struct Learner<A: Arch> {
     hindsight: HindsightConfig,
     metrics: std::fs::File,
     reward_loaded: bool,
+    incarnation: u64,
 }
 
 fn ddpg_config(cfg: &Config) -> DdpgConfig {
@@ -196,6 +197,9 @@ impl<A: Arch> Learner<A> {
             hindsight,
             metrics,
             reward_loaded: false,
+            incarnation: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as u64),
         };
         l.resume()?;
         Ok(l)
@@ -332,6 +336,7 @@ impl<A: Arch> Learner<A> {
                 })
                 .collect();
             let order = Order::Cycle {
+                incarnation: self.incarnation,
                 cycle: self.c.cycle,
                 epoch,
                 policy_version: self.c.policy_version,
@@ -549,6 +554,7 @@ impl<A: Arch> Learner<A> {
         self.c.eval_id += 1;
         let id = self.c.eval_id;
         let order = Order::Eval {
+            incarnation: self.incarnation,
             id,
             policy_version: self.c.policy_version,
             actors: self.cfg.run.actors as u32,

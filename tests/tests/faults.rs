@@ -5,7 +5,9 @@
 use std::process::Command;
 use std::time::{Duration, Instant};
 
-use imagine_e2e::{build_binaries, metrics, metrics_without_timing, processes_of, repo_root, shm_files};
+use imagine_e2e::{
+    build_binaries, metrics, metrics_without_timing, processes_of, repo_root, shm_files,
+};
 
 fn pid_of(run: &str, role: &str) -> Option<u32> {
     let d = std::fs::read_dir("/proc").ok()?;
@@ -23,7 +25,17 @@ fn launch_bg(run: &str, epochs: &str) -> std::process::Child {
     build_binaries();
     let _ = std::fs::remove_dir_all(repo_root().join("runs").join(run));
     Command::new(repo_root().join("deploy/run_local.sh"))
-        .args(["--no-build", "--preset", "smoke", "--actors", "2", "--epochs", epochs, "--run-id", run])
+        .args([
+            "--no-build",
+            "--preset",
+            "smoke",
+            "--actors",
+            "2",
+            "--epochs",
+            epochs,
+            "--run-id",
+            run,
+        ])
         .stderr(std::process::Stdio::piped())
         .spawn()
         .expect("launcher starts")
@@ -45,16 +57,26 @@ fn killed_actor_is_restarted_and_changes_nothing() {
     let dir = repo_root().join("runs").join(&run);
     // Kill actor 1 once the first epoch is done.
     wait_for("the first epoch", Duration::from_secs(120), || {
-        std::fs::read_to_string(dir.join("metrics/epochs.csv")).is_ok_and(|t| t.lines().count() >= 2)
+        std::fs::read_to_string(dir.join("metrics/epochs.csv"))
+            .is_ok_and(|t| t.lines().count() >= 2)
     });
     let pid = pid_of(&run, "imagine-actor --run-id").expect("actor running");
     let pid1 = pid_of(&run, "--actor 1").unwrap_or(pid);
-    Command::new("kill").args(["-KILL", &pid1.to_string()]).status().unwrap();
+    Command::new("kill")
+        .args(["-KILL", &pid1.to_string()])
+        .status()
+        .unwrap();
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "run failed after an actor was killed: {stderr}");
+    assert!(
+        out.status.success(),
+        "run failed after an actor was killed: {stderr}"
+    );
     let launcher = std::fs::read_to_string(dir.join("logs/launcher.log")).unwrap_or_default();
-    assert!(launcher.contains("restart 1/"), "no restart logged: {launcher}");
+    assert!(
+        launcher.contains("restart 1/"),
+        "no restart logged: {launcher}"
+    );
     assert_eq!(metrics(&dir).len(), 7, "all 6 epochs written");
     // The same run without a kill gives the same metrics.
     let mut r = launch_bg(&reference, "6");
@@ -73,15 +95,25 @@ fn killed_learner_resumes_from_its_checkpoint() {
     let dir = repo_root().join("runs").join(&run);
     wait_for("a checkpoint", Duration::from_secs(120), || {
         dir.join("checkpoints/learner.bin").exists()
-            && std::fs::read_to_string(dir.join("metrics/epochs.csv")).is_ok_and(|t| t.lines().count() >= 3)
+            && std::fs::read_to_string(dir.join("metrics/epochs.csv"))
+                .is_ok_and(|t| t.lines().count() >= 3)
     });
     let pid = pid_of(&run, "imagine-learner").expect("learner running");
-    Command::new("kill").args(["-KILL", &pid.to_string()]).status().unwrap();
+    Command::new("kill")
+        .args(["-KILL", &pid.to_string()])
+        .status()
+        .unwrap();
     let out = child.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(out.status.success(), "run did not finish after the learner was killed: {stderr}");
+    assert!(
+        out.status.success(),
+        "run did not finish after the learner was killed: {stderr}"
+    );
     let learner = std::fs::read_to_string(dir.join("logs/learner-0.log")).unwrap();
-    assert!(learner.contains("resumed from checkpoint"), "the learner did not resume");
+    assert!(
+        learner.contains("resumed from checkpoint"),
+        "the learner did not resume"
+    );
     let rows = metrics(&dir);
     let last = rows.last().unwrap();
     assert_eq!(last[0], "5", "the last epoch was written");
