@@ -4,7 +4,7 @@
 //! gets there; it fails if the preset's 40 epochs or 12 minutes run out first.
 //!
 //! Ignored by default: it has not yet been shown to reach 0.8 within the CI budget (see the
-//! README, \"Learning\"). Run it with
+//! README, "Learning"). Run it with
 //! `cargo test --release -p imagine-e2e --test learning -- --ignored --nocapture`.
 
 use std::process::{Command, Stdio};
