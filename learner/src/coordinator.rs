@@ -56,28 +56,13 @@ struct Scorer {
     device: Device,
 }
 
-impl Scorer {
-    fn probs(&self, states: Vec<f32>, goals: Vec<f32>, n: usize) -> Vec<f32> {
-        let s = Tensor::<2>::from_data(TensorData::new(states, [n, STATE_DIM]), &self.device);
-        let g = Tensor::<2>::from_data(TensorData::new(goals, [n, EMBED_DIM]), &self.device);
-        self.net
-            .forward_embedding(s, g)
-            .into_data()
-            .try_to_vec::<f32>()
-            .expect("f32")
-    }
-}
-
 impl crate::hindsight::RewardScorer for Scorer {
     fn score(&mut self, q: &ScoreQuery, out: &mut [bool]) {
-        let n = q.pairs.len();
-        let mut states = Vec::with_capacity(n * STATE_DIM);
-        let mut goals = Vec::with_capacity(n * EMBED_DIM);
-        for &(i, j) in &q.pairs {
-            states.extend_from_slice(q.state(i as usize));
-            goals.extend_from_slice(q.goal(j as usize));
-        }
-        for (o, p) in out.iter_mut().zip(self.probs(states, goals, n)) {
+        // One batched call per query; the fast path skips the per-object input's zero columns.
+        for (o, p) in out
+            .iter_mut()
+            .zip(self.net.score_pairs(&q.states, &q.goals, &q.pairs))
+        {
             *o = binary_reward(p);
         }
     }

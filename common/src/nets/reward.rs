@@ -10,7 +10,7 @@ use super::init::kaiming_linear;
 use super::io::{NetIoError, load_bytes};
 use super::objects::{OBJ_INPUT_DIM, object_inputs};
 use super::or_net::OrNet;
-use crate::playground::N_OBJECTS;
+use crate::playground::{N_OBJECTS, STATE_DIM};
 use crate::rng::Rng;
 
 /// Configuration of the [`RewardNet`].
@@ -100,4 +100,111 @@ pub fn binary_rewards(probs: Tensor<2>) -> Vec<bool> {
         .into_iter()
         .map(binary_reward)
         .collect()
+}
+
+/// Columns of the 84-float per-object input that can be non-zero besides the type one-hot:
+/// body, Δbody, position, size, RGB, grasped, Δposition, Δsize, Δgrasped. The Δ one-hot
+/// (45..77) and Δ RGB (80..83) are always zero within an episode.
+const DENSE_COLS: [usize; 17] = [0, 1, 2, 3, 4, 5, 38, 39, 40, 41, 42, 43, 44, 77, 78, 79, 83];
+/// Start of the type one-hot in the per-object input.
+const TYPE_COL: usize = 6;
+
+fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().expect("f32 tensor")
+}
+
+impl RewardNet {
+    /// Reward probabilities of many (state, goal) pairs, for hindsight scoring: `states` n×240,
+    /// `goals` k×100 (embeddings), `pairs` (state row, goal row) → one probability per pair.
+    ///
+    /// Same function as [`RewardNet::forward_embedding`] (up to float rounding), ≈ 5× fewer
+    /// flops: the attention is cast once per goal, the always-zero Δ one-hot and Δ RGB columns
+    /// are skipped, and the one-hot type block becomes a row gather. States that break those
+    /// invariants fall back to the reference computation. Inference only (no autodiff graph).
+    pub fn score_pairs(&self, states: &[f32], goals: &[f32], pairs: &[(u32, u32)]) -> Vec<f32> {
+        let n = states.len() / STATE_DIM;
+        let k = goals.len() / EMBED_DIM;
+        let p = pairs.len();
+        if p == 0 {
+            return Vec::new();
+        }
+        let device = self.cast.weight.val().device();
+        // Per state and object: the 17 dense inputs and the type index.
+        let mut dense = vec![0.0f32; n * N_OBJECTS * DENSE_COLS.len()];
+        let mut types = vec![0usize; n * N_OBJECTS];
+        let x = super::objects::object_inputs_host(states);
+        for r in 0..n * N_OBJECTS {
+            let xi = &x[r * OBJ_INPUT_DIM..(r + 1) * OBJ_INPUT_DIM];
+            let hot: Vec<usize> = (0..32).filter(|&t| xi[TYPE_COL + t] != 0.0).collect();
+            let zero_deltas = xi[45..77].iter().chain(&xi[80..83]).all(|&v| v == 0.0);
+            if hot.len() != 1 || xi[TYPE_COL + hot[0]] != 1.0 || !zero_deltas {
+                return self.score_pairs_reference(states, goals, pairs);
+            }
+            types[r] = hot[0];
+            for (d, &c) in DENSE_COLS.iter().enumerate() {
+                dense[r * DENSE_COLS.len() + d] = xi[c];
+            }
+        }
+        // Attention per goal, once.
+        let g = Tensor::<2>::from_data(TensorData::new(goals.to_vec(), [k, EMBED_DIM]), &device);
+        let alpha = host(sigmoid(self.cast.forward(g))); // [k,84]
+        let nd = DENSE_COLS.len();
+        let rows = p * N_OBJECTS;
+        let mut a = vec![0.0f32; rows * nd];
+        let mut ty = vec![0i32; rows];
+        let mut coef = vec![0.0f32; rows];
+        for (q, &(i, j)) in pairs.iter().enumerate() {
+            let al = &alpha[j as usize * OBJ_INPUT_DIM..(j as usize + 1) * OBJ_INPUT_DIM];
+            for o in 0..N_OBJECTS {
+                let r = q * N_OBJECTS + o;
+                let src = i as usize * N_OBJECTS + o;
+                let xd = &dense[src * nd..(src + 1) * nd];
+                for (d, &c) in DENSE_COLS.iter().enumerate() {
+                    a[r * nd + d] = xd[d] * al[c];
+                }
+                ty[r] = types[src] as i32;
+                coef[r] = al[TYPE_COL + types[src]];
+            }
+        }
+        let w1 = self.obj_l1.weight.val(); // [84,100] (burn: [in, out])
+        let hidden = w1.dims()[1];
+        let dense_idx = Tensor::<1, Int>::from_data(
+            TensorData::new(
+                DENSE_COLS.iter().map(|&c| c as i32).collect::<Vec<_>>(),
+                [nd],
+            ),
+            &device,
+        );
+        let w_dense = w1.clone().select(0, dense_idx); // [17,100]
+        let w_type = w1.slice([TYPE_COL..TYPE_COL + 32, 0..hidden]); // [32,100]
+        let a = Tensor::<2>::from_data(TensorData::new(a, [rows, nd]), &device);
+        let ty = Tensor::<1, Int>::from_data(TensorData::new(ty, [rows]), &device);
+        let coef = Tensor::<2>::from_data(TensorData::new(coef, [rows, 1]), &device);
+        let mut pre = a.matmul(w_dense) + w_type.select(0, ty) * coef; // [rows,100]
+        if let Some(b) = &self.obj_l1.bias {
+            pre = pre + b.val().unsqueeze_dim::<2>(0);
+        }
+        let r = sigmoid(self.obj_l2.forward(relu(pre))).reshape([p, N_OBJECTS]); // [P,3]
+        host(self.or_net.forward(r))
+    }
+
+    /// The reference computation of [`RewardNet::score_pairs`]: materialise every pair.
+    pub fn score_pairs_reference(
+        &self,
+        states: &[f32],
+        goals: &[f32],
+        pairs: &[(u32, u32)],
+    ) -> Vec<f32> {
+        let device = self.cast.weight.val().device();
+        let p = pairs.len();
+        let mut s = Vec::with_capacity(p * STATE_DIM);
+        let mut g = Vec::with_capacity(p * EMBED_DIM);
+        for &(i, j) in pairs {
+            s.extend_from_slice(&states[i as usize * STATE_DIM..(i as usize + 1) * STATE_DIM]);
+            g.extend_from_slice(&goals[j as usize * EMBED_DIM..(j as usize + 1) * EMBED_DIM]);
+        }
+        let s = Tensor::<2>::from_data(TensorData::new(s, [p, STATE_DIM]), &device);
+        let g = Tensor::<2>::from_data(TensorData::new(g, [p, EMBED_DIM]), &device);
+        host(self.forward_embedding(s, g))
+    }
 }

@@ -441,3 +441,47 @@ fn bad_bytes_are_errors() {
     assert!(load_bytes(act, &to_bytes(&cri).unwrap()).is_err());
     assert!(load_file(cri, "/nonexistent/imagine/critic.bpk").is_err());
 }
+
+#[test]
+fn fast_pair_scoring_matches_the_reference() {
+    use crate::playground::Playground;
+    use crate::social_partner::organise_scene;
+    let d = dev();
+    let mut rng = Rng::new(21);
+    let model = RewardNetConfig::new().init(&d, &mut rng).unwrap();
+    // Real states (one-hot types, zero Δ one-hot / Δ RGB) from random episodes.
+    let mut states = Vec::new();
+    for e in 0..12 {
+        let mut pg = Playground::new(organise_scene(catalog().train()[e * 7].as_str(), &mut rng));
+        for _ in 0..(e * 3) {
+            pg.step([
+                rng.range(-1.0, 1.0),
+                rng.range(-1.0, 1.0),
+                rng.range(-1.0, 1.0),
+            ]);
+        }
+        let mut s = [0.0; STATE_DIM];
+        pg.state(&mut s);
+        states.extend(s.iter().map(|&x| x as f32));
+    }
+    let goals: Vec<f32> = (0..5 * EMBED_DIM)
+        .map(|_| rng.range(-1.0, 1.0) as f32)
+        .collect();
+    let pairs: Vec<(u32, u32)> = (0..12u32)
+        .flat_map(|i| (0..5u32).map(move |j| (i, j)))
+        .collect();
+    let fast = model.score_pairs(&states, &goals, &pairs);
+    let slow = model.score_pairs_reference(&states, &goals, &pairs);
+    assert_eq!(fast.len(), 60);
+    assert!(
+        max_diff(&fast, &slow) < 1e-5,
+        "fast vs reference {}",
+        max_diff(&fast, &slow)
+    );
+    // A state that breaks the invariants falls back to the reference and still agrees.
+    let mut odd = states.clone();
+    odd[OBS_DIM + 3] = 0.5; // a non-zero Δ one-hot entry
+    let fast = model.score_pairs(&odd, &goals, &pairs);
+    let slow = model.score_pairs_reference(&odd, &goals, &pairs);
+    assert!(max_diff(&fast, &slow) < 1e-6);
+}
