@@ -6,7 +6,6 @@
 //! and the policy version matches, run it and publish → repeat until SIGTERM or a stop order.
 
 mod policy;
-mod rollout;
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -16,9 +15,9 @@ use burn::prelude::Device;
 use clap::Parser;
 use imagine_common::config::Config;
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
+use imagine_common::rollout::{EpisodeSpec, Noise, run_batch};
 use imagine_common::wire::{BlobKind, EvalResult, Order, decode, encode};
 use policy::PolicyNet;
-use rollout::{EpisodeSpec, Noise, run_batch};
 
 #[derive(Parser)]
 #[command(name = "imagine-actor", version, about = "IMAGINE actor process")]
@@ -115,14 +114,16 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 let mine: Vec<_> = slots.iter().filter(|s| s.slot % actors == me).collect();
                 let specs: Vec<EpisodeSpec> = mine
                     .iter()
-                    .map(|s| EpisodeSpec {
-                        goal: &s.goal,
-                        embedding: &s.embedding,
-                        seed: s.seed,
-                        noise: (!s.exploit).then_some(noise),
+                    .map(|s| {
+                        EpisodeSpec::seeded(
+                            &s.goal,
+                            &s.embedding,
+                            s.seed,
+                            (!s.exploit).then_some(noise),
+                        )
                     })
                     .collect();
-                let records = run_batch(&specs, |s, g, n| net.act(s, g, n, &device));
+                let records = run_batch(specs, |s, g, n| net.act(s, g, n, &device));
                 for (s, r) in mine.iter().zip(&records) {
                     let delivered = episodes.send_with(|m| {
                         for (dst, src) in m.observations.iter_mut().zip(&r.observations) {
@@ -180,14 +181,9 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 for chunk in mine.chunks(256) {
                     let specs: Vec<EpisodeSpec> = chunk
                         .iter()
-                        .map(|(_, j)| EpisodeSpec {
-                            goal: &j.goal,
-                            embedding: &j.embedding,
-                            seed: j.seed,
-                            noise: None,
-                        })
+                        .map(|(_, j)| EpisodeSpec::seeded(&j.goal, &j.embedding, j.seed, None))
                         .collect();
-                    let records = run_batch(&specs, |s, g, n| net.act(s, g, n, &device));
+                    let records = run_batch(specs, |s, g, n| net.act(s, g, n, &device));
                     for ((k, _), r) in chunk.iter().zip(records) {
                         outcomes.push((*k as u32, r.success, r.water_touched, r.food_touched));
                     }

@@ -11,10 +11,9 @@ use std::time::Instant;
 use rayon::prelude::*;
 
 use crate::grammar::{Category, Split, catalog};
-use crate::playground::{
-    EPISODE_STEPS, N_OBJECTS, OBS_DIM, OFF_POS, OFF_SIZE, Obs, Playground, STATE_DIM, obj_offset,
-};
+use crate::playground::{EPISODE_STEPS, N_OBJECTS, OBS_DIM, Obs, Playground, STATE_DIM};
 use crate::rng::Rng;
+use crate::rollout::{EpisodeSpec, run_batch};
 use crate::social_partner::{goal_spec, oracle_success, organise_scene};
 
 /// Size of a goal embedding.
@@ -109,13 +108,6 @@ pub fn is_plant_growing_goal(goal: &str) -> bool {
             || matches!(spec.category, Some(Category::Plant | Category::LivingThing)))
 }
 
-fn touches(o: &Obs, a: usize, b: usize) -> bool {
-    let (pa, pb) = (obj_offset(a), obj_offset(b));
-    let dx = o[pa + OFF_POS] - o[pb + OFF_POS];
-    let dy = o[pa + OFF_POS + 1] - o[pb + OFF_POS + 1];
-    (dx * dx + dy * dy).sqrt() < (o[pa + OFF_SIZE] + o[pb + OFF_SIZE]) / 2.0
-}
-
 /// The scene of evaluation episode `rep` of the goal at index `goal_index` of the evaluated
 /// goal list (SP scene organisation; depends only on seed, index and repetition).
 pub fn episode_scene(
@@ -189,53 +181,25 @@ fn run_jobs(
 ) -> Vec<Outcome> {
     jobs.par_chunks(cfg.batch.max(1))
         .flat_map_iter(|chunk| {
-            let n = chunk.len();
-            let mut worlds: Vec<Playground> = chunk
+            let specs: Vec<EpisodeSpec> = chunk
                 .iter()
-                .map(|&(g, r)| Playground::new(episode_scene(goals[g], cfg.seed, g, r)))
+                .map(|&(g, r)| EpisodeSpec {
+                    goal: goals[g],
+                    embedding: &embeddings[g],
+                    scene: episode_scene(goals[g], cfg.seed, g, r),
+                    rng: Rng::new(0),
+                    noise: None,
+                })
                 .collect();
-            let mut emb = Vec::with_capacity(n * EMBED_DIM);
-            for &(g, _) in chunk {
-                emb.extend_from_slice(&embeddings[g]);
-            }
-            let mut states = vec![0.0f32; n * STATE_DIM];
-            let mut obs: Obs = [0.0; OBS_DIM];
-            let mut out = vec![Outcome::default(); n];
-            for _ in 0..EPISODE_STEPS {
-                for (k, w) in worlds.iter().enumerate() {
-                    w.observe(&mut obs);
-                    let init = w.initial_observation();
-                    let s = &mut states[k * STATE_DIM..(k + 1) * STATE_DIM];
-                    for j in 0..OBS_DIM {
-                        s[j] = obs[j] as f32;
-                        s[OBS_DIM + j] = (obs[j] - init[j]) as f32;
-                    }
-                }
-                let actions = policy.act(&states, &emb, n);
-                for (k, w) in worlds.iter_mut().enumerate() {
-                    let a = &actions[k * 3..k * 3 + 3];
-                    w.step([a[0] as f64, a[1] as f64, a[2] as f64]);
-                    // Supplies touching the target (object 0): the SP puts the goal object first
-                    // and, for grow goals, a supply second; also check the third object.
-                    w.observe(&mut obs);
-                    for j in 1..N_OBJECTS {
-                        let ty = w.objects()[j].ty;
-                        if ty.is_supply() && touches(&obs, 0, j) {
-                            if ty.is_water() {
-                                out[k].water_touched_target = true;
-                            } else {
-                                out[k].food_touched_target = true;
-                            }
-                        }
-                    }
-                }
-            }
-            for (k, w) in worlds.iter().enumerate() {
-                let last = w.observation();
-                out[k].success = oracle_success(goals[chunk[k].0], w.initial_observation(), &last)
-                    .expect("SP-built scenes are describable");
-            }
-            let d = done.fetch_add(n, Ordering::Relaxed) + n;
+            let out: Vec<Outcome> = run_batch(specs, |s, g, n| policy.act(s, g, n))
+                .into_iter()
+                .map(|r| Outcome {
+                    success: r.success,
+                    water_touched_target: r.water_touched,
+                    food_touched_target: r.food_touched,
+                })
+                .collect();
+            let d = done.fetch_add(out.len(), Ordering::Relaxed) + out.len();
             if let Some(b) = bar {
                 b.set_position(d as u64);
             }

@@ -15,6 +15,7 @@ pub mod paths;
 pub mod playground;
 pub mod render;
 pub mod rng;
+pub mod rollout;
 pub mod scenario;
 pub mod social_partner;
 pub mod wire;

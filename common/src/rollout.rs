@@ -1,14 +1,15 @@
-//! Batched rollouts: the actor steps all the episodes it was given in lock-step, one batched
-//! policy forward per step, with the code's exploration (Gaussian noise 0.2 on every action
-//! dimension, then with probability 0.3 a uniform random action; the noisy action is stored
-//! unclipped and the environment clips it).
+//! Batched rollouts: many episodes stepped in lock-step, one batched policy forward per step,
+//! with the code's exploration when asked (Gaussian noise 0.2 on every action dimension, then
+//! with probability 0.3 a uniform random action; the noisy action is stored unclipped and the
+//! environment clips it). Used by the actors for training and evaluation episodes and by the
+//! evaluation harness.
 
-use imagine_common::playground::{
-    ACTION_DIM, EPISODE_STEPS, N_OBJECTS, OBS_DIM, Obs, Playground, STATE_DIM,
+use crate::playground::{
+    ACTION_DIM, EPISODE_STEPS, N_OBJECTS, OBS_DIM, Object, Obs, Playground, STATE_DIM,
 };
-use imagine_common::rng::Rng;
-use imagine_common::social_partner::{Descriptions, describe, oracle_success, organise_scene};
-use imagine_common::wire::EMBED_DIM;
+use crate::rng::Rng;
+use crate::social_partner::{Descriptions, describe, oracle_success, organise_scene};
+use crate::wire::EMBED_DIM;
 
 /// Exploration noise of a training episode.
 #[derive(Clone, Copy, Debug)]
@@ -21,14 +22,32 @@ pub struct Noise {
 
 /// One episode to run.
 pub struct EpisodeSpec<'a> {
-    /// Goal sentence (the social partner organises the scene for it).
+    /// Goal sentence (the oracle judges the final state against it).
     pub goal: &'a str,
     /// Goal embedding the policy gets.
     pub embedding: &'a [f32],
-    /// Seed of the scene and the noise.
-    pub seed: u64,
+    /// The scene.
+    pub scene: [Object; N_OBJECTS],
+    /// The noise stream.
+    pub rng: Rng,
     /// Exploration, or `None` for a deterministic episode.
     pub noise: Option<Noise>,
+}
+
+impl<'a> EpisodeSpec<'a> {
+    /// A training or evaluation episode as the actors run it: the social partner organises the
+    /// scene for `goal` from `seed`, and the same stream then draws the noise.
+    pub fn seeded(goal: &'a str, embedding: &'a [f32], seed: u64, noise: Option<Noise>) -> Self {
+        let mut rng = Rng::new(seed);
+        let scene = organise_scene(goal, &mut rng);
+        EpisodeSpec {
+            goal,
+            embedding,
+            scene,
+            rng,
+            noise,
+        }
+    }
 }
 
 /// What happened in one episode.
@@ -64,18 +83,14 @@ fn touches(w: &Playground, a: usize, b: usize) -> bool {
 
 /// Run the episodes together; `act(states n×240, goals n×100, n) -> n×3`.
 pub fn run_batch(
-    episodes: &[EpisodeSpec<'_>],
+    episodes: Vec<EpisodeSpec<'_>>,
     mut act: impl FnMut(&[f32], &[f32], usize) -> Vec<f32>,
 ) -> Vec<EpisodeRecord> {
     let n = episodes.len();
-    let mut rngs: Vec<Rng> = episodes.iter().map(|e| Rng::new(e.seed)).collect();
-    let mut worlds: Vec<Playground> = episodes
-        .iter()
-        .zip(rngs.iter_mut())
-        .map(|(e, r)| Playground::new(organise_scene(e.goal, r)))
-        .collect();
+    let mut worlds: Vec<Playground> = episodes.iter().map(|e| Playground::new(e.scene)).collect();
+    let mut episodes = episodes;
     let mut goals = Vec::with_capacity(n * EMBED_DIM);
-    for e in episodes {
+    for e in &episodes {
         goals.extend_from_slice(e.embedding);
     }
     let mut records: Vec<EpisodeRecord> = worlds
@@ -109,7 +124,7 @@ pub fn run_batch(
                 actions[k * 3 + 2] as f64,
             ];
             if let Some(noise) = episodes[k].noise {
-                let r = &mut rngs[k];
+                let r = &mut episodes[k].rng;
                 for x in a.iter_mut() {
                     *x += noise.gaussian * r.normal();
                 }
@@ -151,19 +166,14 @@ mod tests {
     #[test]
     fn noise_is_stored_unclipped_and_seeds_fix_everything() {
         let emb = vec![0.0f32; EMBED_DIM];
-        let spec = |seed, noise| EpisodeSpec {
-            goal: "Grasp any cat",
-            embedding: &emb,
-            seed,
-            noise,
-        };
+        let spec = |seed, noise| EpisodeSpec::seeded("Grasp any cat", &emb, seed, noise);
         let noise = Some(Noise {
             gaussian: 0.2,
             random: 0.3,
         });
         let zero = |_: &[f32], _: &[f32], n: usize| vec![0.99f32; n * 3];
-        let a = run_batch(&[spec(1, noise), spec(2, None)], zero);
-        let b = run_batch(&[spec(1, noise)], zero);
+        let a = run_batch(vec![spec(1, noise), spec(2, None)], zero);
+        let b = run_batch(vec![spec(1, noise)], zero);
         assert_eq!(
             a[0].observations, b[0].observations,
             "same seed, same episode"
