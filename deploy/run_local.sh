@@ -66,8 +66,12 @@ n_actors=$(sed -n 's/^actors = //p' "$run_dir/config.toml" | head -1)
 total_epochs=$(sed -n 's/^epochs = //p' "$run_dir/config.toml" | head -1)
 
 # Stale shared memory of a crashed run with the same id must not block a restart.
-rm -f /dev/shm/iox2_im_"${run_id}"_* 2>/dev/null
-rm -rf "/tmp/imagine-iox2/$run_id"
+read -r shm_prefix ipc_root < <("$bin/imagine-config" --ipc-paths "$run_id") || exit 2
+clean_ipc() {
+  rm -f /dev/shm/"${shm_prefix}"* 2>/dev/null
+  rm -rf "$ipc_root"
+}
+clean_ipc
 
 common=(--run-id "$run_id" --run-dir "$run_dir" --config "$run_dir/config.toml")
 declare -A pids restarts
@@ -98,8 +102,7 @@ cleanup() {
   done
   for p in "${pids[@]}"; do kill -KILL "$p" 2>/dev/null; done
   wait 2>/dev/null
-  rm -f /dev/shm/iox2_im_"${run_id}"_* 2>/dev/null
-  rm -rf "/tmp/imagine-iox2/$run_id"
+  clean_ipc
 }
 on_signal() { echo >&2; echo "run_local.sh: stopping run $run_id" >&2; cleanup; exit 130; }
 trap on_signal INT TERM

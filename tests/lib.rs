@@ -54,7 +54,9 @@ pub fn launch(run_id: &str, args: &[&str]) -> RunOutcome {
 
 /// Files in /dev/shm that belong to `run_id`.
 pub fn shm_files(run_id: &str) -> Vec<String> {
-    let prefix = format!("iox2_im_{run_id}_");
+    let prefix = imagine_common::wire::Services::new(run_id)
+        .expect("valid run id")
+        .shm_prefix();
     std::fs::read_dir("/dev/shm")
         .map(|d| {
             d.flatten()

@@ -2,9 +2,10 @@
 //! services of the run with one fixed set of settings (so every process opens them
 //! compatibly), and a wake-up event per role so nobody busy-waits.
 //!
-//! Every process of run `R` uses the iceoryx2 file prefix `iox2_im_R_` and the root directory
-//! `/tmp/imagine-iox2/R/`: two runs never see each other, and removing those files clears a
-//! crashed run's stale state. Dead nodes of the run are cleaned when a process starts.
+//! Every process of run `R` uses the iceoryx2 file prefix `im<tag>_` and the root directory
+//! `/tmp/iox2im/<tag>/`, where the tag is a hash of `R` (`Services::shm_prefix`, `ipc_root`;
+//! `imagine-config --ipc-paths R` prints them): two runs never see each other, and removing
+//! those files clears a crashed run's stale state. Dead nodes are cleaned when a process starts.
 
 use std::time::Duration;
 
@@ -213,11 +214,6 @@ pub struct Ipc {
     services: Services,
 }
 
-/// The iceoryx2 root directory of a run.
-pub fn run_root(run_id: &str) -> String {
-    format!("/tmp/imagine-iox2/{run_id}/")
-}
-
 impl Ipc {
     /// Join run `run_id` as node `name` (e.g. "actor-3"); cleans up dead nodes of the run.
     pub fn open(run_id: &str, name: &str) -> Result<Ipc, IpcError> {
@@ -227,7 +223,7 @@ impl Ipc {
         let mut cfg = Config::global_config().clone();
         cfg.global.prefix =
             FileName::new(services.shm_prefix().as_bytes()).map_err(err("prefix"))?;
-        let root = run_root(run_id);
+        let root = services.ipc_root();
         std::fs::create_dir_all(&root).map_err(err("run root"))?;
         cfg.global
             .set_root_path(&Path::new(root.as_bytes()).map_err(err("root path"))?);
@@ -416,7 +412,7 @@ pub fn remove_run_files(run_id: &str) -> std::io::Result<usize> {
             }
         }
     }
-    match std::fs::remove_dir_all(run_root(run_id)) {
+    match std::fs::remove_dir_all(services.ipc_root()) {
         Err(e) if e.kind() != std::io::ErrorKind::NotFound => return Err(e),
         _ => {}
     }
@@ -479,7 +475,10 @@ mod tests {
         let left = std::fs::read_dir("/dev/shm")
             .unwrap()
             .flatten()
-            .filter(|e| e.file_name().to_string_lossy().contains(&run))
+            .filter(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                n.starts_with(&Services::new(&run).unwrap().shm_prefix())
+            })
             .count();
         assert_eq!(left, 0);
     }

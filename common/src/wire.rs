@@ -292,9 +292,22 @@ impl Services {
     pub fn name(&self, service: &str) -> String {
         format!("imagine/{}/{service}", self.run_id)
     }
+    /// A short, stable tag of the run id: iceoryx2 builds Unix-socket paths from the root and
+    /// the prefix, and those are limited to 108 bytes, so the run id itself cannot be used.
+    fn tag(&self) -> String {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        for b in self.run_id.bytes() {
+            h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        }
+        format!("{:010x}", h & 0xff_ffff_ffff)
+    }
     /// The prefix of every shared-memory file of this run (`/dev/shm/<prefix>…`).
     pub fn shm_prefix(&self) -> String {
-        format!("iox2_im_{}_", self.run_id)
+        format!("im{}_", self.tag())
+    }
+    /// The iceoryx2 root directory of this run (node and service metadata, event sockets).
+    pub fn ipc_root(&self) -> String {
+        format!("/tmp/iox2im/{}/", self.tag())
     }
 }
 
@@ -365,6 +378,9 @@ mod tests {
             Services::new("a").unwrap().shm_prefix(),
             Services::new("b").unwrap().shm_prefix()
         );
+        // Socket paths stay short whatever the run id's length.
+        let long = Services::new(&"x".repeat(64)).unwrap();
+        assert!(long.ipc_root().len() + long.shm_prefix().len() < 40);
     }
 }
 

@@ -125,8 +125,9 @@ fn killed_learner_resumes_from_its_checkpoint() {
 fn stale_shared_memory_does_not_block_a_restart() {
     let run = format!("e2e-stale-{}", std::process::id());
     // Fake a crashed run: files under the run's prefix and root.
-    std::fs::write(format!("/dev/shm/iox2_im_{run}_stale_node"), b"x").unwrap();
-    std::fs::create_dir_all(format!("/tmp/imagine-iox2/{run}/nodes")).unwrap();
+    let s = imagine_common::wire::Services::new(&run).unwrap();
+    std::fs::write(format!("/dev/shm/{}stale_node", s.shm_prefix()), b"x").unwrap();
+    std::fs::create_dir_all(format!("{}nodes", s.ipc_root())).unwrap();
     let out = imagine_e2e::launch(&run, &["--preset", "smoke", "--actors", "1"]);
     assert!(out.status.success(), "{}", out.stderr);
     assert!(shm_files(&run).is_empty());

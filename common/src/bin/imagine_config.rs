@@ -30,12 +30,28 @@ struct Args {
     #[arg(long)]
     free_running: bool,
     /// Where to write the resolved config.
-    #[arg(long)]
-    out: PathBuf,
+    #[arg(long, required_unless_present = "ipc_paths")]
+    out: Option<PathBuf>,
+    /// Print the shared-memory prefix and the iceoryx2 root of run RUN_ID, then exit.
+    #[arg(long, value_name = "RUN_ID")]
+    ipc_paths: Option<String>,
 }
 
 fn main() -> ExitCode {
     let a = Args::parse();
+    if let Some(run) = &a.ipc_paths {
+        return match imagine_common::wire::Services::new(run) {
+            Ok(s) => {
+                println!("{} {}", s.shm_prefix(), s.ipc_root());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("imagine-config: --ipc-paths: {e}");
+                ExitCode::from(2)
+            }
+        };
+    }
+    let out = a.out.clone().expect("clap requires --out");
     let cfg = match &a.file {
         Some(f) => Config::load(f),
         None => Ok(Config::default()),
@@ -69,8 +85,8 @@ fn main() -> ExitCode {
         );
         return ExitCode::from(2);
     }
-    if let Err(e) = std::fs::write(&a.out, cfg.to_toml()) {
-        eprintln!("imagine-config: {}: {e}", a.out.display());
+    if let Err(e) = std::fs::write(&out, cfg.to_toml()) {
+        eprintln!("imagine-config: {}: {e}", out.display());
         return ExitCode::from(2);
     }
     ExitCode::SUCCESS
