@@ -1,0 +1,105 @@
+//! Bookkeeping time per update for 6 workers, network scoring excluded: sampling 6 × 256
+//! transitions, building the score query (s_t materialisation included), the positive/negative
+//! scan, and materialising the training batch; also the cost of storing an episode.
+//!
+//! Run: `cargo bench -p imagine-learner --bench hindsight_bookkeeping` (`cargo test --benches`
+//! runs a tiny smoke pass).
+
+use std::time::Instant;
+
+use imagine_common::playground::STATE_DIM;
+use imagine_common::rng::Rng;
+use imagine_common::rollout::{EpisodeSpec, run_batch};
+use imagine_common::wire::{EMBED_DIM, EpisodeMsg};
+use imagine_learner::hindsight::{GoalMemory, HindsightConfig, HindsightPlan, materialise_training_batch};
+use imagine_learner::replay::{BATCH_SIZE, DEFAULT_CAPACITY, ReplayShard};
+
+fn main() {
+    let full = std::env::args().any(|a| a == "--bench");
+    let (per_shard, iters) = if full { (4000, 50) } else { (50, 2) };
+    let mut rng = Rng::new(23);
+    let n_goals = 200;
+    let emb: Vec<Vec<f32>> = (0..n_goals)
+        .map(|_| (0..EMBED_DIM).map(|_| rng.normal() as f32).collect())
+        .collect();
+    let imagined: Vec<bool> = (0..n_goals).map(|g| g >= 120).collect();
+    let mem = GoalMemory::new(emb.iter().map(|e| e.as_slice()).collect(), &imagined);
+    // 64 real Playground episodes (random-ish policy), reused to fill the shards.
+    let zero = vec![0.0f32; EMBED_DIM];
+    let goals = imagine_common::grammar::catalog().train();
+    let specs: Vec<EpisodeSpec> = (0..64)
+        .map(|k| {
+            EpisodeSpec::seeded(
+                &goals[k % goals.len()],
+                &zero,
+                k as u64,
+                Some(imagine_common::rollout::Noise { gaussian: 0.5, random: 0.3 }),
+            )
+        })
+        .collect();
+    let records = run_batch(specs, |_, _, n| vec![0.0; n * 3]);
+    let msgs: Vec<Box<EpisodeMsg>> = records
+        .iter()
+        .enumerate()
+        .map(|(k, r)| {
+            let mut m = Box::new(EpisodeMsg::zeroed());
+            for (d, s) in m.observations.iter_mut().zip(&r.observations) {
+                *d = *s;
+            }
+            for (d, s) in m.actions.iter_mut().zip(&r.actions) {
+                *d = *s;
+            }
+            m.goal_id = (k % n_goals) as i32;
+            m
+        })
+        .collect();
+    let mut shards: Vec<ReplayShard> = (0..6).map(|_| ReplayShard::new(DEFAULT_CAPACITY)).collect();
+    let t0 = Instant::now();
+    for (s, sh) in shards.iter_mut().enumerate() {
+        for e in 0..per_shard {
+            let reached: Vec<u32> = (0..20).map(|k| ((e * 7 + k * 13 + s) % n_goals) as u32).collect();
+            sh.add_episode(&msgs[e % msgs.len()], &reached).expect("valid episode");
+        }
+    }
+    let store = t0.elapsed().as_secs_f64() / (6 * per_shard) as f64;
+    let cfg = HindsightConfig::default();
+    let n = BATCH_SIZE;
+    let (mut s, mut s2) = (vec![0f32; n * STATE_DIM], vec![0f32; n * STATE_DIM]);
+    let (mut a, mut g, mut r) = (vec![0f32; n * 3], vec![0f32; n * EMBED_DIM], vec![0f32; n]);
+    let mut refs = Vec::with_capacity(n);
+    let (mut t_sample, mut t_plan, mut t_finish, mut t_mat) = (0.0, 0.0, 0.0, 0.0);
+    for _ in 0..iters {
+        for (w, sh) in shards.iter().enumerate() {
+            let t = Instant::now();
+            sh.sample_into(w as u16, n, &mut rng, &mut refs);
+            t_sample += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            let plan = HindsightPlan::new(&shards, &refs, &mem, true, &cfg, &mut rng);
+            t_plan += t.elapsed().as_secs_f64();
+            // A stand-in verdict: every 7th pair positive (the network is not what is measured).
+            let scores: Vec<bool> = (0..plan.query().pairs.len()).map(|k| k % 7 == 0).collect();
+            let t = Instant::now();
+            let out = plan.finish(&scores, &cfg, &mut rng);
+            t_finish += t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            materialise_training_batch(&shards, &out, &mem, &mut s, &mut a, &mut s2, &mut g, &mut r);
+            t_mat += t.elapsed().as_secs_f64();
+        }
+    }
+    let per = |x: f64| x / iters as f64 * 1e3;
+    println!("hindsight bookkeeping benchmark (single thread, network scoring excluded)");
+    println!(
+        "method: 6 shards x {per_shard} episodes (real Playground episodes), {n_goals} goals (80 imagined), \
+         20 list entries per episode, 50 candidates; {iters} updates of 6 x 256, wall clock"
+    );
+    println!(
+        "store {:.1} us/episode; per update: sample {:.2} ms, plan {:.2} ms, finish {:.2} ms, \
+         materialise {:.2} ms, total {:.2} ms",
+        store * 1e6,
+        per(t_sample),
+        per(t_plan),
+        per(t_finish),
+        per(t_mat),
+        per(t_sample + t_plan + t_finish + t_mat)
+    );
+}
