@@ -11,7 +11,9 @@ use imagine_common::playground::STATE_DIM;
 use imagine_common::rng::Rng;
 use imagine_common::rollout::{EpisodeSpec, run_batch};
 use imagine_common::wire::{EMBED_DIM, EpisodeMsg};
-use imagine_learner::hindsight::{GoalMemory, HindsightConfig, HindsightPlan, materialise_training_batch};
+use imagine_learner::hindsight::{
+    GoalMemory, HindsightConfig, HindsightPlan, materialise_training_batch,
+};
 use imagine_learner::replay::{BATCH_SIZE, DEFAULT_CAPACITY, ReplayShard};
 
 fn main() {
@@ -33,7 +35,10 @@ fn main() {
                 &goals[k % goals.len()],
                 &zero,
                 k as u64,
-                Some(imagine_common::rollout::Noise { gaussian: 0.5, random: 0.3 }),
+                Some(imagine_common::rollout::Noise {
+                    gaussian: 0.5,
+                    random: 0.3,
+                }),
             )
         })
         .collect();
@@ -57,8 +62,11 @@ fn main() {
     let t0 = Instant::now();
     for (s, sh) in shards.iter_mut().enumerate() {
         for e in 0..per_shard {
-            let reached: Vec<u32> = (0..20).map(|k| ((e * 7 + k * 13 + s) % n_goals) as u32).collect();
-            sh.add_episode(&msgs[e % msgs.len()], &reached).expect("valid episode");
+            let reached: Vec<u32> = (0..20)
+                .map(|k| ((e * 7 + k * 13 + s) % n_goals) as u32)
+                .collect();
+            sh.add_episode(&msgs[e % msgs.len()], &reached)
+                .expect("valid episode");
         }
     }
     let store = t0.elapsed().as_secs_f64() / (6 * per_shard) as f64;
@@ -82,7 +90,9 @@ fn main() {
             let out = plan.finish(&scores, &cfg, &mut rng);
             t_finish += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            materialise_training_batch(&shards, &out, &mem, &mut s, &mut a, &mut s2, &mut g, &mut r);
+            materialise_training_batch(
+                &shards, &out, &mem, &mut s, &mut a, &mut s2, &mut g, &mut r,
+            );
             t_mat += t.elapsed().as_secs_f64();
         }
     }
