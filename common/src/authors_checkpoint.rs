@@ -269,34 +269,26 @@ impl Remap {
         out
     }
 
+    /// Permute the one-hot positions of the attention cast's outputs and of the first
+    /// per-object layer's inputs (`first`), shared by the actor and the reward function.
+    fn per_object_layers(&self, t: &mut Tensors, first: &str) {
+        let m = self.per_object_from();
+        for name in ["fc_cast.fc_layers.0.weight", "fc_cast.fc_layers.0.bias"] {
+            permute_rows(t.get_mut(name).expect("checked on read"), &m);
+        }
+        permute_cols(t.get_mut(first).expect("checked on read"), &m);
+    }
+
     /// Apply the remapping to the actor tensors in place.
     pub fn actor(&self, t: &mut Tensors) {
-        let m = self.per_object_from();
-        permute_rows(
-            t.get_mut("fc_cast.fc_layers.0.weight").expect("checked"),
-            &m,
-        );
-        permute_rows(t.get_mut("fc_cast.fc_layers.0.bias").expect("checked"), &m);
-        permute_cols(
-            t.get_mut("fc_actor.fc_layers.0.weight").expect("checked"),
-            &m,
-        );
+        self.per_object_layers(t, "fc_actor.fc_layers.0.weight");
     }
 
     /// Apply the remapping to the reward-function tensors in place.
     pub fn reward(&self, t: &mut Tensors) {
-        let m = self.per_object_from();
-        permute_rows(
-            t.get_mut("fc_cast.fc_layers.0.weight").expect("checked"),
-            &m,
-        );
-        permute_rows(t.get_mut("fc_cast.fc_layers.0.bias").expect("checked"), &m);
+        self.per_object_layers(t, "fc_reward.fc_layers.0.weight");
         permute_cols(
-            t.get_mut("fc_reward.fc_layers.0.weight").expect("checked"),
-            &m,
-        );
-        permute_cols(
-            t.get_mut("lstm.weight_ih_l0").expect("checked"),
+            t.get_mut("lstm.weight_ih_l0").expect("checked on read"),
             &self.vocab_from,
         );
     }
