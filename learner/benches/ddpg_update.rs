@@ -13,49 +13,9 @@
 
 use std::time::Instant;
 
-use imagine_common::grammar::N_TYPES;
-use imagine_common::nets::EMBED_DIM;
-use imagine_common::playground::{
-    ACTION_DIM, N_OBJECTS, OBS_DIM, OFF_GRASPED, OFF_RGB, STATE_DIM, obj_offset,
-};
 use imagine_common::rng::Rng;
+use imagine_learner::ddpg::synthetic::OwnedBatch;
 use imagine_learner::{Batch, Ddpg, DdpgConfig, MaArch, UpdateOptions};
-
-struct Owned {
-    s: Vec<f32>,
-    a: Vec<f32>,
-    r: Vec<f32>,
-    s2: Vec<f32>,
-    g: Vec<f32>,
-}
-
-fn uniform(n: usize, rng: &mut Rng) -> Vec<f32> {
-    (0..n).map(|_| rng.range(-1.0, 1.0) as f32).collect()
-}
-
-fn states(n: usize, rng: &mut Rng) -> Vec<f32> {
-    let mut s = uniform(n * STATE_DIM, rng);
-    for row in s.chunks_exact_mut(STATE_DIM) {
-        for i in 0..N_OBJECTS {
-            let d = OBS_DIM + obj_offset(i);
-            row[d..d + N_TYPES].fill(0.0);
-            row[d + OFF_RGB..d + OFF_GRASPED].fill(0.0);
-        }
-    }
-    s
-}
-
-fn shard(n: usize, rng: &mut Rng) -> Owned {
-    Owned {
-        s: states(n, rng),
-        a: uniform(n * ACTION_DIM, rng),
-        r: (0..n)
-            .map(|_| if rng.bernoulli(0.5) { 0.0 } else { -1.0 })
-            .collect(),
-        s2: states(n, rng),
-        g: uniform(n * EMBED_DIM, rng),
-    }
-}
 
 /// Process CPU time (all threads, user + system) in ms, from /proc/self/stat (10 ms ticks).
 fn cpu_ms() -> f64 {
@@ -133,19 +93,10 @@ fn main() {
     for &b in &batches {
         let mut rng = Rng::new(b as u64);
         let n_shards = b.div_ceil(256);
-        let owned: Vec<Owned> = (0..n_shards)
-            .map(|k| shard((b - 256 * k).min(256), &mut rng))
+        let owned: Vec<OwnedBatch> = (0..n_shards)
+            .map(|k| OwnedBatch::random((b - 256 * k).min(256), &mut rng))
             .collect();
-        let views: Vec<Batch> = owned
-            .iter()
-            .map(|o| Batch {
-                states: &o.s,
-                actions: &o.a,
-                rewards: &o.r,
-                next_states: &o.s2,
-                goals: &o.g,
-            })
-            .collect();
+        let views: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
         for &(name, fast, freeze, concurrent) in &all {
             if !wanted.is_empty() && !wanted.iter().any(|w| w == name) {
                 continue;

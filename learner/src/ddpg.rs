@@ -1062,3 +1062,5 @@ impl<A: Arch> Ddpg<A> {
 
 #[cfg(test)]
 mod tests;
+
+pub mod synthetic;

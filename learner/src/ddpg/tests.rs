@@ -1,54 +1,10 @@
 use super::*;
 use burn::tensor::Gradients;
 
-/// Host-side owned transitions for building [`Batch`]es.
-struct Owned {
-    s: Vec<f32>,
-    a: Vec<f32>,
-    r: Vec<f32>,
-    s2: Vec<f32>,
-    g: Vec<f32>,
-}
-
-impl Owned {
-    fn batch(&self) -> Batch<'_> {
-        Batch {
-            states: &self.s,
-            actions: &self.a,
-            rewards: &self.r,
-            next_states: &self.s2,
-            goals: &self.g,
-        }
-    }
-}
-
-fn uniform(n: usize, rng: &mut Rng) -> Vec<f32> {
-    (0..n).map(|_| rng.range(-1.0, 1.0) as f32).collect()
-}
-
-/// Random states whose Δ one-hot / Δ RGB blocks are zero (as in the playground).
-fn states(n: usize, rng: &mut Rng) -> Vec<f32> {
-    let mut s = uniform(n * STATE_DIM, rng);
-    for row in s.chunks_exact_mut(STATE_DIM) {
-        for i in 0..N_OBJECTS {
-            let d = OBS_DIM + obj_offset(i);
-            row[d..d + N_TYPES].fill(0.0);
-            row[d + OFF_RGB..d + OFF_GRASPED].fill(0.0);
-        }
-    }
-    s
-}
+use super::synthetic::OwnedBatch as Owned;
 
 fn owned(n: usize, rng: &mut Rng) -> Owned {
-    Owned {
-        s: states(n, rng),
-        a: uniform(n * ACTION_DIM, rng),
-        r: (0..n)
-            .map(|_| if rng.bernoulli(0.5) { 0.0 } else { -1.0 })
-            .collect(),
-        s2: states(n, rng),
-        g: uniform(n * EMBED_DIM, rng),
-    }
+    Owned::random(n, rng)
 }
 
 fn flat<M: Module>(m: &M) -> Vec<f32> {
