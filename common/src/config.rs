@@ -60,6 +60,10 @@ pub struct RunConfig {
     pub actors: usize,
     /// Lock-step (default, faithful) or free-running.
     pub schedule: Schedule,
+    /// Free-running only: the most cycles' worth of received episodes the learner keeps
+    /// waiting for its updates; older ones are skipped (counted in the metrics) so the
+    /// update-to-episode ratio holds and the policy lag stays bounded. Default 2 (ours).
+    pub free_pending_cycles: usize,
 }
 
 impl Default for RunConfig {
@@ -72,6 +76,7 @@ impl Default for RunConfig {
             episodes_per_worker: 2,
             actors: 6,
             schedule: Schedule::LockStep,
+            free_pending_cycles: 2,
         }
     }
 }
@@ -427,6 +432,7 @@ impl Config {
         positive("run.logical_workers", r.logical_workers as f64)?;
         positive("run.episodes_per_worker", r.episodes_per_worker as f64)?;
         positive("run.actors", r.actors as f64)?;
+        positive("run.free_pending_cycles", r.free_pending_cycles as f64)?;
         if r.actors > 64 {
             return Err((
                 "run.actors".into(),

@@ -36,3 +36,20 @@ pub fn init(run_dir: &Path, name: &str) -> std::io::Result<LogGuard> {
         .init();
     Ok(LogGuard(guard))
 }
+
+/// This process's resident memory now and at its peak, in MiB (Linux `/proc/self/status`;
+/// `None` elsewhere).
+pub fn resident_mib() -> Option<(f64, f64)> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let field = |name: &str| {
+        status
+            .lines()
+            .find(|l| l.starts_with(name))?
+            .split_whitespace()
+            .nth(1)?
+            .parse::<f64>()
+            .ok()
+            .map(|kib| kib / 1024.0)
+    };
+    Some((field("VmRSS:")?, field("VmHWM:")?))
+}

@@ -99,7 +99,7 @@ pub enum BlobKind {
 }
 
 /// Bumped whenever a message layout changes.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 const MAGIC: [u8; 4] = *b"IMGN";
 /// Header bytes before the payload.
 pub const HEADER_LEN: usize = 4 + 4 + 1 + 8 + 8 + 8;
@@ -316,6 +316,53 @@ mod tests {
     use super::*;
 
     #[test]
+    fn free_running_targets_follow_the_lock_step_distribution() {
+        let goal = |id: i32| TargetGoal {
+            id,
+            text: format!("Go {id}"),
+            embedding: vec![id as f32; EMBED_DIM],
+        };
+        let mut rng = crate::rng::Rng::new(3);
+        // No known goal yet: "Random Goal" with a random embedding.
+        let pool = TargetPool {
+            p_imagined: 0.5,
+            episodes_per_worker: 2,
+            ..Default::default()
+        };
+        let t = pool.draw(4, &mut rng);
+        assert!(
+            t.iter()
+                .all(|g| g.id == RANDOM_GOAL && g.embedding.len() == EMBED_DIM)
+        );
+        assert_ne!(t[0].embedding, t[1].embedding);
+        // Known 0..3, imagined 10..13: each batch is all known or all imagined, about half each.
+        let pool = TargetPool {
+            known: (0..3).map(goal).collect(),
+            imagined: (10..13).map(goal).collect(),
+            p_imagined: 0.5,
+            ..pool
+        };
+        let mut imagined_batches = 0;
+        for _ in 0..2000 {
+            let t = pool.draw(6, &mut rng);
+            let n = t.iter().filter(|g| g.id >= 10).count();
+            assert!(n == 0 || n == 6, "mixed batch {n}");
+            imagined_batches += (n == 6) as u32;
+            assert!(t.iter().all(|g| g.embedding[0] == g.id as f32));
+        }
+        assert!(
+            (900..1100).contains(&imagined_batches),
+            "{imagined_batches}"
+        );
+        // Before the onset (p 0) only known goals.
+        let pool = TargetPool {
+            p_imagined: 0.0,
+            ..pool
+        };
+        assert!((0..200).all(|_| pool.draw(6, &mut rng).iter().all(|g| g.id < 10)));
+    }
+
+    #[test]
     fn episode_message_is_fixed_size_plain_data() {
         let size = std::mem::size_of::<EpisodeMsg>();
         assert!(size > 24_000 && size < 26_000, "{size}");
@@ -445,8 +492,73 @@ pub enum Order {
         /// The episodes.
         jobs: Vec<EvalJob>,
     },
+    /// Free-running: run episodes without waiting, toward targets drawn from `pool`, until a
+    /// newer order replaces it.
+    Free {
+        /// Identifies the learner process that issued it.
+        incarnation: u64,
+        /// Learner epoch when it was issued (for logs).
+        epoch: u64,
+        /// Actor processes sharing the logical workers (worker w goes to actor w mod n).
+        actors: u32,
+        /// Where the targets come from.
+        pool: TargetPool,
+    },
     /// Finish: exit cleanly.
     Stop,
+}
+
+/// One goal an actor may target in free-running mode.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TargetGoal {
+    /// Goal id in the goal book, or [`RANDOM_GOAL`].
+    pub id: i32,
+    /// The sentence (the social partner organises the scene for it).
+    pub text: String,
+    /// Its embedding under the current encoder.
+    pub embedding: Vec<f32>,
+}
+
+/// The target distribution of spec §7.6 as data, so that free-running actors draw their own
+/// targets: per batch, all imagined goals with probability `p_imagined`, else all known goals.
+#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct TargetPool {
+    /// Goal-book version this pool was built from.
+    pub book_version: u64,
+    /// Goals the social partner described (empty before the first: "Random Goal" targets).
+    pub known: Vec<TargetGoal>,
+    /// Imagined goals (empty before the onset).
+    pub imagined: Vec<TargetGoal>,
+    /// Probability that one batch's targets are all imagined (0 before the onset).
+    pub p_imagined: f64,
+    /// Probability that a logical worker's batch runs without noise (code: 0.1).
+    pub p_exploit: f64,
+    /// Episodes per logical worker per batch (code: 2).
+    pub episodes_per_worker: u32,
+}
+
+impl TargetPool {
+    /// Draw `n` targets as the learner's lock-step draw does: one known/imagined decision for
+    /// the batch, then goals uniformly from that set; random embeddings before the first known
+    /// goal.
+    pub fn draw(&self, n: usize, rng: &mut crate::rng::Rng) -> Vec<TargetGoal> {
+        if self.known.is_empty() {
+            return (0..n)
+                .map(|_| TargetGoal {
+                    id: RANDOM_GOAL,
+                    text: "Random Goal".to_string(),
+                    embedding: (0..EMBED_DIM).map(|_| rng.normal() as f32).collect(),
+                })
+                .collect();
+        }
+        let use_imagined = !self.imagined.is_empty() && rng.bernoulli(self.p_imagined);
+        let set = if use_imagined {
+            &self.imagined
+        } else {
+            &self.known
+        };
+        (0..n).map(|_| set[rng.below(set.len())].clone()).collect()
+    }
 }
 
 /// One actor's answer to an evaluation order.

@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use burn::prelude::*;
-use imagine_common::config::{Config, HindsightState};
+use imagine_common::config::{Config, HindsightState, Schedule};
 use imagine_common::exploration::InteractionCounts;
 use imagine_common::grammar::{DescrId, Split, catalog};
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
@@ -24,7 +24,7 @@ use imagine_common::rng::Rng;
 use imagine_common::social_partner::Descriptions;
 use imagine_common::wire::{
     BlobKind, EMBED_DIM, EpisodeMsg, EvalJob, EvalResult, GoalBook, Order, RANDOM_GOAL, SlotOrder,
-    TrainerStatus, decode, encode,
+    TargetGoal, TargetPool, TrainerStatus, decode, encode,
 };
 use serde::{Deserialize, Serialize};
 
@@ -48,6 +48,8 @@ struct Counters {
     rng: Rng,
     worker_rngs: Vec<Rng>,
     rank0_rng: Rng,
+    /// Free-running: received episodes skipped because the learner was behind.
+    skipped: u64,
 }
 
 /// Scores (state, goal) pairs with the learned reward function (inference copy).
@@ -101,6 +103,8 @@ pub struct Learner<A: Arch> {
     metrics: std::fs::File,
     reward_loaded: bool,
     incarnation: u64,
+    /// Free-running: received episodes not yet stored, oldest first.
+    free_pending: std::collections::VecDeque<Box<EpisodeMsg>>,
 }
 
 fn ddpg_config(cfg: &Config) -> DdpgConfig {
@@ -143,6 +147,7 @@ impl<A: Arch> Learner<A> {
                 .map(|w| Rng::derive(cfg.run.seed, 0x3000 + w))
                 .collect(),
             rank0_rng: Rng::derive(cfg.run.seed, 0x2000),
+            skipped: 0,
             rng,
         };
         let device = Device::flex();
@@ -185,6 +190,7 @@ impl<A: Arch> Learner<A> {
             incarnation: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_nanos() as u64),
+            free_pending: Default::default(),
         };
         l.resume()?;
         Ok(l)
@@ -202,6 +208,23 @@ impl<A: Arch> Learner<A> {
         let tmp = self.checkpoint_path().with_extension("tmp");
         std::fs::write(&tmp, &bytes)?;
         std::fs::rename(&tmp, self.checkpoint_path())?;
+        // The inference networks in the `playground --checkpoint DIR` format, so a user can
+        // render or evaluate the policy of the last epoch (modular policies only: that command
+        // builds the modular actor).
+        if self.cfg.policy.arch == imagine_common::config::Architecture::Modular {
+            let dir = self.run_dir.join("checkpoints");
+            for (name, bytes) in [
+                ("actor.bpk", self.ddpg.actor_bytes()?),
+                (
+                    "reward.bpk",
+                    imagine_common::nets::to_bytes(&self.scorer.net)?,
+                ),
+            ] {
+                let tmp = dir.join(format!("{name}.tmp"));
+                std::fs::write(&tmp, &bytes)?;
+                std::fs::rename(&tmp, dir.join(name))?;
+            }
+        }
         Ok(())
     }
 
@@ -297,6 +320,10 @@ impl<A: Arch> Learner<A> {
         }
         self.refresh(&subs)?;
         self.publish_policy(&subs)?;
+        if self.cfg.run.schedule == Schedule::FreeRunning {
+            self.run_free(&subs)?;
+            return self.stop(&subs);
+        }
         let mut i2c = InteractionCounts::new();
         let mut st = EpochStats::default();
         let mut epoch_start = Instant::now();
@@ -366,47 +393,7 @@ impl<A: Arch> Learner<A> {
             // accepts on s_T).
             let t2 = Instant::now();
             let episodes: Vec<Box<EpisodeMsg>> = got.into_iter().map(|e| e.expect("all")).collect();
-            let sp_reached: Vec<Vec<u32>> = episodes
-                .iter()
-                .map(|m| {
-                    m.description_ids()
-                        .filter(|&d| catalog().split(d) == Split::Train)
-                        .filter_map(|d| self.book_ids.get(catalog().text(d)).copied())
-                        .collect()
-                })
-                .collect();
-            for m in &episodes {
-                let ids: Vec<DescrId> = m.description_ids().collect();
-                i2c.add_episode(&Descriptions::from_ids(&ids));
-                st.lag = st.lag.max(self.c.policy_version - m.policy_version);
-            }
-            let reached = {
-                let memory = GoalMemory::from_book(&self.book);
-                let ce: Vec<CycleEpisode> = episodes
-                    .iter()
-                    .zip(&sp_reached)
-                    .map(|(m, r)| CycleEpisode {
-                        worker: m.slot as usize / per_worker,
-                        msg: m,
-                        sp_reached: self.status.sp_present.then_some(r.as_slice()),
-                    })
-                    .collect();
-                cycle_reached_goals(
-                    &ce,
-                    &memory,
-                    50,
-                    &mut self.c.rank0_rng,
-                    &mut self.c.worker_rngs,
-                    &mut self.scorer,
-                )
-            };
-            for (m, r) in episodes.iter().zip(&reached) {
-                let w = m.slot as usize / per_worker;
-                self.shards[w]
-                    .add_episode(m, r)
-                    .map_err(|e| format!("replay: {e:?}"))?;
-            }
-            st.episodes += per_cycle as u64;
+            self.store_cycle(&episodes, &mut i2c, &mut st)?;
             st.t_store += t2.elapsed().as_secs_f64();
             // 4. Updates.
             let t3 = Instant::now();
@@ -417,34 +404,240 @@ impl<A: Arch> Learner<A> {
                 self.ddpg.soft_update();
             }
             st.t_update += t3.elapsed().as_secs_f64();
-            self.c.policy_version += 1;
-            self.publish_policy(&subs)?;
-            self.c.cycle += 1;
-            // 5. End of epoch.
-            if self.c.cycle % self.cfg.run.cycles_per_epoch == 0 {
-                let te = Instant::now();
-                let eval = self.evaluate(&subs, epoch)?;
-                let Some(eval) = eval else { return Ok(()) };
-                let t_eval = te.elapsed().as_secs_f64();
-                self.c.epoch += 1;
-                self.write_metrics(
-                    epoch,
-                    &st,
-                    &i2c,
-                    &eval,
-                    t_eval,
-                    epoch_start.elapsed().as_secs_f64(),
-                )?;
-                self.checkpoint()?;
-                i2c.clear();
-                st = EpochStats::default();
-                epoch_start = Instant::now();
+            if !self.finish_cycle(&subs, &mut st, &mut i2c, &mut epoch_start)? {
+                return Ok(());
             }
         }
-        subs.orders
-            .send(&encode(BlobKind::CycleOrder, u64::MAX, &Order::Stop))?;
-        wake(&subs.wake_actors);
-        tracing::info!(epochs = self.c.epoch, "training finished");
+        self.stop(&subs)
+    }
+
+    /// Tell the actors to exit (after the last epoch, or on shutdown).
+    fn stop(&self, subs: &Subs) -> Result<(), Error> {
+        if self.c.epoch >= self.cfg.run.epochs {
+            subs.orders
+                .send(&encode(BlobKind::CycleOrder, u64::MAX, &Order::Stop))?;
+            wake(&subs.wake_actors);
+            tracing::info!(epochs = self.c.epoch, "training finished");
+        }
+        Ok(())
+    }
+
+    /// Store one cycle's episodes (in slot order: episode k belongs to logical worker
+    /// k / episodes_per_worker) with their modular-buffer goals: the social partner's
+    /// descriptions, plus imagined goals the learned reward accepts on s_T.
+    fn store_cycle(
+        &mut self,
+        episodes: &[Box<EpisodeMsg>],
+        i2c: &mut InteractionCounts,
+        st: &mut EpochStats,
+    ) -> Result<(), Error> {
+        let per_worker = self.cfg.run.episodes_per_worker;
+        let sp_reached: Vec<Vec<u32>> = episodes
+            .iter()
+            .map(|m| {
+                m.description_ids()
+                    .filter(|&d| catalog().split(d) == Split::Train)
+                    .filter_map(|d| self.book_ids.get(catalog().text(d)).copied())
+                    .collect()
+            })
+            .collect();
+        for m in episodes {
+            let ids: Vec<DescrId> = m.description_ids().collect();
+            i2c.add_episode(&Descriptions::from_ids(&ids));
+            // Saturating: a resumed learner's counter can be behind its predecessor's actors.
+            st.lag = st
+                .lag
+                .max(self.c.policy_version.saturating_sub(m.policy_version));
+        }
+        let reached = {
+            let memory = GoalMemory::from_book(&self.book);
+            let ce: Vec<CycleEpisode> = episodes
+                .iter()
+                .zip(&sp_reached)
+                .enumerate()
+                .map(|(k, (m, r))| CycleEpisode {
+                    worker: k / per_worker,
+                    msg: m,
+                    sp_reached: self.status.sp_present.then_some(r.as_slice()),
+                })
+                .collect();
+            cycle_reached_goals(
+                &ce,
+                &memory,
+                50,
+                &mut self.c.rank0_rng,
+                &mut self.c.worker_rngs,
+                &mut self.scorer,
+            )
+        };
+        for (k, (m, r)) in episodes.iter().zip(&reached).enumerate() {
+            self.shards[k / per_worker]
+                .add_episode(m, r)
+                .map_err(|e| format!("replay: {e:?}"))?;
+        }
+        st.episodes += episodes.len() as u64;
+        Ok(())
+    }
+
+    /// After a cycle's updates: new policy version, and at the end of an epoch the evaluation,
+    /// the metrics row and the checkpoint. False if shut down meanwhile.
+    fn finish_cycle(
+        &mut self,
+        subs: &Subs,
+        st: &mut EpochStats,
+        i2c: &mut InteractionCounts,
+        epoch_start: &mut Instant,
+    ) -> Result<bool, Error> {
+        let epoch = self.c.epoch;
+        self.c.policy_version += 1;
+        self.publish_policy(subs)?;
+        self.c.cycle += 1;
+        if self.c.cycle % self.cfg.run.cycles_per_epoch == 0 {
+            let te = Instant::now();
+            let eval = self.evaluate(subs, epoch)?;
+            let Some(eval) = eval else { return Ok(false) };
+            let t_eval = te.elapsed().as_secs_f64();
+            self.c.epoch += 1;
+            self.write_metrics(
+                epoch,
+                st,
+                i2c,
+                &eval,
+                t_eval,
+                epoch_start.elapsed().as_secs_f64(),
+            )?;
+            self.checkpoint()?;
+            let (rss, peak) = imagine_common::logging::resident_mib().unwrap_or((-1.0, -1.0));
+            tracing::info!(
+                epoch,
+                episodes_skipped = self.c.skipped,
+                rss_mib = rss,
+                peak_rss_mib = peak,
+                "epoch done"
+            );
+            i2c.clear();
+            *st = EpochStats::default();
+            *epoch_start = Instant::now();
+        }
+        Ok(true)
+    }
+
+    /// The free-running target distribution (spec §7.6) built from the current goal book.
+    fn free_order(&self) -> Order {
+        let goal = |g: &imagine_common::wire::GoalEntry| TargetGoal {
+            id: g.id as i32,
+            text: g.text.clone(),
+            embedding: g.embedding.clone(),
+        };
+        let imagined: Vec<TargetGoal> = self
+            .book
+            .goals
+            .iter()
+            .filter(|g| g.imagined)
+            .map(goal)
+            .collect();
+        Order::Free {
+            incarnation: self.incarnation,
+            epoch: self.c.epoch,
+            actors: self.cfg.run.actors as u32,
+            pool: TargetPool {
+                book_version: self.book.version,
+                known: self
+                    .book
+                    .goals
+                    .iter()
+                    .filter(|g| !g.imagined)
+                    .map(goal)
+                    .collect(),
+                // The reward-trainer decides the onset: imagined goals exist only after it.
+                p_imagined: if imagined.is_empty() {
+                    0.0
+                } else {
+                    self.cfg.imagination.p_imagined_targets
+                },
+                imagined,
+                p_exploit: self.cfg.policy.p_exploit,
+                episodes_per_worker: self.cfg.run.episodes_per_worker as u32,
+            },
+        }
+    }
+
+    /// The free-running schedule: actors never wait; the learner takes the received episodes a
+    /// cycle (12) at a time and runs the cycle's 50 updates before taking the next, so the
+    /// update-to-episode ratio is the lock-step one. Episodes that pile up beyond
+    /// `run.free_pending_cycles` cycles while it updates are skipped (oldest first, counted);
+    /// the reward-trainer still sees them all. Not bit-reproducible: which episodes form a
+    /// cycle depends on timing.
+    fn run_free(&mut self, subs: &Subs) -> Result<(), Error> {
+        let per_cycle = self.cfg.run.episodes_per_cycle();
+        let mut i2c = InteractionCounts::new();
+        let mut st = EpochStats::default();
+        let mut epoch_start = Instant::now();
+        let mut sent_book: Option<(u64, u64)> = None;
+        let mut owed = 0u64;
+        let mut t_updates = Instant::now();
+        while self.c.epoch < self.cfg.run.epochs {
+            if !self.ipc.alive() {
+                return Ok(());
+            }
+            self.refresh(subs)?;
+            if sent_book != Some((self.book.version, self.c.epoch)) {
+                let order = self.free_order();
+                subs.orders
+                    .send(&encode(BlobKind::CycleOrder, self.c.cycle, &order))?;
+                wake(&subs.wake_actors);
+                sent_book = Some((self.book.version, self.c.epoch));
+            }
+            subs.policy.update_connections();
+            subs.orders.update_connections();
+            self.drain_free(subs)?;
+            if owed > 0 {
+                self.update_once(&mut st);
+                owed -= 1;
+                if owed == 0 {
+                    self.ddpg.soft_update();
+                    st.t_update += t_updates.elapsed().as_secs_f64();
+                    if !self.finish_cycle(subs, &mut st, &mut i2c, &mut epoch_start)? {
+                        return Ok(());
+                    }
+                }
+                continue;
+            }
+            if self.free_pending.len() >= per_cycle {
+                let t = Instant::now();
+                let episodes: Vec<Box<EpisodeMsg>> = self.free_pending.drain(..per_cycle).collect();
+                self.store_cycle(&episodes, &mut i2c, &mut st)?;
+                st.t_store += t.elapsed().as_secs_f64();
+                if self.c.epoch >= self.cfg.policy.first_update_epoch
+                    && self.cfg.policy.updates_per_cycle > 0
+                {
+                    owed = self.cfg.policy.updates_per_cycle as u64;
+                    t_updates = Instant::now();
+                } else if !self.finish_cycle(subs, &mut st, &mut i2c, &mut epoch_start)? {
+                    return Ok(());
+                }
+                continue;
+            }
+            // Nothing to do until more episodes arrive.
+            let t = Instant::now();
+            if !self.ipc.wait(&subs.listener, Duration::from_millis(200)) {
+                return Ok(());
+            }
+            st.t_rollout += t.elapsed().as_secs_f64();
+        }
+        Ok(())
+    }
+
+    /// Free-running: move received episodes into the pending queue, keeping at most
+    /// `run.free_pending_cycles` cycles of them (the newest).
+    fn drain_free(&mut self, subs: &Subs) -> Result<(), Error> {
+        let pending = &mut self.free_pending;
+        subs.episodes.drain(|m| pending.push_back(Box::new(*m)))?;
+        let cap = self.cfg.run.episodes_per_cycle() * self.cfg.run.free_pending_cycles;
+        while self.free_pending.len() > cap {
+            self.free_pending.pop_front();
+            self.c.skipped += 1;
+        }
         Ok(())
     }
 
@@ -556,6 +749,10 @@ impl<A: Arch> Learner<A> {
             }
             subs.orders.update_connections();
             subs.policy.update_connections();
+            if self.cfg.run.schedule == Schedule::FreeRunning {
+                // Actors keep publishing while they evaluate: keep their episodes.
+                self.drain_free(subs)?;
+            }
             subs.results
                 .drain(|b| match decode::<EvalResult>(BlobKind::Eval, b) {
                     Ok((_, r)) if r.id == id => {

@@ -11,7 +11,7 @@ use std::path::Path;
 use std::time::{Duration, Instant};
 
 use burn::prelude::Device;
-use imagine_common::config::{Architecture, Config, HeldOut};
+use imagine_common::config::{Architecture, Config, HeldOut, Schedule};
 use imagine_common::grammar::{DescrId, Split, catalog};
 use imagine_common::imagination::GoalGenerator;
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
@@ -57,7 +57,19 @@ struct Trainer<M: RewardModule> {
     reward_version: u64,
     status: TrainerStatus,
     states_at_last_update: u64,
+    /// Free-running: the reward update running in a thread (its epoch, its start).
+    background: Option<Background<M>>,
 }
+
+/// A reward update running in a thread: the trainer comes back with its outcome.
+type Background<M> = (
+    std::thread::JoinHandle<(
+        RewardTrainer<M>,
+        Result<crate::trainer::UpdateReport, imagine_common::nets::NetIoError>,
+    )>,
+    u64,
+    Instant,
+);
 
 impl<M: RewardModule> Trainer<M> {
     fn embed(&mut self, texts: &[&str]) -> Vec<Vec<f32>> {
@@ -176,12 +188,75 @@ impl<M: RewardModule> Trainer<M> {
         if epoch % self.cfg.reward.update_every_epochs != 0 || self.memory.is_empty() {
             return;
         }
+        if self.cfg.run.schedule == Schedule::FreeRunning {
+            self.start_background(epoch, held_out_from);
+            return;
+        }
         let t = Instant::now();
         let report =
             self.trainer
                 .update(&self.memory, held_out_from, &mut self.rng, |e, loss, f1| {
                     tracing::debug!(epoch = e, loss, f1, "reward epoch")
                 });
+        self.apply(epoch, report, t.elapsed().as_secs_f64());
+    }
+
+    /// Free-running: train on a snapshot of the memory in a thread while ingestion goes on;
+    /// a twin with the old parameters embeds new goals meanwhile. An update that falls due
+    /// while one is running is skipped (logged).
+    fn start_background(&mut self, epoch: u64, held_out_from: u64) {
+        if self.background.is_some() {
+            tracing::warn!(
+                epoch,
+                "reward update skipped: the previous one is still running"
+            );
+            return;
+        }
+        let twin = self.trainer.twin();
+        let mut trainer = std::mem::replace(&mut self.trainer, twin);
+        let memory = self.memory.clone();
+        let mut rng = Rng::new(self.rng.next_u64());
+        let started = Instant::now();
+        let handle = std::thread::spawn(move || {
+            let report = trainer.update(&memory, held_out_from, &mut rng, |e, loss, f1| {
+                tracing::debug!(epoch = e, loss, f1, "reward epoch (background)")
+            });
+            (trainer, report)
+        });
+        tracing::info!(epoch, "reward update started in the background");
+        self.background = Some((handle, epoch, started));
+    }
+
+    /// Free-running: adopt a finished background update. True if one was adopted.
+    fn poll_background(&mut self) -> bool {
+        if !self
+            .background
+            .as_ref()
+            .is_some_and(|(h, _, _)| h.is_finished())
+        {
+            return false;
+        }
+        let (handle, epoch, started) = self.background.take().expect("checked");
+        match handle.join() {
+            Ok((trainer, report)) => {
+                self.trainer = trainer;
+                self.apply(epoch, report, started.elapsed().as_secs_f64());
+                true
+            }
+            Err(_) => {
+                tracing::error!("background reward update panicked; keeping the old model");
+                false
+            }
+        }
+    }
+
+    /// Adopt an update's outcome: new version, refreshed embeddings, status and logs.
+    fn apply(
+        &mut self,
+        epoch: u64,
+        report: Result<crate::trainer::UpdateReport, imagine_common::nets::NetIoError>,
+        seconds: f64,
+    ) {
         match report {
             Ok(r) => {
                 self.reward_version += 1;
@@ -193,13 +268,13 @@ impl<M: RewardModule> Trainer<M> {
                     .map(|(g, f, _)| (catalog().text(*g).to_string(), *f))
                     .collect();
                 self.status.reward_updates += 1;
-                self.status.reward_update_seconds = t.elapsed().as_secs_f64();
+                self.status.reward_update_seconds = seconds;
                 tracing::info!(
                     epoch,
                     version = self.reward_version,
                     f1 = r.best_f1,
                     train_epochs = r.epochs,
-                    seconds = self.status.reward_update_seconds,
+                    seconds,
                     "reward function updated"
                 );
                 for (g, f1) in &self.status.reward_f1_per_goal {
@@ -271,6 +346,7 @@ fn serve_with<M: RewardModule>(
             ..Default::default()
         },
         states_at_last_update: 0,
+        background: None,
         cfg,
     };
     let publish = |t: &Trainer<M>, model_too: bool| -> Result<(), Box<dyn std::error::Error>> {
@@ -293,11 +369,34 @@ fn serve_with<M: RewardModule>(
     wake(&wake_learner);
     let mut pending: BTreeMap<u64, Vec<Option<Final>>> = BTreeMap::new();
     let mut next_cycle = 0u64;
-    tracing::info!(run = run_id, "reward-trainer started");
+    let free = t.cfg.run.schedule == Schedule::FreeRunning;
+    let mut arrived: Vec<Final> = Vec::new();
+    tracing::info!(run = run_id, free, "reward-trainer started");
     while ipc.wait(&listener, Duration::from_millis(500)) {
         book_pub.update_connections();
         model_pub.update_connections();
         status_pub.update_connections();
+        if free {
+            // Arrival order, a cycle (12) at a time: there are no cycles to wait for.
+            episodes.drain(|m| {
+                arrived.push(Final {
+                    state: final_state(m),
+                    descriptions: m.description_ids().collect(),
+                })
+            })?;
+            let adopted = t.poll_background();
+            let mut changed = adopted;
+            while arrived.len() >= per_cycle {
+                let eps: Vec<Final> = arrived.drain(..per_cycle).collect();
+                changed |= t.ingest(next_cycle, &eps);
+                next_cycle += 1;
+            }
+            if changed {
+                publish(&t, adopted)?;
+                wake(&wake_learner);
+            }
+            continue;
+        }
         episodes.drain(|m| {
             if m.cycle < next_cycle || m.slot as usize >= per_cycle {
                 return; // a duplicate from a restarted actor, or garbage

@@ -123,6 +123,14 @@ impl<M: RewardModule> RewardTrainer<M> {
         }
     }
 
+    /// A trainer with the same parameters and a fresh optimiser: it embeds goals while the
+    /// real one trains in the background (free-running) and is dropped afterwards.
+    pub fn twin(&self) -> Self {
+        let mut t = RewardTrainer::new(self.model.clone(), self.cfg.clone(), self.device.clone());
+        t.f1_with_cached_embeddings = self.f1_with_cached_embeddings;
+        t
+    }
+
     /// The current model.
     pub fn model(&self) -> &M {
         &self.model

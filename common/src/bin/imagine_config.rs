@@ -79,12 +79,6 @@ fn main() -> ExitCode {
         eprintln!("imagine-config: {key}: {why}");
         return ExitCode::from(2);
     }
-    if cfg.run.schedule == Schedule::FreeRunning {
-        eprintln!(
-            "imagine-config: run.schedule: free_running is not implemented yet; use lock_step"
-        );
-        return ExitCode::from(2);
-    }
     if let Err(e) = std::fs::write(&out, cfg.to_toml()) {
         eprintln!("imagine-config: {}: {e}", out.display());
         return ExitCode::from(2);
