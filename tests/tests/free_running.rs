@@ -52,6 +52,25 @@ fn free_running_smoke_run_trains_and_stops_cleanly() {
     let trainer = log("reward-trainer-0.log");
     assert!(trainer.contains("reward update started in the background"));
     assert!(trainer.contains("reward function updated"));
+    // The checkpoint directory doubles as a `playground --checkpoint` directory: the policy of
+    // the last epoch can be watched.
+    let gif_dir = d.join("watch");
+    let render =
+        std::process::Command::new(imagine_e2e::repo_root().join("target/release/playground"))
+            .args(["render", "--checkpoint"])
+            .arg(d.join("checkpoints"))
+            .args(["--goal", "Grow any tree", "--out"])
+            .arg(&gif_dir)
+            .output()
+            .unwrap();
+    assert!(
+        render.status.success(),
+        "{}",
+        String::from_utf8_lossy(&render.stderr)
+    );
+    let gif = std::fs::read(gif_dir.join("episode.gif")).unwrap();
+    assert_eq!(&gif[..3], b"GIF");
+    assert!(gif_dir.join("frame_050.png").exists());
     assert!(
         shm_files(&run).is_empty(),
         "shared memory left: {:?}",
