@@ -116,6 +116,8 @@ pub struct Table {
     pub columns: HashMap<String, Vec<Option<f64>>>,
     /// Number of data rows.
     pub rows: usize,
+    /// The file ended in a half-written row (a run still writing), which was left out.
+    pub truncated: bool,
 }
 
 impl Table {
@@ -214,6 +216,8 @@ pub fn parse_csv(
         .map(|(k, _)| (k.to_string(), Vec::new()))
         .collect();
     let mut rows = 0;
+    let mut truncated = false;
+    let last_index = text.lines().count().saturating_sub(1);
     for (i, line) in lines {
         let line = line.trim_end_matches('\r');
         if line.trim().is_empty() {
@@ -221,6 +225,11 @@ pub fn parse_csv(
         }
         let lineno = i + 1;
         let fields: Vec<&str> = line.split(',').collect();
+        if fields.len() < header.len() && i == last_index && !text.ends_with('\n') {
+            // A writer that has not finished its row yet: not an error in the file.
+            truncated = true;
+            break;
+        }
         if fields.len() != header.len() {
             return Err(err(format!(
                 "{shown}:{lineno}: {} fields, but the header has {} columns",
@@ -244,16 +253,15 @@ pub fn parse_csv(
                     Some(v) => v,
                     None => {
                         return Err(err(format!(
-                            "{shown}:{lineno}:{}: column \"{name}\": expected a number or an empty cell, found \"{raw}\"",
+                            "{shown}:{lineno}:{}: column \"{name}\": expected a finite number or an empty cell, found \"{raw}\"",
                             offsets[*col]
                         )));
                     }
                 }
             };
-            columns
-                .get_mut(*name)
-                .expect("column map built from `wanted`")
-                .push(value);
+            if let Some(c) = columns.get_mut(*name) {
+                c.push(value);
+            }
         }
         rows += 1;
     }
@@ -261,6 +269,7 @@ pub fn parse_csv(
         path: path.to_path_buf(),
         columns,
         rows,
+        truncated,
     })
 }
 
@@ -273,7 +282,14 @@ fn parse_number(raw: &str) -> Option<Option<f64>> {
         _ => {}
     }
     let v: f64 = raw.parse().ok()?;
-    Some(if v.is_nan() { None } else { Some(v) })
+    if v.is_nan() {
+        Some(None)
+    } else if v.is_finite() {
+        Some(Some(v))
+    } else {
+        // An infinite value cannot be plotted or averaged; report it like a typo.
+        None
+    }
 }
 
 /// 1-based character column where each comma-separated field of `line` starts.
@@ -346,6 +362,9 @@ impl Run {
                 epochs_path.display()
             )));
         }
+        if epochs.truncated {
+            notes.push("the last line of metrics/epochs.csv is incomplete (still being written) and was left out".to_string());
+        }
         let dropped = dedupe_by_epoch(&mut epochs);
         if dropped > 0 {
             notes.push(format!(
@@ -356,6 +375,9 @@ impl Run {
         let reward = if reward_path.is_file() {
             let text = read(&reward_path)?;
             let t = parse_csv(&reward_path, &text, REWARD_COLUMNS, REWARD_REQUIRED, &[])?;
+            if t.truncated {
+                notes.push("the last line of metrics/reward.csv is incomplete (still being written) and was left out".to_string());
+            }
             if t.rows == 0 {
                 notes.push("metrics/reward.csv has no rows yet".to_string());
                 None
@@ -529,8 +551,32 @@ mod tests {
         .unwrap_err();
         assert_eq!(
             e.0,
-            "m/epochs.csv:3:6: column \"sr_train\": expected a number or an empty cell, found \"x1\""
+            "m/epochs.csv:3:6: column \"sr_train\": expected a finite number or an empty cell, found \"x1\""
         );
+    }
+
+    #[test]
+    fn half_written_last_row_is_left_out() {
+        let t = parse_csv(
+            Path::new("x.csv"),
+            "epoch,episodes,sr_train\n0,10,0.5\n1,2",
+            EPOCH_COLUMNS,
+            EPOCH_REQUIRED,
+            &["sr_train"],
+        )
+        .unwrap();
+        assert_eq!(t.rows, 1);
+        assert!(t.truncated);
+        // The same short row followed by a newline is an error in the file.
+        let e = parse_csv(
+            Path::new("x.csv"),
+            "epoch,episodes,sr_train\n0,10,0.5\n1,2\n",
+            EPOCH_COLUMNS,
+            EPOCH_REQUIRED,
+            &["sr_train"],
+        )
+        .unwrap_err();
+        assert_eq!(e.0, "x.csv:3: 2 fields, but the header has 3 columns");
     }
 
     #[test]

@@ -148,7 +148,12 @@ fn x_extent(fig: &Figure) -> (f64, f64) {
         hi = hi.max(x);
     }
     let lo = lo.min(0.0);
-    if !(hi > lo) { (lo, lo + 1.0) } else { (lo, hi) }
+    // No finite extent (no data, or a single x): fall back to a unit range.
+    if hi.partial_cmp(&lo) == Some(std::cmp::Ordering::Greater) {
+        (lo, hi)
+    } else {
+        (lo, lo + 1.0)
+    }
 }
 
 fn y_extent(fig: &Figure) -> (f64, f64) {

@@ -17,6 +17,15 @@ pub const TYPE_NAMES: [&str; 5] = [
     "predicate dynamics",
 ];
 
+/// The same, short enough for the legend column.
+const TYPE_LEGEND: [&str; 5] = [
+    "attribute-object",
+    "object ident.",
+    "pred.-category",
+    "pred.-object",
+    "pred. dynamics",
+];
+
 /// The x-axis label every curve over training time uses.
 pub const X_EPISODES: &str = "training episodes (count)";
 /// y-axis label for success rates.
@@ -114,7 +123,7 @@ pub fn figures(run: &Run) -> (Vec<Figure>, Vec<Skipped>) {
         .enumerate()
         .map(|(k, c)| {
             let mut l = Line::new(
-                format!("Type {}: {}", k + 1, TYPE_NAMES[k]),
+                format!("Type {}: {}", k + 1, TYPE_LEGEND[k]),
                 run.series(c),
                 plot::color(k),
             );
@@ -411,8 +420,7 @@ pub fn markdown(run: &Run, figs: &[Figure], skipped: &[Skipped]) -> String {
     let _ = writeln!(o, "## Final numbers beside the paper's\n");
     let _ = writeln!(
         o,
-        "One run here; the paper's values are over 10 seeds ({}).\n",
-        "mean ± std unless stated"
+        "One run here; the paper's values are over 10 seeds (mean ± std unless stated).\n"
     );
     let _ = writeln!(o, "| quantity | this run | paper | where in the paper |");
     let _ = writeln!(o, "|---|---|---|---|");
@@ -428,12 +436,12 @@ pub fn markdown(run: &Run, figs: &[Figure], skipped: &[Skipped]) -> String {
         value_at(run, "sr_test", fmt3),
         &paper::SR_TEST,
     );
-    for k in 0..5 {
+    for (k, (name, reference)) in TYPE_NAMES.iter().zip(&paper::SR_TEST_TYPES).enumerate() {
         row(
             &mut o,
-            &format!("SR test Type {} ({})", k + 1, TYPE_NAMES[k]),
+            &format!("SR test Type {} ({name})", k + 1),
             value_at(run, &format!("sr_test_type{}", k + 1), fmt3),
-            &paper::SR_TEST_TYPES[k],
+            reference,
         );
     }
     row(

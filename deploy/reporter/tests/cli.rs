@@ -267,7 +267,7 @@ fn malformed_value_names_file_line_and_column() {
     let out = run(&d, &["run_small"]);
     assert_user_error(
         &out,
-        "run_small/metrics/epochs.csv:3:7: column \"sr_train\": expected a number or an empty cell, found \"0.2x\"",
+        "run_small/metrics/epochs.csv:3:7: column \"sr_train\": expected a finite number or an empty cell, found \"0.2x\"",
     );
     // Nothing is written for a bad run.
     assert!(!d.join("run_small/plots").exists());
