@@ -233,7 +233,8 @@ fn draw<DB: DrawingBackend>(
                 tick(*v)
             }
         })
-        .light_line_style(RGBColor(236, 236, 236))
+        .max_light_lines(1)
+        .light_line_style(RGBColor(240, 240, 240))
         .bold_line_style(RGBColor(210, 210, 210))
         .draw()?;
     for l in &fig.lines {
