@@ -15,8 +15,9 @@ use burn::prelude::Device;
 use clap::Parser;
 use imagine_common::config::Config;
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
+use imagine_common::playground::OBS_DIM;
 use imagine_common::rollout::{EpisodeSpec, Noise, run_batch};
-use imagine_common::wire::{BlobKind, EvalResult, Order, decode, encode};
+use imagine_common::wire::{BlobKind, EvalFinal, EvalResult, Order, decode, encode};
 use policy::PolicyNet;
 
 #[derive(Parser)]
@@ -53,6 +54,15 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
+}
+
+/// s_T = [o_T, o_T − o_0] of an episode, the state the reward function scores.
+fn final_state(obs: &[[f32; OBS_DIM]]) -> Vec<f32> {
+    let (first, last) = (&obs[0], &obs[obs.len() - 1]);
+    last.iter()
+        .copied()
+        .chain(last.iter().zip(first).map(|(l, f)| l - f))
+        .collect()
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -168,6 +178,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                 policy_version,
                 actors,
                 jobs,
+                final_states,
             } => {
                 if done_eval == Some((incarnation, id)) || version != Some(policy_version) {
                     continue;
@@ -178,6 +189,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                     .filter(|(k, _)| *k as u32 % actors == me)
                     .collect();
                 let mut outcomes = Vec::with_capacity(mine.len());
+                let mut finals = Vec::new();
                 for chunk in mine.chunks(256) {
                     let specs: Vec<EpisodeSpec> = chunk
                         .iter()
@@ -186,12 +198,25 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                     let records = run_batch(specs, |s, g, n| net.act(s, g, n, &device));
                     for ((k, _), r) in chunk.iter().zip(records) {
                         outcomes.push((*k as u32, r.success, r.water_touched, r.food_touched));
+                        if final_states {
+                            finals.push(EvalFinal {
+                                job: *k as u32,
+                                state: final_state(&r.observations),
+                                descriptions: r
+                                    .descriptions
+                                    .as_slice()
+                                    .iter()
+                                    .map(|d| d.0)
+                                    .collect(),
+                            });
+                        }
                     }
                 }
                 let msg = EvalResult {
                     id,
                     actor: me,
                     outcomes,
+                    finals,
                 };
                 results.send(&encode(BlobKind::Eval, id, &msg))?;
                 done_eval = Some((incarnation, id));

@@ -99,7 +99,7 @@ pub enum BlobKind {
 }
 
 /// Bumped whenever a message layout changes.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 const MAGIC: [u8; 4] = *b"IMGN";
 /// Header bytes before the payload.
 pub const HEADER_LEN: usize = 4 + 4 + 1 + 8 + 8 + 8;
@@ -444,6 +444,9 @@ pub enum Order {
         actors: u32,
         /// The episodes.
         jobs: Vec<EvalJob>,
+        /// Also send back each episode's final state and descriptions (for the zero-shot reward
+        /// F1; only on test-evaluation epochs, because it makes the answer ≈ 1 KB per episode).
+        final_states: bool,
     },
     /// Finish: exit cleanly.
     Stop,
@@ -458,6 +461,19 @@ pub struct EvalResult {
     pub actor: u32,
     /// (job index, success, water touched the target, food touched the target).
     pub outcomes: Vec<(u32, bool, bool, bool)>,
+    /// Final states and descriptions of the jobs, when the order asked for them.
+    pub finals: Vec<EvalFinal>,
+}
+
+/// The end of one evaluation episode, as the reward function sees it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalFinal {
+    /// Job index.
+    pub job: u32,
+    /// s_T = [o_T, o_T − o_0] (240 floats).
+    pub state: Vec<f32>,
+    /// The social partner's descriptions of s_T (catalog ids: train, test and extra).
+    pub descriptions: Vec<u16>,
 }
 
 /// The reward-trainer's progress, published after every cycle it has ingested.

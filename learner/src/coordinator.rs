@@ -17,14 +17,16 @@ use burn::prelude::*;
 use imagine_common::config::{Config, HindsightState};
 use imagine_common::exploration::InteractionCounts;
 use imagine_common::grammar::{DescrId, Split, catalog};
+use imagine_common::imagination::coverage_precision;
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
 use imagine_common::nets::{RewardNet, RewardNetConfig, binary_reward, load_bytes};
 use imagine_common::playground::{ACTION_DIM, STATE_DIM};
 use imagine_common::rng::Rng;
 use imagine_common::social_partner::Descriptions;
+use imagine_common::tensorboard::EventWriter;
 use imagine_common::wire::{
-    BlobKind, EMBED_DIM, EpisodeMsg, EvalJob, EvalResult, GoalBook, Order, RANDOM_GOAL, SlotOrder,
-    TrainerStatus, decode, encode,
+    BlobKind, EMBED_DIM, EpisodeMsg, EvalFinal, EvalJob, EvalResult, GoalBook, Order, RANDOM_GOAL,
+    SlotOrder, TrainerStatus, decode, encode,
 };
 use serde::{Deserialize, Serialize};
 
@@ -33,6 +35,7 @@ use crate::hindsight::{
     CycleEpisode, GoalMemory, HindsightConfig, RandomGoalScoring, ScoreQuery, ScoreState,
     cycle_reached_goals, materialise_training_batch, relabel,
 };
+use crate::metrics::{GoalCounts, SuccessRates, adaptation, tag_of};
 use crate::replay::{BATCH_SIZE, ReplayShard};
 
 type Error = Box<dyn std::error::Error>;
@@ -68,6 +71,30 @@ impl crate::hindsight::RewardScorer for Scorer {
     }
 }
 
+impl Scorer {
+    /// Binary rewards of every (state, goal) pair, goal-major (entry g·n + i), scored in chunks
+    /// of states with the fast pair path so memory stays bounded on big evaluations.
+    fn reward_matrix(&self, states: &[f32], goals: &[f32]) -> Vec<bool> {
+        let n = states.len() / STATE_DIM;
+        let k = goals.len() / EMBED_DIM;
+        let mut out = vec![false; n * k];
+        let chunk = (32_768 / k.max(1)).max(1);
+        for a in (0..n).step_by(chunk) {
+            let b = (a + chunk).min(n);
+            let pairs: Vec<(u32, u32)> = (0..b - a)
+                .flat_map(|i| (0..k).map(move |j| (i as u32, j as u32)))
+                .collect();
+            let p = self
+                .net
+                .score_pairs(&states[a * STATE_DIM..b * STATE_DIM], goals, &pairs);
+            for (&(i, j), &v) in pairs.iter().zip(&p) {
+                out[j as usize * n + a + i as usize] = binary_reward(v);
+            }
+        }
+        out
+    }
+}
+
 /// Per-epoch accumulators for the metrics row.
 #[derive(Default)]
 struct EpochStats {
@@ -83,6 +110,7 @@ struct EpochStats {
     t_hindsight: f64,
     episodes: u64,
     lag: u64,
+    lag_sum: u64,
 }
 
 /// The learner.
@@ -101,6 +129,13 @@ pub struct Learner<A: Arch> {
     metrics: std::fs::File,
     reward_loaded: bool,
     incarnation: u64,
+    /// Scalars for TensorBoard (`None` if the event file could not be created: metrics still go
+    /// to the CSV).
+    tb: Option<EventWriter>,
+    /// When this process started, and the `wall_seconds` of the last row an earlier incarnation
+    /// wrote: together they make `wall_seconds` cumulative across resumes.
+    started: Instant,
+    wall_offset: f64,
 }
 
 fn ddpg_config(cfg: &Config) -> DdpgConfig {
@@ -115,12 +150,58 @@ fn ddpg_config(cfg: &Config) -> DdpgConfig {
     }
 }
 
-/// Metrics CSV header (one row per epoch; documented in the README).
-pub const METRICS_HEADER: &str = "epoch,episodes,cycles,updates,sr_train,sr_test,sr_test_type1,\
+/// Metrics CSV header (one row per epoch; documented in the README). The columns after
+/// `epoch_seconds` were appended later; tools read columns by name.
+pub const METRICS_HEADER: &str = concat!(
+    "epoch,episodes,cycles,updates,sr_train,sr_test,sr_test_type1,\
 sr_test_type2,sr_test_type3,sr_test_type4,sr_test_type5,i2c_train,i2c_test,i2c_extra,\
 sr_train_go,sr_train_grasp,sr_train_grow,known_goals,imagined_goals,imagined_in_test,reward_f1,reward_updates,critic_loss,actor_loss,\
 mean_q,pos_rew_ratio,episodes_per_s,updates_per_s,policy_lag,seconds_rollout,seconds_trainer,\
-seconds_store,seconds_update,seconds_hindsight,seconds_eval,epoch_seconds";
+seconds_store,seconds_update,seconds_hindsight,seconds_eval,epoch_seconds",
+    ",wall_seconds,imagination_active,known_train,known_test,known_other,imagined_train,\
+imagined_test,imagined_other,imagined_coverage,imagined_precision,reward_f1_zs_test,\
+reward_f1_zs_type1,reward_f1_zs_type2,reward_f1_zs_type3,reward_f1_zs_type4,reward_f1_zs_type5,\
+adapt_water,adapt_food,policy_lag_mean"
+);
+
+/// Open `epochs.csv` for appending. A file written with another header is moved aside (its
+/// rows could not be read under the new one); returns the file and the last `wall_seconds`
+/// found in it (0 for a new file).
+fn open_metrics(path: &Path) -> Result<(std::fs::File, f64), Error> {
+    let mut offset = 0.0;
+    if let Ok(text) = std::fs::read_to_string(path) {
+        let mut lines = text.lines();
+        let header = lines.next().unwrap_or("");
+        if header != METRICS_HEADER {
+            let aside = path.with_extension(format!(
+                "{}.csv.old",
+                std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .map_or(0, |d| d.as_secs())
+            ));
+            tracing::warn!(
+                from = %path.display(),
+                to = %aside.display(),
+                "epochs.csv has another header; moved aside"
+            );
+            std::fs::rename(path, &aside)?;
+        } else if let Some(col) = header.split(',').position(|h| h == "wall_seconds") {
+            offset = lines
+                .filter_map(|l| l.split(',').nth(col)?.parse::<f64>().ok())
+                .last()
+                .unwrap_or(0.0);
+        }
+    }
+    let fresh = !path.exists();
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)?;
+    if fresh {
+        writeln!(f, "{METRICS_HEADER}")?;
+    }
+    Ok((f, offset))
+}
 
 impl<A: Arch> Learner<A> {
     /// Connect to the run, resuming from `checkpoints/learner.bin` when it exists.
@@ -150,15 +231,15 @@ impl<A: Arch> Learner<A> {
         let metrics_dir = run_dir.join("metrics");
         std::fs::create_dir_all(&metrics_dir)?;
         std::fs::create_dir_all(run_dir.join("checkpoints"))?;
-        let metrics_path = metrics_dir.join("epochs.csv");
-        let fresh = !metrics_path.exists();
-        let mut metrics = std::fs::OpenOptions::new()
-            .create(true)
-            .append(true)
-            .open(&metrics_path)?;
-        if fresh {
-            writeln!(metrics, "{METRICS_HEADER}")?;
-        }
+        let (metrics, wall_offset) = open_metrics(&metrics_dir.join("epochs.csv"))?;
+        let tb = match EventWriter::create(&run_dir.join("tensorboard").join("learner"), "learner")
+        {
+            Ok(w) => Some(w),
+            Err(e) => {
+                tracing::warn!("no TensorBoard events: {e}");
+                None
+            }
+        };
         let hindsight = HindsightConfig {
             max_candidates: cfg.hindsight.candidates,
             positive_ratio: cfg.hindsight.positive_ratio,
@@ -185,6 +266,9 @@ impl<A: Arch> Learner<A> {
             incarnation: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_nanos() as u64),
+            tb,
+            started: Instant::now(),
+            wall_offset,
         };
         l.resume()?;
         Ok(l)
@@ -379,6 +463,7 @@ impl<A: Arch> Learner<A> {
                 let ids: Vec<DescrId> = m.description_ids().collect();
                 i2c.add_episode(&Descriptions::from_ids(&ids));
                 st.lag = st.lag.max(self.c.policy_version - m.policy_version);
+                st.lag_sum += self.c.policy_version - m.policy_version;
             }
             let reached = {
                 let memory = GoalMemory::from_book(&self.book);
@@ -544,11 +629,13 @@ impl<A: Arch> Learner<A> {
             policy_version: self.c.policy_version,
             actors: self.cfg.run.actors as u32,
             jobs,
+            final_states: test_now,
         };
         subs.orders
             .send(&encode(BlobKind::CycleOrder, id, &order))?;
         wake(&subs.wake_actors);
         let mut results: BTreeMap<u32, (bool, bool, bool)> = BTreeMap::new();
+        let mut finals: BTreeMap<u32, EvalFinal> = BTreeMap::new();
         let mut last = Instant::now();
         while results.len() < job_goal.len() {
             if !self.ipc.wait(&subs.listener, Duration::from_millis(500)) {
@@ -562,6 +649,9 @@ impl<A: Arch> Learner<A> {
                         for (k, s, w, f) in r.outcomes {
                             results.insert(k, (s, w, f));
                         }
+                        for f in r.finals {
+                            finals.insert(f.job, f);
+                        }
                     }
                     Ok(_) => {}
                     Err(e) => tracing::error!("bad eval result: {e}"),
@@ -571,40 +661,61 @@ impl<A: Arch> Learner<A> {
                 last = Instant::now();
             }
         }
-        let mut per_goal: BTreeMap<DescrId, (usize, usize)> = BTreeMap::new();
-        for (k, (s, _, _)) in &results {
-            let e = per_goal.entry(job_goal[*k as usize]).or_default();
-            e.0 += *s as usize;
-            e.1 += 1;
-        }
-        let sr = |filter: &dyn Fn(DescrId) -> bool| {
-            let v: Vec<f64> = per_goal
+        let sr = SuccessRates::from_outcomes(
+            results
                 .iter()
-                .filter(|(g, _)| filter(**g))
-                .map(|(_, (s, n))| *s as f64 / *n as f64)
-                .collect();
-            if v.is_empty() {
-                f64::NAN
-            } else {
-                v.iter().sum::<f64>() / v.len() as f64
-            }
+                .map(|(k, (s, _, _))| (job_goal[*k as usize], *s)),
+        );
+        // Adaptation and zero-shot reward F1 are test-set measures: only on test epochs.
+        let adapt = if test_now {
+            adaptation(
+                results
+                    .iter()
+                    .map(|(k, (_, w, f))| (job_goal[*k as usize], *w, *f)),
+            )
+        } else {
+            None
         };
-        let sr_train = sr(&|g| c.split(g) == Split::Train);
-        let sr_test = sr(&|g| c.split(g) == Split::Test);
-        let by_type: Vec<f64> = (1..=5u8)
-            .map(|t| sr(&|g| c.test_type(g) == Some(t)))
-            .collect();
-        let by_predicate: Vec<f64> = ["Go ", "Grasp ", "Grow "]
-            .iter()
-            .map(|p| sr(&|g| c.split(g) == Split::Train && c.text(g).starts_with(p)))
-            .collect();
-        tracing::info!(epoch, sr_train, sr_test, "evaluation");
+        let zero_shot = (test_now && !finals.is_empty()).then(|| self.zero_shot_f1(&finals));
+        tracing::info!(
+            epoch,
+            sr_train = sr.train,
+            sr_test = sr.test,
+            f1_zs_test = zero_shot.map_or(f64::NAN, |z| z.test),
+            "evaluation"
+        );
         Ok(Some(EvalOutcome {
-            sr_train,
-            sr_test,
-            by_type,
-            by_predicate,
+            sr_train: sr.train,
+            sr_test: sr.test,
+            by_type: sr.by_type,
+            by_predicate: sr.by_predicate,
+            adaptation: adapt.map(|(w, f, _)| (w, f)),
+            zero_shot,
         }))
+    }
+
+    /// Zero-shot F1 of the current reward function on the test goals, over the final states of
+    /// the evaluation episodes, labelled by the social partner's descriptions of those states.
+    fn zero_shot_f1(
+        &self,
+        finals: &BTreeMap<u32, EvalFinal>,
+    ) -> imagine_common::metrics::F1Summary {
+        let c = catalog();
+        let goals: Vec<DescrId> = c.ids(Split::Test).collect();
+        let texts: Vec<&str> = goals.iter().map(|&g| c.text(g)).collect();
+        let emb = self.embed(&texts).concat();
+        let states: Vec<f32> = finals
+            .values()
+            .flat_map(|f| f.state.iter().copied())
+            .collect();
+        let descriptions: Vec<Vec<DescrId>> = finals
+            .values()
+            .map(|f| f.descriptions.iter().map(|&d| DescrId(d)).collect())
+            .collect();
+        let labels = imagine_common::metrics::labels_from_descriptions(&goals, &descriptions);
+        let predictions = self.scorer.reward_matrix(&states, &emb);
+        let per_goal = imagine_common::metrics::f1_by_goal(&goals, &labels, &predictions);
+        imagine_common::metrics::summarise(&per_goal)
     }
 
     /// Goal embeddings with the current reward-trainer encoder.
@@ -634,30 +745,44 @@ impl<A: Arch> Learner<A> {
     ) -> Result<(), Error> {
         let c = catalog();
         let known = self.book.goals.iter().filter(|g| !g.imagined).count();
-        let imagined: Vec<&str> = self
+        let imagined: Vec<String> = self
             .book
             .goals
             .iter()
             .filter(|g| g.imagined)
-            .map(|g| g.text.as_str())
+            .map(|g| g.text.clone())
             .collect();
         let in_test = imagined
             .iter()
             .filter(|t| c.id(t).is_some_and(|id| c.split(id) == Split::Test))
             .count();
+        let counts = GoalCounts::of(&self.book);
+        let (coverage, precision) = if imagined.is_empty() {
+            (f64::NAN, f64::NAN)
+        } else {
+            coverage_precision(&imagined)
+        };
+        let zs = ev.zero_shot;
+        let zs_type = |t: usize| zs.map_or(f64::NAN, |z| z.by_type[t]);
+        let (water, food) = ev.adaptation.unwrap_or((f64::NAN, f64::NAN));
         let u = st.updates.max(1) as f64;
+        let episodes = self.c.cycle * self.cfg.run.episodes_per_cycle() as u64;
+        let wall = self.wall_offset + self.started.elapsed().as_secs_f64();
+        // Each cell as (CSV text, value for TensorBoard); integers print as integers, reals with
+        // 6 decimals, NaN as an empty cell (and no TensorBoard point).
+        let int = |x: u64| (x.to_string(), x as f64);
         let f = |x: f64| {
             if x.is_nan() {
-                String::new()
+                (String::new(), x)
             } else {
-                format!("{x:.6}")
+                (format!("{x:.6}"), x)
             }
         };
         let row = [
-            epoch.to_string(),
-            (self.c.cycle * self.cfg.run.episodes_per_cycle() as u64).to_string(),
-            self.c.cycle.to_string(),
-            self.c.updates.to_string(),
+            int(epoch),
+            int(episodes),
+            int(self.c.cycle),
+            int(self.c.updates),
             f(ev.sr_train),
             f(ev.sr_test),
             f(ev.by_type[0]),
@@ -665,24 +790,24 @@ impl<A: Arch> Learner<A> {
             f(ev.by_type[2]),
             f(ev.by_type[3]),
             f(ev.by_type[4]),
-            i2c.i2c(Split::Train).to_string(),
-            i2c.i2c(Split::Test).to_string(),
-            i2c.i2c(Split::Extra).to_string(),
+            int(i2c.i2c(Split::Train)),
+            int(i2c.i2c(Split::Test)),
+            int(i2c.i2c(Split::Extra)),
             f(ev.by_predicate[0]),
             f(ev.by_predicate[1]),
             f(ev.by_predicate[2]),
-            known.to_string(),
-            imagined.len().to_string(),
-            in_test.to_string(),
+            int(known as u64),
+            int(imagined.len() as u64),
+            int(in_test as u64),
             f(self.status.reward_f1),
-            self.status.reward_updates.to_string(),
+            int(self.status.reward_updates),
             f(st.critic_loss / u),
             f(st.actor_loss / u),
             f(st.mean_q / u),
             f(st.positive_ratio / u),
             f(st.episodes as f64 / epoch_seconds),
             f(st.updates as f64 / st.t_update.max(1e-9)),
-            st.lag.to_string(),
+            int(st.lag),
             f(st.t_rollout),
             f(st.t_trainer),
             f(st.t_store),
@@ -690,17 +815,50 @@ impl<A: Arch> Learner<A> {
             f(st.t_hindsight),
             f(t_eval),
             f(epoch_seconds),
-        ]
-        .join(",");
-        writeln!(self.metrics, "{row}")?;
+            // Appended columns.
+            f(wall),
+            int(self.cfg.imagination.active(epoch) as u64),
+            int(counts.known[0] as u64),
+            int(counts.known[1] as u64),
+            int(counts.known[2] as u64),
+            int(counts.imagined[0] as u64),
+            int(counts.imagined[1] as u64),
+            int(counts.imagined[2] as u64),
+            f(coverage),
+            f(precision),
+            f(zs.map_or(f64::NAN, |z| z.test)),
+            f(zs_type(0)),
+            f(zs_type(1)),
+            f(zs_type(2)),
+            f(zs_type(3)),
+            f(zs_type(4)),
+            f(water),
+            f(food),
+            f(st.lag_sum as f64 / st.episodes.max(1) as f64),
+        ];
+        let header: Vec<&str> = METRICS_HEADER.split(',').collect();
+        debug_assert_eq!(header.len(), row.len());
+        let line: Vec<&str> = row.iter().map(|(t, _)| t.as_str()).collect();
+        writeln!(self.metrics, "{}", line.join(","))?;
         self.metrics.flush()?;
+        if let Some(tb) = &mut self.tb {
+            let tags: Vec<(String, f64)> = header
+                .iter()
+                .zip(&row)
+                .filter_map(|(h, (_, v))| tag_of(h).map(|t| (t, *v)))
+                .collect();
+            let refs: Vec<(&str, f64)> = tags.iter().map(|(t, v)| (t.as_str(), *v)).collect();
+            if let Err(e) = tb.scalars(episodes as i64, &refs).and_then(|_| tb.flush()) {
+                tracing::warn!("TensorBoard events not written: {e}");
+            }
+        }
         // One line for the launcher's status display.
         let status = format!(
             "epoch {} cycle {} episodes {} sr_train {} known {} imagined {} eps/s {:.1}\n",
             epoch + 1,
             self.c.cycle,
-            self.c.cycle * self.cfg.run.episodes_per_cycle() as u64,
-            f(ev.sr_train),
+            episodes,
+            f(ev.sr_train).0,
             known,
             imagined.len(),
             st.episodes as f64 / epoch_seconds
@@ -715,6 +873,10 @@ struct EvalOutcome {
     sr_test: f64,
     by_type: Vec<f64>,
     by_predicate: Vec<f64>,
+    /// (water, food) fractions on the adaptation goals, on test epochs.
+    adaptation: Option<(f64, f64)>,
+    /// Zero-shot reward F1 on the test goals, on test epochs.
+    zero_shot: Option<imagine_common::metrics::F1Summary>,
 }
 
 /// The learner's ports.

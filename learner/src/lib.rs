@@ -1,10 +1,12 @@
 //! The learner role: replay shards with the modular buffer and batch sampling (`replay`),
 //! reward-guided goal substitution with the s_T acceptance tests (`hindsight`), the DDPG update
-//! over the MA or flat actor/critic (`ddpg`), and the cycle coordinator (`coordinator`).
+//! over the MA or flat actor/critic (`ddpg`), the cycle coordinator (`coordinator`) and the
+//! pure computations of its metrics rows (`metrics`).
 
 pub mod coordinator;
 pub mod ddpg;
 pub mod hindsight;
+pub mod metrics;
 pub mod replay;
 
 #[cfg(test)]

@@ -40,6 +40,9 @@ pub struct RewardMemory {
     neg: Vec<VecDeque<u64>>,
     /// Goal ids in order of first appearance (the batch pool).
     pool: Vec<DescrId>,
+    /// Every description of each stored state (train, test and extra), by slot: training uses
+    /// only `pos`/`neg`, but the held-out F1 on test goals needs the full description sets.
+    descriptions: Vec<Vec<DescrId>>,
 }
 
 /// One training example: a state and a goal with its label.
@@ -63,6 +66,7 @@ impl RewardMemory {
             pos: vec![VecDeque::new(); n_goals],
             neg: vec![VecDeque::new(); n_goals],
             pool: Vec::new(),
+            descriptions: Vec::new(),
         }
     }
 
@@ -79,8 +83,10 @@ impl RewardMemory {
         let slot = (id % self.cfg.capacity as u64) as usize;
         if slot < self.states.len() {
             self.states[slot] = *state;
+            self.descriptions[slot].clear();
         } else {
             self.states.push(*state);
+            self.descriptions.push(Vec::new());
         }
         let oldest = self.oldest();
         for lists in [&mut self.pos, &mut self.neg] {
@@ -131,6 +137,19 @@ impl RewardMemory {
     pub fn state(&self, id: u64) -> &[f32; STATE_DIM] {
         debug_assert!(id >= self.oldest() && id < self.next_id);
         &self.states[(id % self.cfg.capacity as u64) as usize]
+    }
+
+    /// Record every description of the stored state `id` (empty until set).
+    pub fn set_descriptions(&mut self, id: u64, descriptions: &[DescrId]) {
+        debug_assert!(id >= self.oldest() && id < self.next_id);
+        let slot = (id % self.cfg.capacity as u64) as usize;
+        self.descriptions[slot] = descriptions.to_vec();
+    }
+
+    /// Every description recorded for the stored state `id`.
+    pub fn descriptions(&self, id: u64) -> &[DescrId] {
+        debug_assert!(id >= self.oldest() && id < self.next_id);
+        &self.descriptions[(id % self.cfg.capacity as u64) as usize]
     }
 
     /// The goals that have data, in order of first appearance.
@@ -275,6 +294,13 @@ mod tests {
         assert_eq!(all.len(), 6);
         assert!(all.iter().all(|e| e.state >= 2));
         assert_eq!(m.labelled_since(4).len(), 2);
+        // Full descriptions follow their state and are dropped with it.
+        m.set_descriptions(4, &[a, DescrId(9)]);
+        assert_eq!(m.descriptions(4), &[a, DescrId(9)]);
+        assert!(m.descriptions(3).is_empty());
+        m.add(&st(5.0), &[a], &[b]); // reuses the slot of state 2
+        assert!(m.descriptions(5).is_empty());
+        assert_eq!(m.descriptions(4), &[a, DescrId(9)]);
     }
 
     #[test]

@@ -15,12 +15,14 @@ use imagine_common::config::{Architecture, Config, HeldOut};
 use imagine_common::grammar::{DescrId, Split, catalog};
 use imagine_common::imagination::GoalGenerator;
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
+use imagine_common::nets::EMBED_DIM;
 use imagine_common::nets::{FlatRewardConfig, LanguageEncoderConfig, RewardNetConfig};
 use imagine_common::playground::{OBS_DIM, STATE_DIM};
 use imagine_common::rng::Rng;
 use imagine_common::wire::{BlobKind, EpisodeMsg, GoalBook, GoalEntry, TrainerStatus, encode};
 
 use crate::memory::{MemoryConfig, RewardMemory};
+use crate::metrics::{RewardMetrics, UpdateRow};
 use crate::trainer::{RewardModule, RewardTrainer};
 
 /// What the trainer keeps of an episode.
@@ -57,6 +59,8 @@ struct Trainer<M: RewardModule> {
     reward_version: u64,
     status: TrainerStatus,
     states_at_last_update: u64,
+    /// reward.csv, reward_goals.csv and TensorBoard (`None` if they could not be opened).
+    metrics: Option<RewardMetrics>,
 }
 
 impl<M: RewardModule> Trainer<M> {
@@ -127,7 +131,8 @@ impl<M: RewardModule> Trainer<M> {
                         .social_partner
                         .feedback
                         .feedback(&train, &known_before, &mut self.rng);
-                self.memory.add(&e.state, &fb.positives, &fb.negatives);
+                let id = self.memory.add(&e.state, &fb.positives, &fb.negatives);
+                self.memory.set_descriptions(id, &e.descriptions);
                 for g in fb.positives {
                     if !self.known.contains(&g) {
                         self.known.push(g);
@@ -205,14 +210,74 @@ impl<M: RewardModule> Trainer<M> {
                 for (g, f1) in &self.status.reward_f1_per_goal {
                     tracing::info!(goal = %g, f1, "reward F1 per goal");
                 }
+                let row = UpdateRow {
+                    update: self.status.reward_updates,
+                    epoch,
+                    episodes: (epoch + 1) * self.cfg.run.episodes_per_epoch() as u64,
+                    memory_states: self.memory.len(),
+                    epochs_trained: r.epochs,
+                    best_epoch: r.best_epoch,
+                    seconds: self.status.reward_update_seconds,
+                };
+                self.record_update(&row, held_out_from);
             }
             Err(e) => tracing::error!("reward update failed: {e}"),
         }
     }
 }
 
+impl<M: RewardModule> Trainer<M> {
+    /// F1 of the updated reward function on the held-out states (ids ≥ `from`) for every train
+    /// and test goal, labels from all the descriptions of each state; then append the rows.
+    fn record_update(&mut self, row: &UpdateRow, from: u64) {
+        let Some(metrics) = self.metrics.as_mut() else {
+            return;
+        };
+        let c = catalog();
+        let ids: Vec<u64> = (from.max(self.memory.oldest())..self.memory.next_id()).collect();
+        let goals: Vec<DescrId> = c.ids(Split::Train).chain(c.ids(Split::Test)).collect();
+        let descriptions: Vec<Vec<DescrId>> = ids
+            .iter()
+            .map(|&i| self.memory.descriptions(i).to_vec())
+            .collect();
+        let labels = imagine_common::metrics::labels_from_descriptions(&goals, &descriptions);
+        let emb = self.trainer.embeddings(&goals);
+        let n = ids.len();
+        // Goal-major pairs, a few goals at a time so the materialised states stay small.
+        let mut predictions = Vec::with_capacity(goals.len() * n);
+        for chunk in emb.chunks(16) {
+            let mut states = Vec::with_capacity(chunk.len() * n * STATE_DIM);
+            let mut h = Vec::with_capacity(chunk.len() * n * EMBED_DIM);
+            for e in chunk {
+                for &i in &ids {
+                    states.extend_from_slice(self.memory.state(i));
+                    h.extend_from_slice(e);
+                }
+            }
+            predictions.extend(
+                self.trainer
+                    .probabilities(&states, &h)
+                    .into_iter()
+                    .map(imagine_common::nets::binary_reward),
+            );
+        }
+        let per_goal = imagine_common::metrics::f1_by_goal(&goals, &labels, &predictions);
+        let s = imagine_common::metrics::summarise(&per_goal);
+        tracing::info!(
+            update = row.update,
+            held_out = n,
+            f1_train = s.train,
+            f1_test = s.test,
+            "held-out F1 after the update"
+        );
+        if let Err(e) = metrics.record(row, &per_goal) {
+            tracing::warn!("reward metrics not written: {e}");
+        }
+    }
+}
+
 /// Run the reward-trainer process until SIGTERM.
-pub fn serve(cfg: Config, run_id: &str, _run_dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
+pub fn serve(cfg: Config, run_id: &str, run_dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
     let device = Device::flex().autodiff();
     let mut rng = Rng::derive(cfg.run.seed, 0xBEEF);
     let encoder = LanguageEncoderConfig::new().with_init(cfg.reward.lstm_init);
@@ -221,13 +286,13 @@ pub fn serve(cfg: Config, run_id: &str, _run_dir: &Path) -> Result<(), Box<dyn s
             let m = RewardNetConfig::new()
                 .with_encoder(encoder)
                 .init(&device, &mut rng)?;
-            serve_with(m, cfg, run_id, device, rng)
+            serve_with(m, cfg, run_id, run_dir, device, rng)
         }
         Architecture::Flat => {
             let m = FlatRewardConfig::new()
                 .with_encoder(encoder)
                 .init(&device, &mut rng);
-            serve_with(m, cfg, run_id, device, rng)
+            serve_with(m, cfg, run_id, run_dir, device, rng)
         }
     }
 }
@@ -236,9 +301,17 @@ fn serve_with<M: RewardModule>(
     model: M,
     cfg: Config,
     run_id: &str,
+    run_dir: &Path,
     device: Device,
     rng: Rng,
 ) -> Result<(), Box<dyn std::error::Error>> {
+    let metrics = match RewardMetrics::open(run_dir) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            tracing::warn!("{}: reward metrics disabled: {e}", run_dir.display());
+            None
+        }
+    };
     let ipc = Ipc::open(run_id, "reward-trainer")?;
     let episodes = ipc.episode_subscriber()?;
     let book_pub = ipc.blob_publisher(BlobService::GoalBook)?;
@@ -271,6 +344,7 @@ fn serve_with<M: RewardModule>(
             ..Default::default()
         },
         states_at_last_update: 0,
+        metrics,
         cfg,
     };
     let publish = |t: &Trainer<M>, model_too: bool| -> Result<(), Box<dyn std::error::Error>> {
