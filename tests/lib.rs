@@ -97,7 +97,7 @@ pub fn metrics_without_timing(dir: &Path) -> Vec<Vec<String>> {
         .iter()
         .enumerate()
         .filter(|(_, h)| {
-            !(h.starts_with("seconds") || h.ends_with("per_s") || *h == "epoch_seconds")
+            !(h.starts_with("seconds") || h.ends_with("per_s") || h.ends_with("_seconds"))
         })
         .map(|(i, _)| i)
         .collect();

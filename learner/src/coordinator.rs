@@ -715,7 +715,14 @@ impl<A: Arch> Learner<A> {
         let labels = imagine_common::metrics::labels_from_descriptions(&goals, &descriptions);
         let predictions = self.scorer.reward_matrix(&states, &emb);
         let per_goal = imagine_common::metrics::f1_by_goal(&goals, &labels, &predictions);
-        imagine_common::metrics::summarise(&per_goal)
+        let summary = imagine_common::metrics::summarise(&per_goal);
+        tracing::info!(
+            states = descriptions.len(),
+            goals_with_positives = per_goal.iter().filter(|g| g.positives > 0).count(),
+            f1_test = summary.test,
+            "zero-shot reward F1"
+        );
+        summary
     }
 
     /// Goal embeddings with the current reward-trainer encoder.

@@ -35,6 +35,71 @@ fn smoke_run_with_two_actors_learns_nothing_but_does_everything() {
         "reward updated twice"
     );
     assert!(m[3][col("known_goals")].parse::<u64>().unwrap() > 0);
+    // The appended columns, in the order the report tool reads them.
+    let header = std::fs::read_to_string(d.join("metrics/epochs.csv")).unwrap();
+    let header = header.lines().next().unwrap();
+    assert!(
+        header.ends_with(
+            ",epoch_seconds,wall_seconds,imagination_active,known_train,known_test,known_other,\
+imagined_train,imagined_test,imagined_other,imagined_coverage,imagined_precision,\
+reward_f1_zs_test,reward_f1_zs_type1,reward_f1_zs_type2,reward_f1_zs_type3,reward_f1_zs_type4,\
+reward_f1_zs_type5,adapt_water,adapt_food,policy_lag_mean"
+        ),
+        "{header}"
+    );
+    assert!(m.iter().all(|r| r.len() == m[0].len()), "ragged rows");
+    // Imagination starts from epoch 0, which the code shifts to epoch 2 (spec §7.8); the test
+    // goals are evaluated after epoch 1 (test_every 2), so the test-set measures are there only.
+    assert_eq!(m[1][col("imagination_active")], "0");
+    assert_eq!(m[3][col("imagination_active")], "1");
+    for r in [1, 3] {
+        assert!(m[r][col("reward_f1_zs_test")].is_empty());
+        assert!(m[r][col("adapt_water")].is_empty());
+    }
+    // The zero-shot F1 needs a test goal with a positive final state, which an untrained agent
+    // may not produce; the learner logs it either way.
+    assert!(
+        std::fs::read_to_string(d.join("logs/learner-0.log"))
+            .unwrap()
+            .contains("zero-shot reward F1 states=255 "),
+        "no zero-shot F1 on the 191 + 64 final states"
+    );
+    assert!(!m[2][col("adapt_water")].is_empty());
+    let wall: Vec<f64> = m[1..]
+        .iter()
+        .map(|r| r[col("wall_seconds")].parse().unwrap())
+        .collect();
+    assert!(wall.windows(2).all(|w| w[1] > w[0]), "{wall:?}");
+    // The reward-trainer's files: the smoke preset updates the reward after epochs 0 and 2.
+    let read = |f: &str| std::fs::read_to_string(d.join("metrics").join(f)).unwrap();
+    let reward = read("reward.csv");
+    let mut lines = reward.lines();
+    assert_eq!(
+        lines.next(),
+        Some(
+            "update,epoch,episodes,memory_states,f1_train,f1_test,f1_type1,f1_type2,f1_type3,\
+f1_type4,f1_type5,epochs_trained,best_epoch,seconds"
+        )
+    );
+    assert!(lines.count() >= 1, "no reward update row");
+    let goals = read("reward_goals.csv");
+    assert!(goals.starts_with("update,episodes,goal,split,type,f1,positives,negatives\n"));
+    assert!(goals.lines().count() > 255, "one row per goal and update");
+    // TensorBoard: one non-empty event file per role.
+    for role in ["learner", "reward-trainer"] {
+        let dir = d.join("tensorboard").join(role);
+        let files: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()))
+            .flatten()
+            .filter(|e| {
+                e.file_name()
+                    .to_string_lossy()
+                    .starts_with("events.out.tfevents.")
+                    && e.metadata().is_ok_and(|m| m.len() > 100)
+            })
+            .collect();
+        assert_eq!(files.len(), 1, "{role}: {files:?}");
+    }
     // Episodes came from both actors, the policy version advanced, the reward update reached
     // the learner.
     let log = |f: &str| std::fs::read_to_string(d.join("logs").join(f)).unwrap();
