@@ -914,3 +914,55 @@ impl Subs {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn metrics_file_continues_wall_time_and_moves_an_old_header_aside() {
+        let dir = std::env::temp_dir().join(format!("imagine-epochs-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("epochs.csv");
+        // New file: header only, offset 0.
+        let (f, offset) = open_metrics(&path).unwrap();
+        drop(f);
+        assert_eq!(offset, 0.0);
+        // Two rows with wall_seconds: a resumed learner continues from the last one.
+        let col = METRICS_HEADER
+            .split(',')
+            .position(|h| h == "wall_seconds")
+            .unwrap();
+        let n = METRICS_HEADER.split(',').count();
+        let row = |w: &str| {
+            let mut r = vec!["0"; n];
+            r[col] = w;
+            r.join(",")
+        };
+        let text = format!("{METRICS_HEADER}\n{}\n{}\n", row("1.5"), row("12.25"));
+        std::fs::write(&path, &text).unwrap();
+        let (_, offset) = open_metrics(&path).unwrap();
+        assert_eq!(offset, 12.25);
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            text,
+            "no second header"
+        );
+        // A file of the old 36-column layout is moved aside, not mixed with new rows.
+        std::fs::write(&path, "epoch,episodes\n0,24\n").unwrap();
+        let (_, offset) = open_metrics(&path).unwrap();
+        assert_eq!(offset, 0.0);
+        assert_eq!(
+            std::fs::read_to_string(&path).unwrap(),
+            format!("{METRICS_HEADER}\n")
+        );
+        let aside = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".csv.old"))
+            .count();
+        assert_eq!(aside, 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
