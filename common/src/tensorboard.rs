@@ -14,7 +14,7 @@ use std::path::{Path, PathBuf};
 /// that itself contains CRCs stays well distributed.
 pub fn masked_crc32c(bytes: &[u8]) -> u32 {
     let c = crc32c::crc32c(bytes);
-    ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8)
+    c.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
 fn varint(out: &mut Vec<u8>, mut v: u64) {

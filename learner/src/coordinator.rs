@@ -187,8 +187,8 @@ fn open_metrics(path: &Path) -> Result<(std::fs::File, f64), Error> {
             std::fs::rename(path, &aside)?;
         } else if let Some(col) = header.split(',').position(|h| h == "wall_seconds") {
             offset = lines
-                .filter_map(|l| l.split(',').nth(col)?.parse::<f64>().ok())
-                .last()
+                .rev()
+                .find_map(|l| l.split(',').nth(col)?.parse::<f64>().ok())
                 .unwrap_or(0.0);
         }
     }

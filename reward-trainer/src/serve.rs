@@ -213,7 +213,7 @@ impl<M: RewardModule> Trainer<M> {
                 let row = UpdateRow {
                     update: self.status.reward_updates,
                     epoch,
-                    episodes: (epoch + 1) * self.cfg.run.episodes_per_epoch() as u64,
+                    episodes: (epoch + 1) * self.cfg.run.episodes_per_epoch(),
                     memory_states: self.memory.len(),
                     epochs_trained: r.epochs,
                     best_epoch: r.best_epoch,
