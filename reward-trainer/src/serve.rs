@@ -15,12 +15,14 @@ use imagine_common::config::{Architecture, Config, HeldOut, Schedule};
 use imagine_common::grammar::{DescrId, Split, catalog};
 use imagine_common::imagination::GoalGenerator;
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
+use imagine_common::nets::EMBED_DIM;
 use imagine_common::nets::{FlatRewardConfig, LanguageEncoderConfig, RewardNetConfig};
 use imagine_common::playground::{OBS_DIM, STATE_DIM};
 use imagine_common::rng::Rng;
 use imagine_common::wire::{BlobKind, EpisodeMsg, GoalBook, GoalEntry, TrainerStatus, encode};
 
 use crate::memory::{MemoryConfig, RewardMemory};
+use crate::metrics::{RewardMetrics, UpdateRow};
 use crate::trainer::{RewardModule, RewardTrainer};
 
 /// What the trainer keeps of an episode.
@@ -57,8 +59,11 @@ struct Trainer<M: RewardModule> {
     reward_version: u64,
     status: TrainerStatus,
     states_at_last_update: u64,
-    /// Free-running: the reward update running in a thread (its epoch, its start).
+    /// Free-running: the reward update running in a thread (its epoch, first held-out state,
+    /// start).
     background: Option<Background<M>>,
+    /// reward.csv, reward_goals.csv and TensorBoard (`None` if they could not be opened).
+    metrics: Option<RewardMetrics>,
 }
 
 /// A reward update running in a thread: the trainer comes back with its outcome.
@@ -67,6 +72,7 @@ type Background<M> = (
         RewardTrainer<M>,
         Result<crate::trainer::UpdateReport, imagine_common::nets::NetIoError>,
     )>,
+    u64,
     u64,
     Instant,
 );
@@ -139,7 +145,8 @@ impl<M: RewardModule> Trainer<M> {
                         .social_partner
                         .feedback
                         .feedback(&train, &known_before, &mut self.rng);
-                self.memory.add(&e.state, &fb.positives, &fb.negatives);
+                let id = self.memory.add(&e.state, &fb.positives, &fb.negatives);
+                self.memory.set_descriptions(id, &e.descriptions);
                 for g in fb.positives {
                     if !self.known.contains(&g) {
                         self.known.push(g);
@@ -198,7 +205,7 @@ impl<M: RewardModule> Trainer<M> {
                 .update(&self.memory, held_out_from, &mut self.rng, |e, loss, f1| {
                     tracing::debug!(epoch = e, loss, f1, "reward epoch")
                 });
-        self.apply(epoch, report, t.elapsed().as_secs_f64());
+        self.apply(epoch, held_out_from, report, t.elapsed().as_secs_f64());
     }
 
     /// Free-running: train on a snapshot of the memory in a thread while ingestion goes on;
@@ -224,7 +231,7 @@ impl<M: RewardModule> Trainer<M> {
             (trainer, report)
         });
         tracing::info!(epoch, "reward update started in the background");
-        self.background = Some((handle, epoch, started));
+        self.background = Some((handle, epoch, held_out_from, started));
     }
 
     /// Free-running: adopt a finished background update. True if one was adopted.
@@ -232,15 +239,20 @@ impl<M: RewardModule> Trainer<M> {
         if !self
             .background
             .as_ref()
-            .is_some_and(|(h, _, _)| h.is_finished())
+            .is_some_and(|(h, ..)| h.is_finished())
         {
             return false;
         }
-        let (handle, epoch, started) = self.background.take().expect("checked");
+        let (handle, epoch, held_out_from, started) = self.background.take().expect("checked");
         match handle.join() {
             Ok((trainer, report)) => {
                 self.trainer = trainer;
-                self.apply(epoch, report, started.elapsed().as_secs_f64());
+                self.apply(
+                    epoch,
+                    held_out_from,
+                    report,
+                    started.elapsed().as_secs_f64(),
+                );
                 true
             }
             Err(_) => {
@@ -254,6 +266,7 @@ impl<M: RewardModule> Trainer<M> {
     fn apply(
         &mut self,
         epoch: u64,
+        held_out_from: u64,
         report: Result<crate::trainer::UpdateReport, imagine_common::nets::NetIoError>,
         seconds: f64,
     ) {
@@ -280,14 +293,74 @@ impl<M: RewardModule> Trainer<M> {
                 for (g, f1) in &self.status.reward_f1_per_goal {
                     tracing::info!(goal = %g, f1, "reward F1 per goal");
                 }
+                let row = UpdateRow {
+                    update: self.status.reward_updates,
+                    epoch,
+                    episodes: (epoch + 1) * self.cfg.run.episodes_per_epoch(),
+                    memory_states: self.memory.len(),
+                    epochs_trained: r.epochs,
+                    best_epoch: r.best_epoch,
+                    seconds: self.status.reward_update_seconds,
+                };
+                self.record_update(&row, held_out_from);
             }
             Err(e) => tracing::error!("reward update failed: {e}"),
         }
     }
 }
 
+impl<M: RewardModule> Trainer<M> {
+    /// F1 of the updated reward function on the held-out states (ids ≥ `from`) for every train
+    /// and test goal, labels from all the descriptions of each state; then append the rows.
+    fn record_update(&mut self, row: &UpdateRow, from: u64) {
+        let Some(metrics) = self.metrics.as_mut() else {
+            return;
+        };
+        let c = catalog();
+        let ids: Vec<u64> = (from.max(self.memory.oldest())..self.memory.next_id()).collect();
+        let goals: Vec<DescrId> = c.ids(Split::Train).chain(c.ids(Split::Test)).collect();
+        let descriptions: Vec<Vec<DescrId>> = ids
+            .iter()
+            .map(|&i| self.memory.descriptions(i).to_vec())
+            .collect();
+        let labels = imagine_common::metrics::labels_from_descriptions(&goals, &descriptions);
+        let emb = self.trainer.embeddings(&goals);
+        let n = ids.len();
+        // Goal-major pairs, a few goals at a time so the materialised states stay small.
+        let mut predictions = Vec::with_capacity(goals.len() * n);
+        for chunk in emb.chunks(16) {
+            let mut states = Vec::with_capacity(chunk.len() * n * STATE_DIM);
+            let mut h = Vec::with_capacity(chunk.len() * n * EMBED_DIM);
+            for e in chunk {
+                for &i in &ids {
+                    states.extend_from_slice(self.memory.state(i));
+                    h.extend_from_slice(e);
+                }
+            }
+            predictions.extend(
+                self.trainer
+                    .probabilities(&states, &h)
+                    .into_iter()
+                    .map(imagine_common::nets::binary_reward),
+            );
+        }
+        let per_goal = imagine_common::metrics::f1_by_goal(&goals, &labels, &predictions);
+        let s = imagine_common::metrics::summarise(&per_goal);
+        tracing::info!(
+            update = row.update,
+            held_out = n,
+            f1_train = s.train,
+            f1_test = s.test,
+            "held-out F1 after the update"
+        );
+        if let Err(e) = metrics.record(row, &per_goal) {
+            tracing::warn!("reward metrics not written: {e}");
+        }
+    }
+}
+
 /// Run the reward-trainer process until SIGTERM.
-pub fn serve(cfg: Config, run_id: &str, _run_dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
+pub fn serve(cfg: Config, run_id: &str, run_dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
     let device = Device::flex().autodiff();
     let mut rng = Rng::derive(cfg.run.seed, 0xBEEF);
     let encoder = LanguageEncoderConfig::new().with_init(cfg.reward.lstm_init);
@@ -296,13 +369,13 @@ pub fn serve(cfg: Config, run_id: &str, _run_dir: &Path) -> Result<(), Box<dyn s
             let m = RewardNetConfig::new()
                 .with_encoder(encoder)
                 .init(&device, &mut rng)?;
-            serve_with(m, cfg, run_id, device, rng)
+            serve_with(m, cfg, run_id, run_dir, device, rng)
         }
         Architecture::Flat => {
             let m = FlatRewardConfig::new()
                 .with_encoder(encoder)
                 .init(&device, &mut rng);
-            serve_with(m, cfg, run_id, device, rng)
+            serve_with(m, cfg, run_id, run_dir, device, rng)
         }
     }
 }
@@ -311,9 +384,17 @@ fn serve_with<M: RewardModule>(
     model: M,
     cfg: Config,
     run_id: &str,
+    run_dir: &Path,
     device: Device,
     rng: Rng,
 ) -> Result<(), Box<dyn std::error::Error>> {
+    let metrics = match RewardMetrics::open(run_dir) {
+        Ok(m) => Some(m),
+        Err(e) => {
+            tracing::warn!("{}: reward metrics disabled: {e}", run_dir.display());
+            None
+        }
+    };
     let ipc = Ipc::open(run_id, "reward-trainer")?;
     let episodes = ipc.episode_subscriber()?;
     let book_pub = ipc.blob_publisher(BlobService::GoalBook)?;
@@ -347,6 +428,7 @@ fn serve_with<M: RewardModule>(
         },
         states_at_last_update: 0,
         background: None,
+        metrics,
         cfg,
     };
     let publish = |t: &Trainer<M>, model_too: bool| -> Result<(), Box<dyn std::error::Error>> {
