@@ -14,12 +14,15 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use burn::prelude::*;
-use imagine_common::config::{Config, HindsightState, Schedule};
+use imagine_common::config::{Architecture, Config, HindsightState, Schedule};
 use imagine_common::exploration::InteractionCounts;
 use imagine_common::grammar::{DescrId, Split, catalog};
 use imagine_common::imagination::coverage_precision;
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
-use imagine_common::nets::{RewardNet, RewardNetConfig, binary_reward, load_bytes};
+use imagine_common::nets::{
+    FlatReward, FlatRewardConfig, LanguageEncoder, NetIoError, RewardNet, RewardNetConfig,
+    binary_reward, load_bytes, to_bytes,
+};
 use imagine_common::playground::{ACTION_DIM, STATE_DIM};
 use imagine_common::rng::Rng;
 use imagine_common::social_partner::Descriptions;
@@ -55,18 +58,88 @@ struct Counters {
     skipped: u64,
 }
 
+/// The learner's inference copy of the reward function, in the architecture the
+/// reward-trainer trains (its parameter blobs only load into the same architecture).
+#[derive(Clone, Debug)]
+enum ScorerNet {
+    /// MA-R (default): scored with the fast pair path.
+    Modular(RewardNet),
+    /// FA-R (`reward.arch = "flat"`).
+    Flat(FlatReward),
+}
+
+impl ScorerNet {
+    fn new(arch: Architecture, device: &Device) -> Result<Self, Error> {
+        let mut rng = Rng::new(0);
+        Ok(match arch {
+            Architecture::Modular => {
+                ScorerNet::Modular(RewardNetConfig::new().init(device, &mut rng)?)
+            }
+            Architecture::Flat => ScorerNet::Flat(FlatRewardConfig::new().init(device, &mut rng)),
+        })
+    }
+
+    /// Reward probabilities of (state index, goal index) pairs: `states` n×240, `goals` k×100.
+    fn score_pairs(
+        &self,
+        states: &[f32],
+        goals: &[f32],
+        pairs: &[(u32, u32)],
+        device: &Device,
+    ) -> Vec<f32> {
+        match self {
+            ScorerNet::Modular(n) => n.score_pairs(states, goals, pairs),
+            ScorerNet::Flat(n) => {
+                if pairs.is_empty() {
+                    return Vec::new();
+                }
+                let mut s = Vec::with_capacity(pairs.len() * STATE_DIM);
+                let mut h = Vec::with_capacity(pairs.len() * EMBED_DIM);
+                for &(i, j) in pairs {
+                    let (i, j) = (i as usize, j as usize);
+                    s.extend_from_slice(&states[i * STATE_DIM..(i + 1) * STATE_DIM]);
+                    h.extend_from_slice(&goals[j * EMBED_DIM..(j + 1) * EMBED_DIM]);
+                }
+                let b = pairs.len();
+                let s = Tensor::<2>::from_data(TensorData::new(s, [b, STATE_DIM]), device);
+                let h = Tensor::<2>::from_data(TensorData::new(h, [b, EMBED_DIM]), device);
+                n.forward_embedding(s, h)
+                    .into_data()
+                    .try_to_vec::<f32>()
+                    .expect("f32")
+            }
+        }
+    }
+
+    fn encoder(&self) -> &LanguageEncoder {
+        match self {
+            ScorerNet::Modular(n) => &n.encoder,
+            ScorerNet::Flat(n) => &n.encoder,
+        }
+    }
+
+    fn load(&self, bytes: &[u8]) -> Result<Self, NetIoError> {
+        Ok(match self {
+            ScorerNet::Modular(n) => ScorerNet::Modular(load_bytes(n.clone(), bytes)?),
+            ScorerNet::Flat(n) => ScorerNet::Flat(load_bytes(n.clone(), bytes)?),
+        })
+    }
+}
+
 /// Scores (state, goal) pairs with the learned reward function (inference copy).
 struct Scorer {
-    net: RewardNet,
+    net: ScorerNet,
     device: Device,
 }
 
 impl crate::hindsight::RewardScorer for Scorer {
     fn score(&mut self, q: &ScoreQuery, out: &mut [bool]) {
         // One batched call per query; the fast path skips the per-object input's zero columns.
-        for (o, p) in out
-            .iter_mut()
-            .zip(self.net.score_pairs(&q.states, &q.goals, &q.pairs))
+        for (o, p) in
+            out.iter_mut().zip(
+                self.net
+                    .score_pairs(&q.states, &q.goals, &q.pairs, &self.device),
+            )
         {
             *o = binary_reward(p);
         }
@@ -86,9 +159,12 @@ impl Scorer {
             let pairs: Vec<(u32, u32)> = (0..b - a)
                 .flat_map(|i| (0..k).map(move |j| (i as u32, j as u32)))
                 .collect();
-            let p = self
-                .net
-                .score_pairs(&states[a * STATE_DIM..b * STATE_DIM], goals, &pairs);
+            let p = self.net.score_pairs(
+                &states[a * STATE_DIM..b * STATE_DIM],
+                goals,
+                &pairs,
+                &self.device,
+            );
             for (&(i, j), &v) in pairs.iter().zip(&p) {
                 out[j as usize * n + a + i as usize] = binary_reward(v);
             }
@@ -232,7 +308,7 @@ impl<A: Arch> Learner<A> {
             rng,
         };
         let device = Device::flex();
-        let net = RewardNetConfig::new().init(&device, &mut Rng::new(0))?;
+        let net = ScorerNet::new(cfg.reward.arch, &device)?;
         let metrics_dir = run_dir.join("metrics");
         std::fs::create_dir_all(&metrics_dir)?;
         std::fs::create_dir_all(run_dir.join("checkpoints"))?;
@@ -295,15 +371,16 @@ impl<A: Arch> Learner<A> {
         // The inference networks in the `playground --checkpoint DIR` format, so a user can
         // render or evaluate the policy of the last epoch (modular policies only: that command
         // builds the modular actor).
-        if self.cfg.policy.arch == imagine_common::config::Architecture::Modular {
+        if self.cfg.policy.arch == Architecture::Modular {
             let dir = self.run_dir.join("checkpoints");
-            for (name, bytes) in [
+            let mut files = vec![
                 ("actor.bpk", self.ddpg.actor_bytes()?),
-                (
-                    "reward.bpk",
-                    imagine_common::nets::to_bytes(&self.scorer.net)?,
-                ),
-            ] {
+                ("encoder.bpk", to_bytes(self.scorer.net.encoder())?),
+            ];
+            if let ScorerNet::Modular(n) = &self.scorer.net {
+                files.push(("reward.bpk", to_bytes(n)?));
+            }
+            for (name, bytes) in files {
                 let tmp = dir.join(format!("{name}.tmp"));
                 std::fs::write(&tmp, &bytes)?;
                 std::fs::rename(&tmp, dir.join(name))?;
@@ -345,7 +422,7 @@ impl<A: Arch> Learner<A> {
         }
         if let Some(b) = subs.model.latest()? {
             let (v, params): (u64, Vec<u8>) = decode(BlobKind::RewardModel, &b)?;
-            self.scorer.net = load_bytes(self.scorer.net.clone(), &params)?;
+            self.scorer.net = self.scorer.net.load(&params)?;
             self.reward_loaded = true;
             tracing::info!(version = v, "reward model loaded");
         }
@@ -927,7 +1004,7 @@ impl<A: Arch> Learner<A> {
             imagine_common::nets::goals_tensor(texts, &self.scorer.device).expect("catalog goals");
         self.scorer
             .net
-            .encoder
+            .encoder()
             .forward(x)
             .into_data()
             .try_to_vec::<f32>()
