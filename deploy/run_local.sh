@@ -79,13 +79,42 @@ start_actor() {
   "$bin/imagine-actor" "${common[@]}" --actor "$1" 2>>"$run_dir/logs/actor-$1.stderr" &
   pids[actor$1]=$!
 }
-"$bin/imagine-reward-trainer" serve "${common[@]}" 2>>"$run_dir/logs/reward-trainer-0.stderr" &
-pids[trainer]=$!
+trainer_log="$run_dir/logs/reward-trainer-0.log"
+# Start the reward-trainer and wait until it is subscribed and has published (its "started"
+# line): a learner that started earlier could issue a cycle whose episodes it never sees.
+start_trainer() {
+  local before now
+  before=$(grep -c "reward-trainer started" "$trainer_log" 2>/dev/null)
+  "$bin/imagine-reward-trainer" serve "${common[@]}" 2>>"$run_dir/logs/reward-trainer-0.stderr" &
+  pids[trainer]=$!
+  for _ in $(seq 1 600); do
+    now=$(grep -c "reward-trainer started" "$trainer_log" 2>/dev/null)
+    [ "${now:-0}" -gt "${before:-0}" ] && return 0
+    kill -0 "${pids[trainer]}" 2>/dev/null || return 1
+    sleep 0.1
+  done
+  return 1
+}
 start_learner() {
   "$bin/imagine-learner" "${common[@]}" 2>>"$run_dir/logs/learner-0.stderr" &
   pids[learner]=$!
 }
+stop_pid() {
+  kill -TERM "$1" 2>/dev/null
+  for _ in $(seq 1 50); do kill -0 "$1" 2>/dev/null || break; sleep 0.1; done
+  kill -KILL "$1" 2>/dev/null
+  wait "$1" 2>/dev/null
+}
+# The learner and the reward-trainer restart together, each from its checkpoint of the same
+# epoch, so a lock-step run continues exactly as if nothing had happened.
+restart_learner_and_trainer() {
+  stop_pid "${pids[learner]}"
+  stop_pid "${pids[trainer]}"
+  start_trainer || return 1
+  start_learner
+}
 learner_restarts=0
+start_trainer || die "the reward-trainer did not start (see runs/$run_id/logs/reward-trainer-0.*)"
 start_learner
 for ((k = 0; k < n_actors; k++)); do restarts[$k]=0; start_actor "$k"; done
 echo "run $run_id: $n_actors actors + learner + reward-trainer; logs in runs/$run_id/logs" >&2
@@ -117,14 +146,21 @@ while :; do
     # A learner that finished exits 0; one that died resumes from its last checkpoint.
     if [ "$learner_rc" != 0 ] && [ "$learner_restarts" -lt "$max_restarts" ]; then
       learner_restarts=$((learner_restarts + 1))
-      echo "$(date -Is) learner exited (status $learner_rc); restart $learner_restarts/$max_restarts from its checkpoint" \
+      echo "$(date -Is) learner exited (status $learner_rc); restart $learner_restarts/$max_restarts of the learner and the reward-trainer from their checkpoints" \
         | tee -a "$run_dir/logs/launcher.log" >&2
-      start_learner
-      continue
+      restart_learner_and_trainer && continue
+      echo "run_local.sh: the reward-trainer did not restart (see runs/$run_id/logs/reward-trainer-0.*)" >&2
     fi
     break
   fi
   if ! kill -0 "${pids[trainer]}" 2>/dev/null; then
+    wait "${pids[trainer]}" 2>/dev/null; rc=$?
+    if [ "$learner_restarts" -lt "$max_restarts" ]; then
+      learner_restarts=$((learner_restarts + 1))
+      echo "$(date -Is) reward-trainer exited (status $rc); restart $learner_restarts/$max_restarts of the learner and the reward-trainer from their checkpoints" \
+        | tee -a "$run_dir/logs/launcher.log" >&2
+      restart_learner_and_trainer && continue
+    fi
     echo "run_local.sh: the reward-trainer died (see runs/$run_id/logs/reward-trainer-0.*)" >&2
     learner_rc=1
     break

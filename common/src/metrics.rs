@@ -108,6 +108,33 @@ pub fn summarise(per_goal: &[GoalF1]) -> F1Summary {
     }
 }
 
+/// After a resume: drop the rows of a metrics CSV whose first column (an epoch or update
+/// counter) is `limit` or more: they were written after the checkpoint the process resumed
+/// from, and will be written again. The header and unparsable lines stay. Returns the rows
+/// dropped; a missing file is not an error.
+pub fn drop_rows_from(path: &std::path::Path, limit: u64) -> std::io::Result<usize> {
+    let Ok(text) = std::fs::read_to_string(path) else {
+        return Ok(0);
+    };
+    let mut kept = String::with_capacity(text.len());
+    let mut dropped = 0;
+    for (k, line) in text.lines().enumerate() {
+        let counter = line.split(',').next().and_then(|c| c.parse::<u64>().ok());
+        if k > 0 && counter.is_some_and(|c| c >= limit) {
+            dropped += 1;
+        } else {
+            kept.push_str(line);
+            kept.push('\n');
+        }
+    }
+    if dropped > 0 {
+        // In place, not write-and-rename: the process already holds the file open for
+        // appending, and its handle must keep pointing at this file.
+        std::fs::write(path, kept)?;
+    }
+    Ok(dropped)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -161,5 +188,22 @@ mod tests {
             vec![true, true, false, false, true, false]
         );
         assert!(summarise(&[]).test.is_nan());
+    }
+
+    #[test]
+    fn rows_written_after_a_checkpoint_are_dropped() {
+        let dir = std::env::temp_dir().join(format!("imagine-drop-rows-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("epochs.csv");
+        std::fs::write(&p, "epoch,x\n0,a\n1,b\n2,c\n1,b\n").unwrap();
+        assert_eq!(drop_rows_from(&p, 2).unwrap(), 1);
+        assert_eq!(
+            std::fs::read_to_string(&p).unwrap(),
+            "epoch,x\n0,a\n1,b\n1,b\n"
+        );
+        assert_eq!(drop_rows_from(&p, 1).unwrap(), 2);
+        assert_eq!(std::fs::read_to_string(&p).unwrap(), "epoch,x\n0,a\n");
+        assert_eq!(drop_rows_from(&dir.join("missing.csv"), 0).unwrap(), 0);
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -368,6 +368,11 @@ impl<A: Arch> Learner<A> {
         let tmp = self.checkpoint_path().with_extension("tmp");
         std::fs::write(&tmp, &bytes)?;
         std::fs::rename(&tmp, self.checkpoint_path())?;
+        // The epoch count the checkpoint ends, for a restarted reward-trainer to resume from its
+        // own checkpoint of the same epoch.
+        let marker = self.run_dir.join("checkpoints").join("learner.epoch");
+        std::fs::write(marker.with_extension("tmp"), format!("{}\n", self.c.epoch))?;
+        std::fs::rename(marker.with_extension("tmp"), marker)?;
         // The inference networks in the `playground --checkpoint DIR` format, so a user can
         // render or evaluate the policy of the last epoch (modular policies only: that command
         // builds the modular actor).
@@ -405,9 +410,13 @@ impl<A: Arch> Learner<A> {
             .collect::<Result<_, _>>()
             .map_err(|e| format!("{}: replay: {e:?}", path.display()))?;
         self.c = c;
+        // Rows of epochs after the checkpoint are written again by this incarnation.
+        let csv = self.run_dir.join("metrics").join("epochs.csv");
+        let dropped = imagine_common::metrics::drop_rows_from(&csv, self.c.epoch)?;
         tracing::info!(
             epoch = self.c.epoch,
             cycle = self.c.cycle,
+            metrics_rows_dropped = dropped,
             "resumed from checkpoint"
         );
         Ok(())

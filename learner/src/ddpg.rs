@@ -22,7 +22,7 @@
 use std::ops::Range;
 use std::time::Instant;
 
-use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
 use burn::nn::Linear;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
@@ -32,7 +32,7 @@ use burn::tensor::activation::{relu, sigmoid, tanh};
 use imagine_common::grammar::N_TYPES;
 use imagine_common::nets::{
     Actor, ActorConfig, Critic, CriticConfig, EMBED_DIM, FlatActor, FlatConfig, FlatCritic,
-    NetIoError, OBJ_INPUT_DIM, load_bytes, states_tensor, to_bytes,
+    NetIoError, OBJ_INPUT_DIM, load_bytes, param_ids, set_param_ids, states_tensor, to_bytes,
 };
 use imagine_common::playground::{
     ACTION_DIM, BODY_DIM, N_OBJECTS, OBJ_DIM, OBS_DIM, OFF_GRASPED, OFF_POS, OFF_RGB, STATE_DIM,
@@ -513,34 +513,6 @@ impl ModuleMapper for Polyak {
             t.mul_scalar(polyak) + s.mul_scalar(1.0 - polyak)
         })
     }
-}
-
-/// Parameter ids in visiting order.
-struct Ids(Vec<u64>);
-
-impl ModuleVisitor for Ids {
-    fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-        self.0.push(p.id.val());
-    }
-}
-
-/// Give the parameters the ids `ids` (visiting order), so that optimiser state keyed by the
-/// saved ids applies to a freshly loaded module.
-struct SetIds(std::vec::IntoIter<u64>);
-
-impl ModuleMapper for SetIds {
-    fn map_float<const D: usize>(&mut self, mut p: Param<Tensor<D>>) -> Param<Tensor<D>> {
-        if let Some(id) = self.0.next() {
-            p.id = ParamId::from(id);
-        }
-        p
-    }
-}
-
-fn param_ids<M: Module>(m: &M) -> Vec<u64> {
-    let mut v = Ids(Vec::new());
-    m.visit(&mut v);
-    v.0
 }
 
 /// The DDPG learner over architecture `A` (MA: [`MaArch`], flat: [`FlatArch`]).
@@ -1050,8 +1022,8 @@ impl<A: Arch> Ddpg<A> {
         let critic = load_bytes(fresh.critic.clone(), sections[3])?;
         let ia = ids(sections[8], param_ids(&actor).len())?;
         let ic = ids(sections[9], param_ids(&critic).len())?;
-        fresh.actor = actor.map(&mut SetIds(ia.into_iter()));
-        fresh.critic = critic.map(&mut SetIds(ic.into_iter()));
+        fresh.actor = set_param_ids(actor, ia);
+        fresh.critic = set_param_ids(critic, ic);
         fresh.target_actor = load_bytes(fresh.target_actor, sections[4])?;
         fresh.target_critic = load_bytes(fresh.target_critic, sections[5])?;
         fresh.opt_actor = optim(sections[6])?;

@@ -45,6 +45,18 @@ pub struct RewardMemory {
     descriptions: Vec<Vec<DescrId>>,
 }
 
+/// A reward memory as a checkpoint stores it (states flattened: serde has no 240-arrays).
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct MemorySnapshot {
+    cfg: MemoryConfig,
+    states: Vec<f32>,
+    next_id: u64,
+    pos: Vec<VecDeque<u64>>,
+    neg: Vec<VecDeque<u64>>,
+    pool: Vec<DescrId>,
+    descriptions: Vec<Vec<DescrId>>,
+}
+
 /// One training example: a state and a goal with its label.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Example {
@@ -57,6 +69,49 @@ pub struct Example {
 }
 
 impl RewardMemory {
+    /// Everything in the memory, for a checkpoint.
+    pub fn snapshot(&self) -> MemorySnapshot {
+        MemorySnapshot {
+            cfg: self.cfg.clone(),
+            states: self.states.iter().flatten().copied().collect(),
+            next_id: self.next_id,
+            pos: self.pos.clone(),
+            neg: self.neg.clone(),
+            pool: self.pool.clone(),
+            descriptions: self.descriptions.clone(),
+        }
+    }
+
+    /// The memory a [`MemorySnapshot`] describes; `Err` names what does not fit.
+    pub fn from_snapshot(s: MemorySnapshot) -> Result<Self, String> {
+        if s.states.len() % STATE_DIM != 0 {
+            return Err(format!(
+                "{} state floats is not a multiple of {STATE_DIM}",
+                s.states.len()
+            ));
+        }
+        let states: Vec<[f32; STATE_DIM]> = s
+            .states
+            .chunks_exact(STATE_DIM)
+            .map(|c| c.try_into().expect("chunk"))
+            .collect();
+        if states.len() > s.cfg.capacity
+            || s.pos.len() != s.neg.len()
+            || s.descriptions.len() != states.len()
+        {
+            return Err("inconsistent reward memory".into());
+        }
+        Ok(RewardMemory {
+            cfg: s.cfg,
+            states,
+            next_id: s.next_id,
+            pos: s.pos,
+            neg: s.neg,
+            pool: s.pool,
+            descriptions: s.descriptions,
+        })
+    }
+
     /// An empty memory for goals with ids below `n_goals`.
     pub fn new(cfg: MemoryConfig, n_goals: usize) -> Self {
         RewardMemory {

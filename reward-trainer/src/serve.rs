@@ -7,7 +7,7 @@
 //! complete: ingest it, maybe imagine, maybe retrain, publish → repeat until SIGTERM.
 
 use std::collections::{BTreeMap, HashMap};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use burn::prelude::Device;
@@ -19,11 +19,16 @@ use imagine_common::nets::EMBED_DIM;
 use imagine_common::nets::{FlatRewardConfig, LanguageEncoderConfig, RewardNetConfig};
 use imagine_common::playground::{OBS_DIM, STATE_DIM};
 use imagine_common::rng::Rng;
-use imagine_common::wire::{BlobKind, EpisodeMsg, GoalBook, GoalEntry, TrainerStatus, encode};
+use imagine_common::wire::{
+    BlobKind, EpisodeMsg, GoalBook, GoalEntry, TrainerStatus, decode, encode,
+};
+use serde::{Deserialize, Serialize};
 
-use crate::memory::{MemoryConfig, RewardMemory};
+use crate::memory::{MemoryConfig, MemorySnapshot, RewardMemory};
 use crate::metrics::{RewardMetrics, UpdateRow};
-use crate::trainer::{RewardModule, RewardTrainer};
+use crate::trainer::{RewardModule, RewardTrainer, TrainerState};
+
+type Error = Box<dyn std::error::Error>;
 
 /// What the trainer keeps of an episode.
 struct Final {
@@ -359,6 +364,157 @@ impl<M: RewardModule> Trainer<M> {
     }
 }
 
+/// The reward-trainer's checkpoint: its whole state at the end of an epoch, so that a
+/// restarted trainer continues exactly (lock-step) where the learner's checkpoint of the same
+/// epoch left off.
+#[derive(Serialize, Deserialize)]
+struct TrainerCheckpoint {
+    trainer: TrainerState,
+    memory: MemorySnapshot,
+    book: GoalBook,
+    known: Vec<DescrId>,
+    generator: GoalGenerator,
+    imagination_started: bool,
+    rng: Rng,
+    sp_rng: Rng,
+    reward_version: u64,
+    status: TrainerStatus,
+    states_at_last_update: u64,
+    next_cycle: u64,
+}
+
+/// `checkpoints/reward-trainer-<epoch>.bin`.
+fn checkpoint_file(run_dir: &Path, epoch: u64) -> PathBuf {
+    run_dir
+        .join("checkpoints")
+        .join(format!("reward-trainer-{epoch}.bin"))
+}
+
+/// The epochs of the reward-trainer checkpoints present, ascending.
+fn checkpoint_epochs(run_dir: &Path) -> Vec<u64> {
+    let mut v: Vec<u64> = std::fs::read_dir(run_dir.join("checkpoints"))
+        .into_iter()
+        .flatten()
+        .flatten()
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            name.strip_prefix("reward-trainer-")?
+                .strip_suffix(".bin")?
+                .parse()
+                .ok()
+        })
+        .collect();
+    v.sort_unstable();
+    v
+}
+
+/// Which checkpoint a starting trainer resumes from. Lock-step: the one of the epoch the
+/// learner's checkpoint ends (`checkpoints/learner.epoch` = epochs done), so both continue from
+/// the same cycle; none if the learner starts afresh. Free-running: the newest.
+fn checkpoint_to_resume(run_dir: &Path, free: bool) -> Result<Option<PathBuf>, String> {
+    if free {
+        return Ok(checkpoint_epochs(run_dir)
+            .last()
+            .map(|&e| checkpoint_file(run_dir, e)));
+    }
+    let marker = run_dir.join("checkpoints").join("learner.epoch");
+    let Ok(text) = std::fs::read_to_string(&marker) else {
+        return Ok(None);
+    };
+    let done: u64 = text.trim().parse().map_err(|_| {
+        format!(
+            "{}: expected an epoch count, found {text:?}",
+            marker.display()
+        )
+    })?;
+    if done == 0 {
+        return Ok(None);
+    }
+    let path = checkpoint_file(run_dir, done - 1);
+    if !path.exists() {
+        return Err(format!(
+            "{}: missing: the learner resumes after epoch {done}, and the reward-trainer must \
+             resume from the same epoch",
+            path.display()
+        ));
+    }
+    Ok(Some(path))
+}
+
+impl<M: RewardModule> Trainer<M> {
+    /// Write the checkpoint of `epoch` (atomically) and drop those older than `epoch − 1`.
+    fn save_checkpoint(&self, run_dir: &Path, epoch: u64, next_cycle: u64) -> Result<(), Error> {
+        let ck = TrainerCheckpoint {
+            trainer: self.trainer.save_state()?,
+            memory: self.memory.snapshot(),
+            book: self.book.clone(),
+            known: self.known.clone(),
+            generator: self.generator.clone(),
+            imagination_started: self.imagination_started,
+            rng: self.rng.clone(),
+            sp_rng: self.sp_rng.clone(),
+            reward_version: self.reward_version,
+            status: self.status.clone(),
+            states_at_last_update: self.states_at_last_update,
+            next_cycle,
+        };
+        let path = checkpoint_file(run_dir, epoch);
+        let tmp = path.with_extension("tmp");
+        std::fs::write(&tmp, encode(BlobKind::Control, epoch, &ck))?;
+        std::fs::rename(&tmp, &path)?;
+        for old in checkpoint_epochs(run_dir) {
+            if old + 1 < epoch {
+                let _ = std::fs::remove_file(checkpoint_file(run_dir, old));
+            }
+        }
+        tracing::debug!(epoch, next_cycle, "reward-trainer checkpoint written");
+        Ok(())
+    }
+
+    /// Continue from a checkpoint file; returns the next cycle to ingest.
+    fn resume(&mut self, path: &Path, run_dir: &Path) -> Result<u64, Error> {
+        let bytes = std::fs::read(path).map_err(|e| format!("{}: {e}", path.display()))?;
+        let (_, ck): (u64, TrainerCheckpoint) = decode(BlobKind::Control, &bytes)
+            .map_err(|e| format!("{}: corrupted checkpoint: {e}", path.display()))?;
+        self.trainer
+            .restore_state(&ck.trainer)
+            .map_err(|e| format!("{}: {e}", path.display()))?;
+        self.memory = RewardMemory::from_snapshot(ck.memory)
+            .map_err(|e| format!("{}: reward memory: {e}", path.display()))?;
+        self.by_text = ck
+            .book
+            .goals
+            .iter()
+            .enumerate()
+            .map(|(i, g)| (g.text.clone(), i))
+            .collect();
+        self.book = ck.book;
+        self.known = ck.known;
+        self.generator = ck.generator;
+        self.imagination_started = ck.imagination_started;
+        self.rng = ck.rng;
+        self.sp_rng = ck.sp_rng;
+        self.reward_version = ck.reward_version;
+        self.status = ck.status;
+        self.states_at_last_update = ck.states_at_last_update;
+        // Updates after the checkpoint are done (and written) again by this incarnation.
+        let next_update = self.status.reward_updates + 1;
+        for f in ["reward.csv", "reward_goals.csv"] {
+            let path = run_dir.join("metrics").join(f);
+            imagine_common::metrics::drop_rows_from(&path, next_update)
+                .map_err(|e| format!("{}: {e}", path.display()))?;
+        }
+        tracing::info!(
+            next_cycle = ck.next_cycle,
+            reward_version = self.reward_version,
+            goals = self.book.goals.len(),
+            "resumed from {}",
+            path.display()
+        );
+        Ok(ck.next_cycle)
+    }
+}
+
 /// Run the reward-trainer process until SIGTERM.
 pub fn serve(cfg: Config, run_id: &str, run_dir: &Path) -> Result<(), Box<dyn std::error::Error>> {
     let device = Device::flex().autodiff();
@@ -447,12 +603,16 @@ fn serve_with<M: RewardModule>(
         ))?;
         Ok(())
     };
+    let free = t.cfg.run.schedule == Schedule::FreeRunning;
+    let mut next_cycle = 0u64;
+    if let Some(path) = checkpoint_to_resume(run_dir, free)? {
+        next_cycle = t.resume(&path, run_dir)?;
+    }
     publish(&t, true)?;
     wake(&wake_learner);
     let mut pending: BTreeMap<u64, Vec<Option<Final>>> = BTreeMap::new();
-    let mut next_cycle = 0u64;
-    let free = t.cfg.run.schedule == Schedule::FreeRunning;
     let mut arrived: Vec<Final> = Vec::new();
+    let cycles_per_epoch = t.cfg.run.cycles_per_epoch;
     tracing::info!(run = run_id, free, "reward-trainer started");
     while ipc.wait(&listener, Duration::from_millis(500)) {
         book_pub.update_connections();
@@ -468,10 +628,17 @@ fn serve_with<M: RewardModule>(
             })?;
             let adopted = t.poll_background();
             let mut changed = adopted;
+            let mut epoch_done = adopted;
             while arrived.len() >= per_cycle {
                 let eps: Vec<Final> = arrived.drain(..per_cycle).collect();
                 changed |= t.ingest(next_cycle, &eps);
+                epoch_done |= (next_cycle + 1) % cycles_per_epoch == 0;
                 next_cycle += 1;
+            }
+            // Not while an update runs in the background: the optimiser state is with it.
+            if epoch_done && t.background.is_none() {
+                let epoch = (next_cycle / cycles_per_epoch).saturating_sub(1);
+                t.save_checkpoint(run_dir, epoch, next_cycle)?;
             }
             if changed {
                 publish(&t, adopted)?;
@@ -505,6 +672,9 @@ fn serve_with<M: RewardModule>(
                     goals = t.book.goals.len(),
                     "goal book changed"
                 );
+            }
+            if next_cycle % cycles_per_epoch == cycles_per_epoch - 1 {
+                t.save_checkpoint(run_dir, next_cycle / cycles_per_epoch, next_cycle + 1)?;
             }
             publish(&t, t.reward_version != before)?;
             wake(&wake_learner);

@@ -11,7 +11,8 @@ use burn::prelude::*;
 use imagine_common::config::RewardConfig;
 use imagine_common::grammar::{DescrId, MAX_TOKENS, VOCAB_SIZE, catalog, encode_goal};
 use imagine_common::nets::{
-    EMBED_DIM, FlatReward, LanguageEncoder, NetIoError, RewardNet, load_bytes, to_bytes,
+    EMBED_DIM, FlatReward, LanguageEncoder, NetIoError, RewardNet, load_bytes, param_ids,
+    set_param_ids, to_bytes,
 };
 use imagine_common::playground::STATE_DIM;
 use imagine_common::rng::Rng;
@@ -95,6 +96,17 @@ pub struct UpdateReport {
     pub f1s: Vec<f64>,
     /// Per-goal held-out F1 of the kept parameters: (goal id, F1, examples).
     pub per_goal: Vec<(DescrId, f64, usize)>,
+}
+
+/// A reward trainer's parameters and optimiser state, as a checkpoint stores them.
+#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
+pub struct TrainerState {
+    /// Burnpack parameter bytes.
+    pub model: Vec<u8>,
+    /// Adam's state.
+    pub optimizer: Vec<u8>,
+    /// Parameter ids in visiting order (the optimiser state is keyed by them).
+    pub param_ids: Vec<u64>,
 }
 
 /// The reward function with its optimiser; the optimiser persists across updates, as in the code.
@@ -328,6 +340,44 @@ impl<M: RewardModule> RewardTrainer<M> {
     /// Parameters as burnpack bytes (for broadcasting and checkpoints).
     pub fn model_bytes(&self) -> Result<Vec<u8>, NetIoError> {
         to_bytes(&self.model)
+    }
+
+    /// Everything a checkpoint needs to continue training exactly: parameters, the Adam state
+    /// and the parameter ids it is keyed by.
+    pub fn save_state(&self) -> Result<TrainerState, NetIoError> {
+        Ok(TrainerState {
+            model: to_bytes(&self.model)?,
+            optimizer: self
+                .optimizer
+                .into_bytes()
+                .map_err(|e| NetIoError::Record(format!("optimiser state: {e}")))?
+                .to_vec(),
+            param_ids: param_ids(&self.model),
+        })
+    }
+
+    /// Continue from a [`TrainerState`] saved by a trainer of the same architecture.
+    pub fn restore_state(&mut self, state: &TrainerState) -> Result<(), NetIoError> {
+        let model = load_bytes(self.model.clone(), &state.model)?.after_load();
+        if param_ids(&model).len() != state.param_ids.len() {
+            return Err(NetIoError::Record(format!(
+                "{} parameter ids for a model with {}",
+                state.param_ids.len(),
+                param_ids(&model).len()
+            )));
+        }
+        let owned = state.optimizer.clone();
+        let optimizer = std::panic::catch_unwind(move || {
+            AdamConfig::new()
+                .with_epsilon(1e-8)
+                .init()
+                .from_bytes(burn::tensor::Bytes::from_bytes_vec(owned))
+        })
+        .map_err(|_| NetIoError::Record("optimiser reader panicked on malformed bytes".into()))?
+        .map_err(|e| NetIoError::Record(format!("optimiser state: {e}")))?;
+        self.model = set_param_ids(model, state.param_ids.clone());
+        self.optimizer = optimizer;
+        Ok(())
     }
 }
 

@@ -1,6 +1,7 @@
 //! Reliability: a killed actor is restarted and the run finishes with the same metrics (episodes
-//! depend only on the cycle and slot, so a restart changes nothing); a killed learner resumes
-//! from its last checkpoint; stale shared memory of a crashed run does not block a restart.
+//! depend only on the cycle and slot, so a restart changes nothing); a killed learner or
+//! reward-trainer restarts with the other from their checkpoints and changes nothing either;
+//! stale shared memory of a crashed run does not block a restart.
 
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -88,17 +89,17 @@ fn killed_actor_is_restarted_and_changes_nothing() {
     let _ = std::fs::remove_dir_all(&rdir);
 }
 
-#[test]
-fn killed_learner_resumes_from_its_checkpoint() {
-    let run = format!("e2e-kill-learner-{}", std::process::id());
-    let child = launch_bg(&run, "6");
-    let dir = repo_root().join("runs").join(&run);
+/// Kill `role` of a 6-epoch smoke run once `epochs_done` epochs are written; the run must
+/// finish. Returns the run directory.
+fn kill_during_run(run: &str, role: &str, epochs_done: usize) -> std::path::PathBuf {
+    let child = launch_bg(run, "6");
+    let dir = repo_root().join("runs").join(run);
     wait_for("a checkpoint", Duration::from_secs(120), || {
-        dir.join("checkpoints/learner.bin").exists()
+        dir.join("checkpoints/learner.epoch").exists()
             && std::fs::read_to_string(dir.join("metrics/epochs.csv"))
-                .is_ok_and(|t| t.lines().count() >= 3)
+                .is_ok_and(|t| t.lines().count() > epochs_done)
     });
-    let pid = pid_of(&run, "imagine-learner").expect("learner running");
+    let pid = pid_of(run, role).unwrap_or_else(|| panic!("{role} running"));
     Command::new("kill")
         .args(["-KILL", &pid.to_string()])
         .status()
@@ -107,18 +108,60 @@ fn killed_learner_resumes_from_its_checkpoint() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(
         out.status.success(),
-        "run did not finish after the learner was killed: {stderr}"
+        "run did not finish after {role} was killed: {stderr}"
     );
+    let launcher = std::fs::read_to_string(dir.join("logs/launcher.log")).unwrap_or_default();
+    assert!(
+        launcher.contains("of the learner and the reward-trainer from their checkpoints"),
+        "no joint restart logged: {launcher}"
+    );
+    assert!(shm_files(run).is_empty() && processes_of(run).is_empty());
+    dir
+}
+
+/// A killed learner or reward-trainer: both restart from their checkpoints of the same epoch,
+/// and the lock-step run ends with exactly the metrics of a run that was never interrupted.
+#[test]
+fn killed_learner_or_reward_trainer_resumes_and_changes_nothing() {
+    let pid = std::process::id();
+    let reference = format!("e2e-resume-ref-{pid}");
+    let mut r = launch_bg(&reference, "6");
+    assert!(r.wait().unwrap().success());
+    let rdir = repo_root().join("runs").join(&reference);
+    let expected = metrics_without_timing(&rdir);
+    assert_eq!(expected.len(), 7);
+
+    let dir = kill_during_run(&format!("e2e-kill-learner-{pid}"), "imagine-learner", 2);
     let learner = std::fs::read_to_string(dir.join("logs/learner-0.log")).unwrap();
     assert!(
         learner.contains("resumed from checkpoint"),
         "the learner did not resume"
     );
-    let rows = metrics(&dir);
-    let last = rows.last().unwrap();
-    assert_eq!(last[0], "5", "the last epoch was written");
-    assert!(shm_files(&run).is_empty() && processes_of(&run).is_empty());
+    let trainer = std::fs::read_to_string(dir.join("logs/reward-trainer-0.log")).unwrap();
+    assert!(
+        trainer.contains("resumed from"),
+        "the reward-trainer did not resume"
+    );
+    assert_eq!(metrics_without_timing(&dir), expected, "killed learner");
     let _ = std::fs::remove_dir_all(&dir);
+
+    let dir = kill_during_run(
+        &format!("e2e-kill-trainer-{pid}"),
+        "imagine-reward-trainer",
+        3,
+    );
+    let trainer = std::fs::read_to_string(dir.join("logs/reward-trainer-0.log")).unwrap();
+    assert!(
+        trainer.contains("resumed from"),
+        "the reward-trainer did not resume"
+    );
+    assert_eq!(
+        metrics_without_timing(&dir),
+        expected,
+        "killed reward-trainer"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&rdir);
 }
 
 #[test]

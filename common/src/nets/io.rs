@@ -76,3 +76,40 @@ pub fn load_file<M: Module>(module: M, path: impl AsRef<Path>) -> Result<M, NetI
 pub fn inference_copy<M: Module>(module: &M) -> M {
     module.valid()
 }
+
+/// Collects parameter ids in visiting order.
+struct Ids(Vec<u64>);
+
+impl burn::module::ModuleVisitor for Ids {
+    fn visit_float<const D: usize>(&mut self, p: &burn::module::Param<burn::tensor::Tensor<D>>) {
+        self.0.push(p.id.val());
+    }
+}
+
+/// Sets parameter ids in visiting order.
+struct SetIds(std::vec::IntoIter<u64>);
+
+impl burn::module::ModuleMapper for SetIds {
+    fn map_float<const D: usize>(
+        &mut self,
+        mut p: burn::module::Param<burn::tensor::Tensor<D>>,
+    ) -> burn::module::Param<burn::tensor::Tensor<D>> {
+        if let Some(id) = self.0.next() {
+            p.id = burn::module::ParamId::from(id);
+        }
+        p
+    }
+}
+
+/// A module's parameter ids in visiting order (optimiser state is keyed by them).
+pub fn param_ids<M: Module>(m: &M) -> Vec<u64> {
+    let mut v = Ids(Vec::new());
+    m.visit(&mut v);
+    v.0
+}
+
+/// Give a module's parameters the ids `ids` (visiting order), so that optimiser state saved
+/// with those ids applies to a freshly loaded module.
+pub fn set_param_ids<M: Module>(m: M, ids: Vec<u64>) -> M {
+    m.map(&mut SetIds(ids.into_iter()))
+}

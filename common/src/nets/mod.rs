@@ -34,7 +34,10 @@ mod tests;
 pub use actor_critic::{Actor, ActorConfig, Critic, CriticConfig};
 pub use encoder::{EMBED_DIM, LanguageEncoder, LanguageEncoderConfig, LstmInit, goals_tensor};
 pub use flat::{FlatActor, FlatConfig, FlatCritic, FlatReward, FlatRewardConfig};
-pub use io::{NetIoError, inference_copy, load_bytes, load_file, save_file, to_bytes};
+pub use io::{
+    NetIoError, inference_copy, load_bytes, load_file, param_ids, save_file, set_param_ids,
+    to_bytes,
+};
 pub use objects::{OBJ_INPUT_DIM, object_inputs, object_inputs_host, states_tensor};
 pub use or_net::{OrNet, OrNetConfig, OrPretrainConfig, pretrain_or};
 pub use reward::{RewardNet, RewardNetConfig, binary_reward, binary_rewards};
