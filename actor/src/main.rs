@@ -111,8 +111,12 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
     loop {
         // Free-running actors never block: they only look for news between batches.
         let busy = free.is_some() && version.is_some();
-        let timeout = Duration::from_millis(if busy { 0 } else { 500 });
-        if !ipc.wait(&listener, timeout) {
+        let alive = if busy {
+            ipc.poll(&listener)
+        } else {
+            ipc.wait(&listener, Duration::from_millis(500))
+        };
+        if !alive {
             break;
         }
         if let Some(bytes) = policy_sub.latest()? {
@@ -326,12 +330,17 @@ impl Outbox<'_> {
         // The learner and the reward-trainer subscribe; fewer means a drop.
         if delivered < 2 {
             self.dropped += 1;
-            tracing::warn!(
-                cycle,
-                slot,
-                delivered,
-                "episode not delivered to every subscriber"
-            );
+            // Every drop is counted; the log gets the 1st, 2nd, 4th, … and every 1000th, since a
+            // free-running learner that is behind drops many.
+            if self.dropped.is_power_of_two() || self.dropped % 1000 == 0 {
+                tracing::warn!(
+                    cycle,
+                    slot,
+                    delivered,
+                    dropped = self.dropped,
+                    "episode not delivered to every subscriber"
+                );
+            }
         }
         Ok(())
     }

@@ -389,6 +389,14 @@ impl Ipc {
         self.alive()
     }
 
+    /// Drain pending wake-ups without blocking (a busy process looks for news between work
+    /// items; `wait` with a zero timeout is not guaranteed to return at once). Returns false once
+    /// SIGTERM or SIGINT was received.
+    pub fn poll(&self, listener: &Listener<ipc::Service>) -> bool {
+        let _ = listener.try_wait(|_| {});
+        self.alive()
+    }
+
     /// False once a termination request arrived.
     pub fn alive(&self) -> bool {
         !matches!(
