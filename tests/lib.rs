@@ -97,7 +97,11 @@ pub fn metrics_without_timing(dir: &Path) -> Vec<Vec<String>> {
         .iter()
         .enumerate()
         .filter(|(_, h)| {
-            !(h.starts_with("seconds") || h.ends_with("per_s") || h.ends_with("_seconds"))
+            // Timing and memory differ between identical runs.
+            !(h.starts_with("seconds")
+                || h.ends_with("per_s")
+                || h.ends_with("_seconds")
+                || h.ends_with("_mib"))
         })
         .map(|(i, _)| i)
         .collect();

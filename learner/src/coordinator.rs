@@ -241,7 +241,7 @@ seconds_store,seconds_update,seconds_hindsight,seconds_eval,epoch_seconds",
     ",wall_seconds,imagination_active,known_train,known_test,known_other,imagined_train,\
 imagined_test,imagined_other,imagined_coverage,imagined_precision,reward_f1_zs_test,\
 reward_f1_zs_type1,reward_f1_zs_type2,reward_f1_zs_type3,reward_f1_zs_type4,reward_f1_zs_type5,\
-adapt_water,adapt_food,policy_lag_mean"
+adapt_water,adapt_food,policy_lag_mean,episodes_skipped,learner_peak_rss_mib"
 );
 
 /// Open `epochs.csv` for appending. A file written with another header is moved aside (its
@@ -1124,6 +1124,8 @@ impl<A: Arch> Learner<A> {
             f(water),
             f(food),
             f(st.lag_sum as f64 / st.episodes.max(1) as f64),
+            int(self.c.skipped),
+            f(imagine_common::logging::resident_mib().map_or(f64::NAN, |m| m.1)),
         ];
         let header: Vec<&str> = METRICS_HEADER.split(',').collect();
         debug_assert_eq!(header.len(), row.len());

@@ -149,6 +149,8 @@ pub fn tag_of(column: &str) -> Option<String> {
         "updates_per_s" => "speed/updates_per_s",
         "policy_lag" => "policy/lag_max",
         "policy_lag_mean" => "policy/lag_mean",
+        "episodes_skipped" => "speed/episodes_skipped",
+        "learner_peak_rss_mib" => "speed/learner_peak_rss_mib",
         "epoch_seconds" => "time/epoch_seconds",
         "wall_seconds" => "time/wall_seconds",
         "adapt_water" => "adaptation/water",

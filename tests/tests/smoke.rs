@@ -43,7 +43,7 @@ fn smoke_run_with_two_actors_learns_nothing_but_does_everything() {
             ",epoch_seconds,wall_seconds,imagination_active,known_train,known_test,known_other,\
 imagined_train,imagined_test,imagined_other,imagined_coverage,imagined_precision,\
 reward_f1_zs_test,reward_f1_zs_type1,reward_f1_zs_type2,reward_f1_zs_type3,reward_f1_zs_type4,\
-reward_f1_zs_type5,adapt_water,adapt_food,policy_lag_mean"
+reward_f1_zs_type5,adapt_water,adapt_food,policy_lag_mean,episodes_skipped,learner_peak_rss_mib"
         ),
         "{header}"
     );
