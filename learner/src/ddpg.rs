@@ -72,8 +72,8 @@ impl Default for DdpgConfig {
 }
 
 /// Implementation switches, for benchmarking and ablation only: every combination computes the
-/// same update up to float rounding. Defaults: frozen critic and packed inputs on (measured
-/// wins), concurrent steps off (no gain measurable on the shared 2-core machine; see
+/// same update up to float rounding. Defaults: all on (measured wins; concurrent steps give
+/// the identical update, bit for bit, and −22 % wall time on an idle 2-core machine; see
 /// docs/ddpg.md).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct UpdateOptions {
@@ -90,7 +90,7 @@ impl Default for UpdateOptions {
         UpdateOptions {
             freeze_critic_in_actor: true,
             fast_inputs: true,
-            concurrent_steps: false,
+            concurrent_steps: true,
         }
     }
 }
