@@ -38,6 +38,21 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    // Each DDPG update runs its target + critic step and its actor step on two OS threads
+    // (concurrent steps), both calling gemm through the global rayon pool. On the 2-core
+    // machine a one-thread pool is fastest (182 vs 205 ms per update of 6 × 256, hindsight
+    // unchanged), so the pool gets half the cores. RAYON_NUM_THREADS overrides.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let threads = (cores / 2).max(1);
+        match rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build_global()
+        {
+            Ok(()) => tracing::info!(threads, cores, "gemm thread pool"),
+            Err(e) => tracing::warn!("gemm thread pool left as it is: {e}"),
+        }
+    }
     let result = match cfg.policy.arch {
         Architecture::Modular => {
             Learner::<MaArch>::new(cfg, &args.run_id, &args.run_dir).and_then(|mut l| l.run())
