@@ -109,3 +109,20 @@ pub fn metrics_without_timing(dir: &Path) -> Vec<Vec<String>> {
         .map(|r| keep.iter().map(|&i| r[i].clone()).collect())
         .collect()
 }
+
+/// The number after `key` (e.g. `"published="`) in the last place of `text` that has it.
+pub fn last_number(text: &str, key: &str) -> Option<f64> {
+    text.rsplit(key)
+        .next()
+        .filter(|_| text.contains(key))
+        .and_then(|t| t.split_whitespace().next())
+        .and_then(|n| n.parse().ok())
+}
+
+/// After a run stopped: no process and no shared-memory file of `run_id` is left.
+pub fn assert_nothing_left(run_id: &str) {
+    let shm = shm_files(run_id);
+    assert!(shm.is_empty(), "shared memory left: {shm:?}");
+    let procs = processes_of(run_id);
+    assert!(procs.is_empty(), "processes left: {procs:?}");
+}

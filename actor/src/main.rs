@@ -307,19 +307,9 @@ impl Outbox<'_> {
     ) -> Result<(), Box<dyn std::error::Error>> {
         let me = self.me;
         let delivered = self.episodes.send_with(|m| {
-            for (dst, src) in m.observations.iter_mut().zip(&r.observations) {
-                *dst = *src;
-            }
-            for (dst, src) in m.actions.iter_mut().zip(&r.actions) {
-                *dst = *src;
-            }
+            m.set_episode(r);
             m.goal_embedding.copy_from_slice(embedding);
             m.goal_id = goal_id;
-            let d = r.descriptions.as_slice();
-            m.n_descriptions = d.len() as u32;
-            for (dst, id) in m.descriptions.iter_mut().zip(d) {
-                *dst = id.0;
-            }
             m.actor = me;
             m.slot = slot;
             m.cycle = cycle;

@@ -79,7 +79,8 @@ pub struct F1Summary {
     pub by_type: [f64; 5],
 }
 
-fn mean(v: impl Iterator<Item = f64>) -> f64 {
+/// Plain mean, NaN for no values.
+pub fn mean(v: impl Iterator<Item = f64>) -> f64 {
     let (mut s, mut k) = (0.0, 0usize);
     for x in v {
         s += x;
@@ -106,6 +107,20 @@ pub fn summarise(per_goal: &[GoalF1]) -> F1Summary {
         test: of_split(Split::Test),
         by_type,
     }
+}
+
+/// Open a metrics CSV for appending, writing `header` first if the file is new.
+pub fn append_csv(path: &std::path::Path, header: &str) -> std::io::Result<std::fs::File> {
+    use std::io::Write;
+    let fresh = !path.exists();
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(path)?;
+    if fresh {
+        writeln!(f, "{header}")?;
+    }
+    Ok(f)
 }
 
 /// After a resume: drop the rows of a metrics CSV whose first column (an epoch or update

@@ -70,6 +70,21 @@ impl EpisodeMsg {
         }
     }
 
+    /// Copy an episode's observations, stored actions and final descriptions into the message.
+    pub fn set_episode(&mut self, r: &crate::rollout::EpisodeRecord) {
+        for (dst, src) in self.observations.iter_mut().zip(&r.observations) {
+            *dst = *src;
+        }
+        for (dst, src) in self.actions.iter_mut().zip(&r.actions) {
+            *dst = *src;
+        }
+        let d = r.descriptions.as_slice();
+        self.n_descriptions = d.len() as u32;
+        for (dst, id) in self.descriptions.iter_mut().zip(d) {
+            *dst = id.0;
+        }
+    }
+
     /// The description ids.
     pub fn description_ids(&self) -> impl Iterator<Item = crate::grammar::DescrId> + '_ {
         self.descriptions[..self.n_descriptions as usize]
@@ -541,9 +556,10 @@ pub struct TargetPool {
 }
 
 impl TargetPool {
-    /// Draw `n` targets as the learner's lock-step draw does: one known/imagined decision for
-    /// the batch, then goals uniformly from that set; random embeddings before the first known
-    /// goal.
+    /// Draw `n` targets (the learner's per-cycle draw and the free-running actors' per-batch
+    /// one): one known/imagined decision for the batch, then goals uniformly from that set;
+    /// random embeddings before the first known goal. No random number is spent on the
+    /// decision while imagined batches are impossible.
     pub fn draw(&self, n: usize, rng: &mut crate::rng::Rng) -> Vec<TargetGoal> {
         if self.known.is_empty() {
             return (0..n)
@@ -554,7 +570,8 @@ impl TargetPool {
                 })
                 .collect();
         }
-        let use_imagined = !self.imagined.is_empty() && rng.bernoulli(self.p_imagined);
+        let use_imagined =
+            !self.imagined.is_empty() && self.p_imagined > 0.0 && rng.bernoulli(self.p_imagined);
         let set = if use_imagined {
             &self.imagined
         } else {

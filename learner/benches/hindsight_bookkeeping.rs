@@ -9,12 +9,13 @@ use std::time::Instant;
 
 use imagine_common::playground::STATE_DIM;
 use imagine_common::rng::Rng;
-use imagine_common::rollout::{EpisodeSpec, run_batch};
-use imagine_common::wire::{EMBED_DIM, EpisodeMsg};
+use imagine_common::wire::EMBED_DIM;
 use imagine_learner::hindsight::{
     GoalMemory, HindsightConfig, HindsightPlan, materialise_training_batch,
 };
-use imagine_learner::replay::{BATCH_SIZE, DEFAULT_CAPACITY, ReplayShard};
+use imagine_learner::replay::{
+    BATCH_SIZE, DEFAULT_CAPACITY, ReplayShard, noisy_playground_episodes,
+};
 
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
@@ -27,37 +28,10 @@ fn main() {
     let imagined: Vec<bool> = (0..n_goals).map(|g| g >= 120).collect();
     let mem = GoalMemory::new(emb.iter().map(|e| e.as_slice()).collect(), &imagined);
     // 64 real Playground episodes (random-ish policy), reused to fill the shards.
-    let zero = vec![0.0f32; EMBED_DIM];
-    let goals = imagine_common::grammar::catalog().train();
-    let specs: Vec<EpisodeSpec> = (0..64)
-        .map(|k| {
-            EpisodeSpec::seeded(
-                &goals[k % goals.len()],
-                &zero,
-                k as u64,
-                Some(imagine_common::rollout::Noise {
-                    gaussian: 0.5,
-                    random: 0.3,
-                }),
-            )
-        })
-        .collect();
-    let records = run_batch(specs, |_, _, n| vec![0.0; n * 3]);
-    let msgs: Vec<Box<EpisodeMsg>> = records
-        .iter()
-        .enumerate()
-        .map(|(k, r)| {
-            let mut m = Box::new(EpisodeMsg::zeroed());
-            for (d, s) in m.observations.iter_mut().zip(&r.observations) {
-                *d = *s;
-            }
-            for (d, s) in m.actions.iter_mut().zip(&r.actions) {
-                *d = *s;
-            }
-            m.goal_id = (k % n_goals) as i32;
-            m
-        })
-        .collect();
+    let mut msgs = noisy_playground_episodes(64);
+    for (k, m) in msgs.iter_mut().enumerate() {
+        m.goal_id = (k % n_goals) as i32;
+    }
     let mut shards: Vec<ReplayShard> = (0..6).map(|_| ReplayShard::new(DEFAULT_CAPACITY)).collect();
     let t0 = Instant::now();
     for (s, sh) in shards.iter_mut().enumerate() {

@@ -9,42 +9,12 @@
 use std::time::Instant;
 
 use imagine_common::logging::resident_mib;
-use imagine_common::rollout::{EpisodeSpec, Noise, run_batch};
-use imagine_common::wire::{EMBED_DIM, EpisodeMsg};
-use imagine_learner::replay::{DEFAULT_CAPACITY, ReplayShard};
+use imagine_learner::replay::{DEFAULT_CAPACITY, ReplayShard, noisy_playground_episodes};
 
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let per_shard = if full { 16_700 } else { 200 };
-    let zero = vec![0.0f32; EMBED_DIM];
-    let goals = imagine_common::grammar::catalog().train();
-    let specs: Vec<EpisodeSpec> = (0..256)
-        .map(|k| {
-            EpisodeSpec::seeded(
-                &goals[k % goals.len()],
-                &zero,
-                k as u64,
-                Some(Noise {
-                    gaussian: 0.5,
-                    random: 0.3,
-                }),
-            )
-        })
-        .collect();
-    let records = run_batch(specs, |_, _, n| vec![0.0; n * 3]);
-    let msgs: Vec<Box<EpisodeMsg>> = records
-        .iter()
-        .map(|r| {
-            let mut m = Box::new(EpisodeMsg::zeroed());
-            for (d, s) in m.observations.iter_mut().zip(&r.observations) {
-                *d = *s;
-            }
-            for (d, s) in m.actions.iter_mut().zip(&r.actions) {
-                *d = *s;
-            }
-            m
-        })
-        .collect();
+    let msgs = noisy_playground_episodes(256);
     let before = resident_mib().map_or(f64::NAN, |m| m.0);
     let t = Instant::now();
     let mut shards: Vec<ReplayShard> = (0..6).map(|_| ReplayShard::new(DEFAULT_CAPACITY)).collect();

@@ -28,8 +28,8 @@ use imagine_common::rng::Rng;
 use imagine_common::social_partner::Descriptions;
 use imagine_common::tensorboard::EventWriter;
 use imagine_common::wire::{
-    BlobKind, EMBED_DIM, EpisodeMsg, EvalFinal, EvalJob, EvalResult, GoalBook, Order, RANDOM_GOAL,
-    SlotOrder, TargetGoal, TargetPool, TrainerStatus, decode, encode,
+    BlobKind, EMBED_DIM, EpisodeMsg, EvalFinal, EvalJob, EvalResult, GoalBook, Order, SlotOrder,
+    TargetGoal, TargetPool, TrainerStatus, decode, encode,
 };
 use serde::{Deserialize, Serialize};
 
@@ -272,15 +272,10 @@ fn open_metrics(path: &Path) -> Result<(std::fs::File, f64), Error> {
                 .unwrap_or(0.0);
         }
     }
-    let fresh = !path.exists();
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)?;
-    if fresh {
-        writeln!(f, "{METRICS_HEADER}")?;
-    }
-    Ok((f, offset))
+    Ok((
+        imagine_common::metrics::append_csv(path, METRICS_HEADER)?,
+        offset,
+    ))
 }
 
 impl<A: Arch> Learner<A> {
@@ -449,30 +444,12 @@ impl<A: Arch> Learner<A> {
         Ok(())
     }
 
-    /// Targets of one cycle (spec §7.6): all imagined or all known, per cycle.
-    fn targets(&mut self) -> Vec<(i32, String, Vec<f32>)> {
-        let n = self.cfg.run.episodes_per_cycle();
-        let known: Vec<&_> = self.book.goals.iter().filter(|g| !g.imagined).collect();
-        let imagined: Vec<&_> = self.book.goals.iter().filter(|g| g.imagined).collect();
-        let rng = &mut self.c.rng;
-        if known.is_empty() {
-            return (0..n)
-                .map(|_| {
-                    let e = (0..EMBED_DIM).map(|_| rng.normal() as f32).collect();
-                    (RANDOM_GOAL, "Random Goal".to_string(), e)
-                })
-                .collect();
-        }
-        let use_imagined = self.cfg.imagination.active(self.c.epoch)
-            && !imagined.is_empty()
-            && rng.bernoulli(self.cfg.imagination.p_imagined_targets);
-        let pool = if use_imagined { &imagined } else { &known };
-        (0..n)
-            .map(|_| {
-                let g = pool[rng.below(pool.len())];
-                (g.id as i32, g.text.clone(), g.embedding.clone())
-            })
-            .collect()
+    /// Targets of one lock-step cycle (spec §7.6): all imagined or all known, per cycle;
+    /// imagined ones only while imagination is active.
+    fn targets(&mut self) -> Vec<TargetGoal> {
+        let active = self.cfg.imagination.active(self.c.epoch);
+        let pool = self.target_pool(active);
+        pool.draw(self.cfg.run.episodes_per_cycle(), &mut self.c.rng)
     }
 
     /// Run the whole training schedule until the configured epoch count or SIGTERM.
@@ -508,11 +485,11 @@ impl<A: Arch> Learner<A> {
             let slots: Vec<SlotOrder> = targets
                 .into_iter()
                 .enumerate()
-                .map(|(k, (goal_id, goal, embedding))| SlotOrder {
+                .map(|(k, t)| SlotOrder {
                     slot: k as u32,
-                    goal_id,
-                    goal,
-                    embedding,
+                    goal_id: t.id,
+                    goal: t.text,
+                    embedding: t.embedding,
                     exploit: exploit[k / per_worker],
                     seed: Rng::derive(self.cfg.run.seed, (self.c.cycle << 8) | k as u64).next_u64(),
                 })
@@ -692,8 +669,9 @@ impl<A: Arch> Learner<A> {
         Ok(true)
     }
 
-    /// The free-running target distribution (spec §7.6) built from the current goal book.
-    fn free_order(&self) -> Order {
+    /// The target distribution (spec §7.6) of the current goal book; imagined batches only
+    /// with `imagined_allowed`.
+    fn target_pool(&self, imagined_allowed: bool) -> TargetPool {
         let goal = |g: &imagine_common::wire::GoalEntry| TargetGoal {
             id: g.id as i32,
             text: g.text.clone(),
@@ -706,29 +684,34 @@ impl<A: Arch> Learner<A> {
             .filter(|g| g.imagined)
             .map(goal)
             .collect();
+        TargetPool {
+            book_version: self.book.version,
+            known: self
+                .book
+                .goals
+                .iter()
+                .filter(|g| !g.imagined)
+                .map(goal)
+                .collect(),
+            p_imagined: if imagined_allowed && !imagined.is_empty() {
+                self.cfg.imagination.p_imagined_targets
+            } else {
+                0.0
+            },
+            imagined,
+            p_exploit: self.cfg.policy.p_exploit,
+            episodes_per_worker: self.cfg.run.episodes_per_worker as u32,
+        }
+    }
+
+    /// The free-running order: actors draw from the target distribution themselves. The
+    /// reward-trainer decides the onset: imagined goals exist only after it.
+    fn free_order(&self) -> Order {
         Order::Free {
             incarnation: self.incarnation,
             epoch: self.c.epoch,
             actors: self.cfg.run.actors as u32,
-            pool: TargetPool {
-                book_version: self.book.version,
-                known: self
-                    .book
-                    .goals
-                    .iter()
-                    .filter(|g| !g.imagined)
-                    .map(goal)
-                    .collect(),
-                // The reward-trainer decides the onset: imagined goals exist only after it.
-                p_imagined: if imagined.is_empty() {
-                    0.0
-                } else {
-                    self.cfg.imagination.p_imagined_targets
-                },
-                imagined,
-                p_exploit: self.cfg.policy.p_exploit,
-                episodes_per_worker: self.cfg.run.episodes_per_worker as u32,
-            },
+            pool: self.target_pool(true),
         }
     }
 

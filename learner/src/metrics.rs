@@ -7,16 +7,8 @@ use std::collections::BTreeMap;
 
 use imagine_common::evaluation::is_plant_growing_goal;
 use imagine_common::grammar::{DescrId, Split, catalog};
+use imagine_common::metrics::mean;
 use imagine_common::wire::GoalBook;
-
-fn mean(v: impl Iterator<Item = f64>) -> f64 {
-    let (mut s, mut k) = (0.0, 0usize);
-    for x in v {
-        s += x;
-        k += 1;
-    }
-    if k == 0 { f64::NAN } else { s / k as f64 }
-}
 
 /// Success rates of one evaluation (NaN where a group has no evaluated goal).
 #[derive(Clone, Debug, PartialEq)]

@@ -626,3 +626,26 @@ pub fn estimated_run_bytes(
         * (capacity.max(episodes_per_shard) * BYTES_PER_EPISODE
             + episodes_per_shard * lists_per_episode * BYTES_PER_LIST_ENTRY)
 }
+
+/// `n` real Playground episodes toward train goals with heavy noise (Gaussian 0.5, random 0.3)
+/// and zero actions from the policy, as messages: realistic replay content for benchmarks.
+pub fn noisy_playground_episodes(n: usize) -> Vec<Box<EpisodeMsg>> {
+    use imagine_common::rollout::{EpisodeSpec, Noise, run_batch};
+    let zero = vec![0.0f32; imagine_common::wire::EMBED_DIM];
+    let goals = imagine_common::grammar::catalog().train();
+    let noise = Noise {
+        gaussian: 0.5,
+        random: 0.3,
+    };
+    let specs: Vec<EpisodeSpec> = (0..n)
+        .map(|k| EpisodeSpec::seeded(&goals[k % goals.len()], &zero, k as u64, Some(noise)))
+        .collect();
+    run_batch(specs, |_, _, n| vec![0.0; n * 3])
+        .iter()
+        .map(|r| {
+            let mut m = Box::new(EpisodeMsg::zeroed());
+            m.set_episode(r);
+            m
+        })
+        .collect()
+}

@@ -8,7 +8,7 @@ use std::io::Write;
 use std::path::Path;
 
 use imagine_common::grammar::catalog;
-use imagine_common::metrics::{GoalF1, summarise};
+use imagine_common::metrics::{GoalF1, append_csv, summarise};
 use imagine_common::tensorboard::EventWriter;
 
 /// Header of `reward.csv`.
@@ -35,18 +35,6 @@ pub struct UpdateRow {
     pub best_epoch: Option<usize>,
     /// Seconds the update took (F1 measurement excluded).
     pub seconds: f64,
-}
-
-fn append(path: &Path, header: &str) -> std::io::Result<File> {
-    let fresh = !path.exists();
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)?;
-    if fresh {
-        writeln!(f, "{header}")?;
-    }
-    Ok(f)
 }
 
 fn cell(x: f64) -> String {
@@ -106,8 +94,8 @@ impl RewardMetrics {
     pub fn open(run_dir: &Path) -> std::io::Result<RewardMetrics> {
         let dir = run_dir.join("metrics");
         std::fs::create_dir_all(&dir)?;
-        let main = append(&dir.join("reward.csv"), REWARD_HEADER)?;
-        let goals = append(&dir.join("reward_goals.csv"), REWARD_GOALS_HEADER)?;
+        let main = append_csv(&dir.join("reward.csv"), REWARD_HEADER)?;
+        let goals = append_csv(&dir.join("reward_goals.csv"), REWARD_GOALS_HEADER)?;
         let tb = match EventWriter::create(
             &run_dir.join("tensorboard").join("reward-trainer"),
             "reward-trainer",

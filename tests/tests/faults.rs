@@ -7,7 +7,7 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use imagine_e2e::{
-    build_binaries, metrics, metrics_without_timing, processes_of, repo_root, shm_files,
+    assert_nothing_left, build_binaries, metrics, metrics_without_timing, repo_root, shm_files,
 };
 
 fn pid_of(run: &str, role: &str) -> Option<u32> {
@@ -54,44 +54,28 @@ fn wait_for(what: &str, timeout: Duration, mut f: impl FnMut() -> bool) {
 fn killed_actor_is_restarted_and_changes_nothing() {
     let run = format!("e2e-kill-actor-{}", std::process::id());
     let reference = format!("e2e-kill-ref-{}", std::process::id());
-    let child = launch_bg(&run, "6");
-    let dir = repo_root().join("runs").join(&run);
     // Kill actor 1 once the first epoch is done.
-    wait_for("the first epoch", Duration::from_secs(120), || {
-        std::fs::read_to_string(dir.join("metrics/epochs.csv"))
-            .is_ok_and(|t| t.lines().count() >= 2)
-    });
-    let pid = pid_of(&run, "imagine-actor --run-id").expect("actor running");
-    let pid1 = pid_of(&run, "--actor 1").unwrap_or(pid);
-    Command::new("kill")
-        .args(["-KILL", &pid1.to_string()])
-        .status()
-        .unwrap();
-    let out = child.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(
-        out.status.success(),
-        "run failed after an actor was killed: {stderr}"
-    );
-    let launcher = std::fs::read_to_string(dir.join("logs/launcher.log")).unwrap_or_default();
-    assert!(
-        launcher.contains("restart 1/"),
-        "no restart logged: {launcher}"
-    );
+    let dir = kill_during_run(&run, "--actor 1", 1, "restart 1/");
     assert_eq!(metrics(&dir).len(), 7, "all 6 epochs written");
     // The same run without a kill gives the same metrics.
     let mut r = launch_bg(&reference, "6");
     assert!(r.wait().unwrap().success());
     let rdir = repo_root().join("runs").join(&reference);
     assert_eq!(metrics_without_timing(&dir), metrics_without_timing(&rdir));
-    assert!(shm_files(&run).is_empty() && processes_of(&run).is_empty());
+    assert_nothing_left(&run);
     let _ = std::fs::remove_dir_all(&dir);
     let _ = std::fs::remove_dir_all(&rdir);
 }
 
-/// Kill `role` of a 6-epoch smoke run once `epochs_done` epochs are written; the run must
-/// finish. Returns the run directory.
-fn kill_during_run(run: &str, role: &str, epochs_done: usize) -> std::path::PathBuf {
+/// Kill the process whose command line has `role` in a 6-epoch smoke run once `epochs_done`
+/// epochs are written; the run must finish, and the launcher log must say `launcher_says`.
+/// Returns the run directory.
+fn kill_during_run(
+    run: &str,
+    role: &str,
+    epochs_done: usize,
+    launcher_says: &str,
+) -> std::path::PathBuf {
     let child = launch_bg(run, "6");
     let dir = repo_root().join("runs").join(run);
     wait_for("a checkpoint", Duration::from_secs(120), || {
@@ -112,12 +96,15 @@ fn kill_during_run(run: &str, role: &str, epochs_done: usize) -> std::path::Path
     );
     let launcher = std::fs::read_to_string(dir.join("logs/launcher.log")).unwrap_or_default();
     assert!(
-        launcher.contains("of the learner and the reward-trainer from their checkpoints"),
-        "no joint restart logged: {launcher}"
+        launcher.contains(launcher_says),
+        "{launcher_says:?} not in the launcher log: {launcher}"
     );
-    assert!(shm_files(run).is_empty() && processes_of(run).is_empty());
+    assert_nothing_left(run);
     dir
 }
+
+/// What the launcher logs when it restarts the learner and the reward-trainer together.
+const JOINT: &str = "of the learner and the reward-trainer from their checkpoints";
 
 /// A killed learner or reward-trainer: both restart from their checkpoints of the same epoch,
 /// and the lock-step run ends with exactly the metrics of a run that was never interrupted.
@@ -131,7 +118,12 @@ fn killed_learner_or_reward_trainer_resumes_and_changes_nothing() {
     let expected = metrics_without_timing(&rdir);
     assert_eq!(expected.len(), 7);
 
-    let dir = kill_during_run(&format!("e2e-kill-learner-{pid}"), "imagine-learner", 2);
+    let dir = kill_during_run(
+        &format!("e2e-kill-learner-{pid}"),
+        "imagine-learner",
+        2,
+        JOINT,
+    );
     let learner = std::fs::read_to_string(dir.join("logs/learner-0.log")).unwrap();
     assert!(
         learner.contains("resumed from checkpoint"),
@@ -149,6 +141,7 @@ fn killed_learner_or_reward_trainer_resumes_and_changes_nothing() {
         &format!("e2e-kill-trainer-{pid}"),
         "imagine-reward-trainer",
         3,
+        JOINT,
     );
     let trainer = std::fs::read_to_string(dir.join("logs/reward-trainer-0.log")).unwrap();
     assert!(

@@ -1,7 +1,7 @@
 //! End to end: 2 actors + learner + reward-trainer on the `smoke` preset, launched by
 //! `deploy/run_local.sh` exactly as a user would.
 
-use imagine_e2e::{launch, metrics, processes_of, shm_files};
+use imagine_e2e::{assert_nothing_left, last_number, launch, metrics};
 
 #[test]
 fn smoke_run_with_two_actors_learns_nothing_but_does_everything() {
@@ -105,14 +105,10 @@ f1_type4,f1_type5,epochs_trained,best_epoch,seconds"
     let log = |f: &str| std::fs::read_to_string(d.join("logs").join(f)).unwrap();
     for a in ["actor-0.log", "actor-1.log"] {
         let text = log(a);
-        let published: u64 = text
-            .rsplit("published=")
-            .next()
-            .and_then(|t| t.split_whitespace().next())
-            .and_then(|n| n.parse().ok())
+        let published = last_number(&text, "published=")
             .unwrap_or_else(|| panic!("{a} did not report its episode count"));
         // 72 episodes in 6 cycles, slot k to actor k mod 2: 36 each.
-        assert_eq!(published, 36, "{a}");
+        assert_eq!(published, 36.0, "{a}");
         assert!(text.contains("evaluation done"), "{a} ran no evaluation");
     }
     let learner = log("learner-0.log");
@@ -122,15 +118,6 @@ f1_type4,f1_type5,epochs_trained,best_epoch,seconds"
     );
     assert!(learner.contains("training finished epochs=3"));
     // Nothing left behind.
-    assert!(
-        shm_files(&run).is_empty(),
-        "shared memory left: {:?}",
-        shm_files(&run)
-    );
-    assert!(
-        processes_of(&run).is_empty(),
-        "processes left: {:?}",
-        processes_of(&run)
-    );
+    assert_nothing_left(&run);
     let _ = std::fs::remove_dir_all(d);
 }

@@ -362,22 +362,7 @@ pub fn markdown(groups: &[Group], figs: &[Figure], skipped: &[String]) -> String
         "This report gives ± sem; the paper's Table 1 gives ± std (std = sem · √n).\n"
     );
 
-    let _ = writeln!(o, "## Plots\n");
-    for f in figs {
-        let _ = writeln!(
-            o,
-            "- `plots/{n}.png` (and `.svg`): {t}\n\n  ![{n}](plots/{n}.png)\n",
-            n = f.name,
-            t = f.title
-        );
-    }
-    if !skipped.is_empty() {
-        let _ = writeln!(o, "## Skipped plots\n");
-        for s in skipped {
-            let _ = writeln!(o, "- {s}");
-        }
-        let _ = writeln!(o);
-    }
+    crate::report::plots_section(&mut o, figs, skipped);
     o
 }
 

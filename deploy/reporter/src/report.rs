@@ -557,6 +557,23 @@ pub fn markdown(run: &Run, figs: &[Figure], skipped: &[Skipped]) -> String {
         "\nThe paper's reward F1 comes from an offline benchmark (trained on 50k trajectories of a trained policy); the F1 of a co-trained reward function is measured on the run's own data and is not the same quantity.\n"
     );
 
+    let skipped: Vec<String> = skipped
+        .iter()
+        .map(|s| format!("`{}`: {}", s.name, s.reason))
+        .collect();
+    plots_section(&mut o, figs, &skipped);
+    if !run.notes.is_empty() {
+        let _ = writeln!(o, "## Notes\n");
+        for n in &run.notes {
+            let _ = writeln!(o, "- {n}");
+        }
+        let _ = writeln!(o);
+    }
+    o
+}
+
+/// The "Plots" section (each figure with its image) and, if any, the "Skipped plots" list.
+pub fn plots_section(o: &mut String, figs: &[Figure], skipped: &[String]) {
     let _ = writeln!(o, "## Plots\n");
     for f in figs {
         let _ = writeln!(
@@ -569,16 +586,8 @@ pub fn markdown(run: &Run, figs: &[Figure], skipped: &[Skipped]) -> String {
     if !skipped.is_empty() {
         let _ = writeln!(o, "## Skipped plots\n");
         for s in skipped {
-            let _ = writeln!(o, "- `{}`: {}", s.name, s.reason);
+            let _ = writeln!(o, "- {s}");
         }
         let _ = writeln!(o);
     }
-    if !run.notes.is_empty() {
-        let _ = writeln!(o, "## Notes\n");
-        for n in &run.notes {
-            let _ = writeln!(o, "- {n}");
-        }
-        let _ = writeln!(o);
-    }
-    o
 }
