@@ -3,7 +3,8 @@
 # talking over iceoryx2 shared memory.
 #
 #   deploy/run_local.sh [--preset NAME | --config FILE] [--actors N] [--epochs E] [--seed S]
-#                       [--run-id ID] [--free-running] [--no-build] [--max-restarts K]
+#                       [--run-id ID] [--runs-dir DIR] [--resume] [--free-running] [--no-build]
+#                       [--max-restarts K]
 #
 # Default: the `smoke` preset (a couple of minutes). The paper's run is `--preset paper`.
 # Writes runs/<id>/{config.toml,logs/<role>-<k>.log,metrics/,checkpoints/,status.txt}.
@@ -20,6 +21,7 @@ actors=""
 epochs=""
 seed=""
 run_id=""
+runs_dir=""
 free=""
 build=1
 max_restarts=3
@@ -33,10 +35,13 @@ while [ $# -gt 0 ]; do
     --epochs) epochs="${2:?}"; shift 2 ;;
     --seed) seed="${2:?}"; shift 2 ;;
     --run-id) run_id="${2:?}"; shift 2 ;;
+    --runs-dir) runs_dir="${2:?--runs-dir needs a directory}"; shift 2 ;;
+    # Continue the run in an existing run directory from its checkpoint.
+    --resume) shift ;;
     --free-running) free="--free-running"; shift ;;
     --no-build) build=0; shift ;;
     --max-restarts) max_restarts="${2:?}"; shift 2 ;;
-    -h|--help) sed -n '2,13p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,14p' "$0"; exit 0 ;;
     *) die "unknown option $1 (see --help)" ;;
   esac
 done
@@ -53,7 +58,7 @@ if [ "$build" = 1 ]; then
   cargo build --release --workspace --bins -q || die "build failed"
 fi
 bin="$root/target/release"
-run_dir="$root/runs/$run_id"
+run_dir="${runs_dir:-$root/runs}/$run_id"
 mkdir -p "$run_dir/logs" "$run_dir/metrics" "$run_dir/checkpoints"
 
 args=(--file "$config" --out "$run_dir/config.toml")
