@@ -17,10 +17,9 @@ use burn::prelude::Device;
 use clap::Parser;
 use imagine_common::config::Config;
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
-use imagine_common::playground::OBS_DIM;
-use imagine_common::rng::Rng;
-use imagine_common::rollout::{EpisodeRecord, EpisodeSpec, Noise, run_batch};
 use imagine_common::wire::{BlobKind, EvalFinal, EvalResult, Order, TargetPool, decode, encode};
+use imagine_env::rng::Rng;
+use imagine_env::rollout::{EpisodeRecord, EpisodeSpec, Noise, run_batch};
 use policy::PolicyNet;
 
 #[derive(Parser)]
@@ -57,15 +56,6 @@ fn main() -> ExitCode {
             ExitCode::FAILURE
         }
     }
-}
-
-/// s_T = [o_T, o_T − o_0] of an episode, the state the reward function scores.
-fn final_state(obs: &[[f32; OBS_DIM]]) -> Vec<f32> {
-    let (first, last) = (&obs[0], &obs[obs.len() - 1]);
-    last.iter()
-        .copied()
-        .chain(last.iter().zip(first).map(|(l, f)| l - f))
-        .collect()
 }
 
 fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
@@ -177,7 +167,7 @@ fn run(args: &Args) -> Result<(), Box<dyn std::error::Error>> {
                         if *final_states {
                             finals.push(EvalFinal {
                                 job: *k as u32,
-                                state: final_state(&r.observations),
+                                state: imagine_env::state::final_state(&r.observations).to_vec(),
                                 descriptions: r
                                     .descriptions
                                     .as_slice()

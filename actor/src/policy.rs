@@ -5,8 +5,8 @@ use imagine_common::config::Architecture;
 use imagine_common::nets::{
     Actor, ActorConfig, FlatActor, FlatConfig, NetIoError, load_bytes, states_tensor,
 };
-use imagine_common::rng::Rng;
 use imagine_common::wire::EMBED_DIM;
+use imagine_env::rng::Rng;
 
 /// A policy network on the plain (inference) device.
 pub enum PolicyNet {

@@ -6,10 +6,10 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::exploration::I2cMode;
-use crate::imagination::ImaginationMethod;
 use crate::nets::LstmInit;
-use crate::social_partner::{Availability, FeedbackStrategy};
+use imagine_env::exploration::I2cMode;
+use imagine_env::imagination::ImaginationMethod;
+use imagine_env::social_partner::{Availability, FeedbackStrategy};
 
 /// The whole configuration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize, Default)]
@@ -171,8 +171,8 @@ impl Default for ImaginationConfig {
 
 impl ImaginationConfig {
     /// The generator settings of this configuration.
-    pub fn generator(&self) -> crate::imagination::ImaginationConfig {
-        crate::imagination::ImaginationConfig {
+    pub fn generator(&self) -> imagine_env::imagination::ImaginationConfig {
+        imagine_env::imagination::ImaginationConfig {
             method: self.variant,
             fix_merge: self.fix_merge,
         }

@@ -1,23 +1,12 @@
-//! Shared library of the IMAGINE roles: the Playground, the social partner, the grammar and
-//! goal sets, goal imagination, exploration counting, the networks (`nets`), the wire types,
-//! the run configuration, evaluation, metrics (reward F1, TensorBoard events) and rendering.
+//! The system core shared by the IMAGINE roles: the networks (`nets`), the run configuration
+//! (`config`), the messages between processes (`wire`) and their iceoryx2 ports (`ipc`), logging,
+//! the metric definitions (`metrics`: the F1 rule, CSV files) and the TensorBoard writer. The
+//! world itself lives in `imagine-env`; user tools in `imagine-tools`.
 
-pub mod authors_checkpoint;
 pub mod config;
-pub mod evaluation;
-pub mod exploration;
-pub mod grammar;
-pub mod imagination;
 pub mod ipc;
 pub mod logging;
 pub mod metrics;
 pub mod nets;
-pub mod paths;
-pub mod playground;
-pub mod render;
-pub mod rng;
-pub mod rollout;
-pub mod scenario;
-pub mod social_partner;
 pub mod tensorboard;
 pub mod wire;

@@ -7,7 +7,7 @@
 //! FP + FN), which is 0 when there is no true positive. Means are plain means over the goals
 //! whose F1 is defined; NaN (an empty CSV cell) when there is none.
 
-use crate::grammar::{DescrId, Split, catalog};
+use imagine_env::grammar::{DescrId, Split, catalog};
 
 /// Confusion counts and F1 of one goal.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -8,8 +8,8 @@
 use iceoryx2::prelude::ZeroCopySend;
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
-use crate::playground::{ACTION_DIM, EPISODE_STEPS, OBS_DIM};
-use crate::social_partner::MAX_DESCRIPTIONS;
+use imagine_env::playground::{ACTION_DIM, EPISODE_STEPS, OBS_DIM};
+use imagine_env::social_partner::MAX_DESCRIPTIONS;
 
 /// Goal-embedding width.
 pub const EMBED_DIM: usize = 100;
@@ -71,7 +71,7 @@ impl EpisodeMsg {
     }
 
     /// Copy an episode's observations, stored actions and final descriptions into the message.
-    pub fn set_episode(&mut self, r: &crate::rollout::EpisodeRecord) {
+    pub fn set_episode(&mut self, r: &imagine_env::rollout::EpisodeRecord) {
         for (dst, src) in self.observations.iter_mut().zip(&r.observations) {
             *dst = *src;
         }
@@ -86,10 +86,10 @@ impl EpisodeMsg {
     }
 
     /// The description ids.
-    pub fn description_ids(&self) -> impl Iterator<Item = crate::grammar::DescrId> + '_ {
+    pub fn description_ids(&self) -> impl Iterator<Item = imagine_env::grammar::DescrId> + '_ {
         self.descriptions[..self.n_descriptions as usize]
             .iter()
-            .map(|&d| crate::grammar::DescrId(d))
+            .map(|&d| imagine_env::grammar::DescrId(d))
     }
 }
 
@@ -337,7 +337,7 @@ mod tests {
             text: format!("Go {id}"),
             embedding: vec![id as f32; EMBED_DIM],
         };
-        let mut rng = crate::rng::Rng::new(3);
+        let mut rng = imagine_env::rng::Rng::new(3);
         // No known goal yet: "Random Goal" with a random embedding.
         let pool = TargetPool {
             p_imagined: 0.5,
@@ -560,7 +560,7 @@ impl TargetPool {
     /// one): one known/imagined decision for the batch, then goals uniformly from that set;
     /// random embeddings before the first known goal. No random number is spent on the
     /// decision while imagined batches are impossible.
-    pub fn draw(&self, n: usize, rng: &mut crate::rng::Rng) -> Vec<TargetGoal> {
+    pub fn draw(&self, n: usize, rng: &mut imagine_env::rng::Rng) -> Vec<TargetGoal> {
         if self.known.is_empty() {
             return (0..n)
                 .map(|_| TargetGoal {

@@ -13,7 +13,7 @@
 
 use std::time::Instant;
 
-use imagine_common::rng::Rng;
+use imagine_env::rng::Rng;
 use imagine_learner::ddpg::synthetic::OwnedBatch;
 use imagine_learner::{Batch, Ddpg, DdpgConfig, MaArch, UpdateOptions};
 

@@ -7,9 +7,9 @@
 
 use std::time::Instant;
 
-use imagine_common::playground::STATE_DIM;
-use imagine_common::rng::Rng;
 use imagine_common::wire::EMBED_DIM;
+use imagine_env::playground::STATE_DIM;
+use imagine_env::rng::Rng;
 use imagine_learner::hindsight::{
     GoalMemory, HindsightConfig, HindsightPlan, materialise_training_batch,
 };

@@ -15,22 +15,22 @@ use std::time::{Duration, Instant};
 
 use burn::prelude::*;
 use imagine_common::config::{Architecture, Config, HindsightState, Schedule};
-use imagine_common::exploration::InteractionCounts;
-use imagine_common::grammar::{DescrId, Split, catalog};
-use imagine_common::imagination::coverage_precision;
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
 use imagine_common::nets::{
     FlatReward, FlatRewardConfig, LanguageEncoder, NetIoError, RewardNet, RewardNetConfig,
     binary_reward, load_bytes, to_bytes,
 };
-use imagine_common::playground::{ACTION_DIM, STATE_DIM};
-use imagine_common::rng::Rng;
-use imagine_common::social_partner::Descriptions;
 use imagine_common::tensorboard::EventWriter;
 use imagine_common::wire::{
     BlobKind, EMBED_DIM, EpisodeMsg, EvalFinal, EvalJob, EvalResult, GoalBook, Order, SlotOrder,
     TargetGoal, TargetPool, TrainerStatus, decode, encode,
 };
+use imagine_env::exploration::InteractionCounts;
+use imagine_env::grammar::{DescrId, Split, catalog};
+use imagine_env::imagination::coverage_precision;
+use imagine_env::playground::{ACTION_DIM, STATE_DIM};
+use imagine_env::rng::Rng;
+use imagine_env::social_partner::Descriptions;
 use serde::{Deserialize, Serialize};
 
 use crate::ddpg::{Arch, Batch, Ddpg, DdpgConfig};

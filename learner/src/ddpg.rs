@@ -29,16 +29,16 @@ use burn::prelude::*;
 use burn::tensor::Bytes;
 use burn::tensor::activation::{relu, sigmoid, tanh};
 
-use imagine_common::grammar::N_TYPES;
 use imagine_common::nets::{
     Actor, ActorConfig, Critic, CriticConfig, EMBED_DIM, FlatActor, FlatConfig, FlatCritic,
     NetIoError, OBJ_INPUT_DIM, load_bytes, param_ids, set_param_ids, states_tensor, to_bytes,
 };
-use imagine_common::playground::{
+use imagine_env::grammar::N_TYPES;
+use imagine_env::playground::{
     ACTION_DIM, BODY_DIM, N_OBJECTS, OBJ_DIM, OBS_DIM, OFF_GRASPED, OFF_POS, OFF_RGB, STATE_DIM,
     obj_offset,
 };
-use imagine_common::rng::Rng;
+use imagine_env::rng::Rng;
 
 /// DDPG hyperparameters (spec §7.1).
 #[derive(Clone, Debug, PartialEq)]

@@ -8,9 +8,9 @@
 //! [`HindsightPlan`] splits the work in two so that a caller can also merge the queries of
 //! several workers into a single network call.
 
-use imagine_common::playground::STATE_DIM;
-use imagine_common::rng::Rng;
 use imagine_common::wire::{EMBED_DIM, EpisodeMsg, GoalBook, RANDOM_GOAL};
+use imagine_env::playground::STATE_DIM;
+use imagine_env::rng::Rng;
 
 use crate::replay::{ReplayShard, TransitionRef, materialise, materialise_states, state_from_msg};
 
@@ -476,7 +476,7 @@ pub fn materialise_training_batch(
             shards,
             std::slice::from_ref(tr),
             &mut s[i * STATE_DIM..],
-            &mut a[i * imagine_common::playground::ACTION_DIM..],
+            &mut a[i * imagine_env::playground::ACTION_DIM..],
             &mut s_next[i * STATE_DIM..],
         );
         let e = if tr.use_stored_embedding {
@@ -536,7 +536,7 @@ pub fn cycle_reached_goals(
     for (i, e) in episodes.iter().enumerate() {
         state_from_msg(
             e.msg,
-            imagine_common::playground::EPISODE_STEPS,
+            imagine_env::playground::EPISODE_STEPS,
             &mut q.states[i * STATE_DIM..(i + 1) * STATE_DIM],
         );
     }

@@ -5,10 +5,10 @@
 
 use std::collections::BTreeMap;
 
-use imagine_common::evaluation::is_plant_growing_goal;
-use imagine_common::grammar::{DescrId, Split, catalog};
 use imagine_common::metrics::mean;
 use imagine_common::wire::GoalBook;
+use imagine_env::grammar::{DescrId, Split, catalog};
+use imagine_env::social_partner::is_plant_growing_goal;
 
 /// Success rates of one evaluation (NaN where a group has no evaluated goal).
 #[derive(Clone, Debug, PartialEq)]

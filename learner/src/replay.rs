@@ -13,13 +13,13 @@
 
 use std::collections::VecDeque;
 
-use imagine_common::grammar::N_TYPES;
-use imagine_common::playground::{
+use imagine_common::wire::{EMBED_DIM, EPISODE_OBS, EpisodeMsg};
+use imagine_env::grammar::N_TYPES;
+use imagine_env::playground::{
     ACTION_DIM, BODY_DIM, EPISODE_STEPS, N_OBJECTS, OBS_DIM, OFF_GRASPED, OFF_POS, OFF_RGB,
     OFF_SIZE, STATE_DIM, obj_offset,
 };
-use imagine_common::rng::Rng;
-use imagine_common::wire::{EMBED_DIM, EPISODE_OBS, EpisodeMsg};
+use imagine_env::rng::Rng;
 
 /// Dynamic floats per observation: agent x, y, gripper + per object x, y, size, grasped.
 pub const DYN_DIM: usize = BODY_DIM + 4 * N_OBJECTS;
@@ -564,12 +564,7 @@ impl<'a> Reader<'a> {
 /// Build s_t = [o_t, o_t − o_0] in f32 straight from an episode message (the reference the
 /// compact storage must reproduce; also s_T for the acceptance tests before storing).
 pub fn state_from_msg(msg: &EpisodeMsg, t: usize, out: &mut [f32]) {
-    let o = &msg.observations[t];
-    let o0 = &msg.observations[0];
-    for k in 0..OBS_DIM {
-        out[k] = o[k];
-        out[OBS_DIM + k] = o[k] - o0[k];
-    }
+    imagine_env::state::write(&msg.observations[t], &msg.observations[0], out, |x| x);
 }
 
 /// Materialise a batch of transitions from the shards: row i of `s` (240), `a` (3) and `s_next`
@@ -630,9 +625,9 @@ pub fn estimated_run_bytes(
 /// `n` real Playground episodes toward train goals with heavy noise (Gaussian 0.5, random 0.3)
 /// and zero actions from the policy, as messages: realistic replay content for benchmarks.
 pub fn noisy_playground_episodes(n: usize) -> Vec<Box<EpisodeMsg>> {
-    use imagine_common::rollout::{EpisodeSpec, Noise, run_batch};
+    use imagine_env::rollout::{EpisodeSpec, Noise, run_batch};
     let zero = vec![0.0f32; imagine_common::wire::EMBED_DIM];
-    let goals = imagine_common::grammar::catalog().train();
+    let goals = imagine_env::grammar::catalog().train();
     let noise = Noise {
         gaussian: 0.5,
         random: 0.3,

@@ -2,12 +2,12 @@
 
 use std::collections::HashSet;
 
-use imagine_common::playground::{
+use imagine_common::wire::{EMBED_DIM, EpisodeMsg, RANDOM_GOAL};
+use imagine_env::playground::{
     ACTION_DIM, EPISODE_STEPS, N_OBJECTS, OBS_DIM, OFF_GRASPED, OFF_POS, OFF_RGB, OFF_SIZE,
     Playground, STATE_DIM, obj_offset, sample_scene,
 };
-use imagine_common::rng::Rng;
-use imagine_common::wire::{EMBED_DIM, EpisodeMsg, RANDOM_GOAL};
+use imagine_env::rng::Rng;
 
 use crate::hindsight::*;
 use crate::replay::*;

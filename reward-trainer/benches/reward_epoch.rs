@@ -9,11 +9,11 @@ use std::time::Instant;
 
 use burn::prelude::Device;
 use imagine_common::config::RewardConfig;
-use imagine_common::grammar::{DescrId, catalog};
 use imagine_common::nets::RewardNetConfig;
-use imagine_common::playground::{OBS_DIM, STATE_DIM};
-use imagine_common::rng::Rng;
-use imagine_common::social_partner::describe;
+use imagine_env::grammar::{DescrId, catalog};
+use imagine_env::playground::STATE_DIM;
+use imagine_env::rng::Rng;
+use imagine_env::social_partner::describe;
 use imagine_reward_trainer::memory::{MemoryConfig, RewardMemory};
 use imagine_reward_trainer::scripted::scripted_episode;
 use imagine_reward_trainer::trainer::RewardTrainer;
@@ -31,10 +31,7 @@ fn main() {
         let pos = d.train_ids();
         let neg: Vec<DescrId> = known.iter().copied().filter(|g| !pos.contains(g)).collect();
         let mut s = [0.0f32; STATE_DIM];
-        for k in 0..OBS_DIM {
-            s[k] = last[k] as f32;
-            s[OBS_DIM + k] = (last[k] - first[k]) as f32;
-        }
+        imagine_env::state::write(last, first, &mut s, |x| x as f32);
         memory.add(&s, &pos, &neg);
         for g in pos {
             if !known.contains(&g) {

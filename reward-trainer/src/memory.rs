@@ -4,9 +4,9 @@
 
 use std::collections::VecDeque;
 
-use imagine_common::grammar::DescrId;
-use imagine_common::playground::STATE_DIM;
-use imagine_common::rng::Rng;
+use imagine_env::grammar::DescrId;
+use imagine_env::playground::STATE_DIM;
+use imagine_env::rng::Rng;
 
 /// Reward-memory settings; every number is the code's default.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -7,9 +7,9 @@ use std::fs::File;
 use std::io::Write;
 use std::path::Path;
 
-use imagine_common::grammar::catalog;
 use imagine_common::metrics::{GoalF1, append_csv, summarise};
 use imagine_common::tensorboard::EventWriter;
+use imagine_env::grammar::catalog;
 
 /// Header of `reward.csv`.
 pub const REWARD_HEADER: &str = "update,epoch,episodes,memory_states,f1_train,f1_test,f1_type1,\
@@ -150,7 +150,7 @@ impl RewardMetrics {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use imagine_common::grammar::Split;
+    use imagine_env::grammar::Split;
 
     #[test]
     fn rows_follow_the_headers() {

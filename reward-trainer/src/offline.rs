@@ -7,11 +7,11 @@ use std::time::Instant;
 
 use burn::prelude::*;
 use imagine_common::config::{Architecture, RewardConfig};
-use imagine_common::grammar::{DescrId, Split, catalog};
 use imagine_common::nets::{FlatRewardConfig, LanguageEncoderConfig, RewardNetConfig};
-use imagine_common::playground::{EPISODE_STEPS, OBS_DIM, Obs, STATE_DIM};
-use imagine_common::rng::Rng;
-use imagine_common::social_partner::describe;
+use imagine_env::grammar::{DescrId, Split, catalog};
+use imagine_env::playground::{EPISODE_STEPS, Obs, STATE_DIM};
+use imagine_env::rng::Rng;
+use imagine_env::social_partner::describe;
 use rayon::prelude::*;
 
 use crate::memory::{Example, MemoryConfig, RewardMemory, f1_per_goal};
@@ -102,10 +102,7 @@ struct Collected {
 
 fn to_state(first: &Obs, o: &Obs) -> [f32; STATE_DIM] {
     let mut s = [0.0f32; STATE_DIM];
-    for k in 0..OBS_DIM {
-        s[k] = o[k] as f32;
-        s[OBS_DIM + k] = (o[k] - first[k]) as f32;
-    }
+    imagine_env::state::write(o, first, &mut s, |x| x as f32);
     s
 }
 

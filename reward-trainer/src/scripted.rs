@@ -7,12 +7,12 @@
 //! another object (living thing or furniture), bring a living thing onto a supply, or act at
 //! random. This gives every kind of outcome the descriptions cover.
 
-use imagine_common::grammar::catalog;
-use imagine_common::playground::{
+use imagine_env::grammar::catalog;
+use imagine_env::playground::{
     EPISODE_STEPS, N_OBJECTS, OBS_DIM, OFF_POS, Obs, Playground, obj_offset,
 };
-use imagine_common::rng::Rng;
-use imagine_common::social_partner::organise_scene;
+use imagine_env::rng::Rng;
+use imagine_env::social_partner::organise_scene;
 
 /// What the scripted agent tries in one episode.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -152,8 +152,8 @@ pub fn scripted_episode(rng: &mut Rng) -> Episode {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use imagine_common::grammar::{Split, catalog};
-    use imagine_common::social_partner::describe;
+    use imagine_env::grammar::{Split, catalog};
+    use imagine_env::social_partner::describe;
 
     #[test]
     fn scripted_episodes_reach_every_kind_of_outcome() {

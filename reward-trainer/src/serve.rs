@@ -12,16 +12,16 @@ use std::time::{Duration, Instant};
 
 use burn::prelude::Device;
 use imagine_common::config::{Architecture, Config, HeldOut, Schedule};
-use imagine_common::grammar::{DescrId, Split, catalog};
-use imagine_common::imagination::GoalGenerator;
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
 use imagine_common::nets::EMBED_DIM;
 use imagine_common::nets::{FlatRewardConfig, LanguageEncoderConfig, RewardNetConfig};
-use imagine_common::playground::{OBS_DIM, STATE_DIM};
-use imagine_common::rng::Rng;
 use imagine_common::wire::{
     BlobKind, EpisodeMsg, GoalBook, GoalEntry, TrainerStatus, decode, encode,
 };
+use imagine_env::grammar::{DescrId, Split, catalog};
+use imagine_env::imagination::GoalGenerator;
+use imagine_env::playground::STATE_DIM;
+use imagine_env::rng::Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::memory::{MemoryConfig, MemorySnapshot, RewardMemory};
@@ -37,16 +37,7 @@ struct Final {
 }
 
 fn final_state(m: &EpisodeMsg) -> [f32; STATE_DIM] {
-    let (first, last) = (
-        &m.observations[0],
-        &m.observations[m.observations.len() - 1],
-    );
-    let mut s = [0.0f32; STATE_DIM];
-    for k in 0..OBS_DIM {
-        s[k] = last[k];
-        s[OBS_DIM + k] = last[k] - first[k];
-    }
-    s
+    imagine_env::state::final_state(&m.observations)
 }
 
 /// The trainer's state across cycles.

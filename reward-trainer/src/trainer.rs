@@ -9,13 +9,13 @@ use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use imagine_common::config::RewardConfig;
-use imagine_common::grammar::{DescrId, MAX_TOKENS, VOCAB_SIZE, catalog, encode_goal};
 use imagine_common::nets::{
     EMBED_DIM, FlatReward, LanguageEncoder, NetIoError, RewardNet, load_bytes, param_ids,
     set_param_ids, to_bytes,
 };
-use imagine_common::playground::STATE_DIM;
-use imagine_common::rng::Rng;
+use imagine_env::grammar::{DescrId, MAX_TOKENS, VOCAB_SIZE, catalog, encode_goal};
+use imagine_env::playground::STATE_DIM;
+use imagine_env::rng::Rng;
 
 use crate::memory::{Example, RewardMemory, f1_per_goal};
 
@@ -164,7 +164,7 @@ impl<M: RewardModule> RewardTrainer<M> {
     pub fn embed_texts(
         &self,
         texts: &[&str],
-    ) -> Result<Vec<Vec<f32>>, imagine_common::grammar::EncodeError> {
+    ) -> Result<Vec<Vec<f32>>, imagine_env::grammar::EncodeError> {
         if texts.is_empty() {
             return Ok(Vec::new());
         }

@@ -7,8 +7,8 @@ use burn::tensor::activation::{relu, sigmoid, tanh};
 use super::encoder::EMBED_DIM;
 use super::init::kaiming_linear;
 use super::objects::{OBJ_INPUT_DIM, object_inputs};
-use crate::playground::{ACTION_DIM, N_OBJECTS};
-use crate::rng::Rng;
+use imagine_env::playground::{ACTION_DIM, N_OBJECTS};
+use imagine_env::rng::Rng;
 
 /// Configuration of the MA [`Actor`].
 #[derive(Config, Debug)]

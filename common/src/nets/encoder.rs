@@ -12,8 +12,8 @@ use burn::nn::{Initializer, Lstm, LstmConfig};
 use burn::prelude::*;
 
 use super::init::{linear_from, uniform};
-use crate::grammar::{EncodeError, MAX_TOKENS, VOCAB_SIZE, encode_goal};
-use crate::rng::Rng;
+use imagine_env::grammar::{EncodeError, MAX_TOKENS, VOCAB_SIZE, encode_goal};
+use imagine_env::rng::Rng;
 
 /// Width of the goal embedding (LSTM hidden size).
 pub const EMBED_DIM: usize = 100;

@@ -11,8 +11,8 @@ use burn::tensor::activation::{relu, sigmoid, tanh};
 
 use super::encoder::{EMBED_DIM, LanguageEncoder, LanguageEncoderConfig};
 use super::init::kaiming_linear;
-use crate::playground::{ACTION_DIM, STATE_DIM};
-use crate::rng::Rng;
+use imagine_env::playground::{ACTION_DIM, STATE_DIM};
+use imagine_env::rng::Rng;
 
 /// Configuration of the FA policy / critic (ASSUMPTION, spec §6.5).
 #[derive(Config, Debug)]

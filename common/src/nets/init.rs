@@ -6,7 +6,7 @@ use burn::module::Param;
 use burn::nn::Linear;
 use burn::prelude::*;
 
-use crate::rng::Rng;
+use imagine_env::rng::Rng;
 
 /// A tensor of `shape` with entries drawn i.i.d. from U(−bound, bound).
 pub(crate) fn uniform<const D: usize>(
@@ -21,7 +21,7 @@ pub(crate) fn uniform<const D: usize>(
 }
 
 /// A `Linear` (burn's row layout: weight `[d_in, d_out]`) built from explicit tensors.
-pub(crate) fn linear_from(weight: Tensor<2>, bias: Option<Tensor<1>>) -> Linear {
+pub fn linear_from(weight: Tensor<2>, bias: Option<Tensor<1>>) -> Linear {
     Linear {
         weight: Param::from_tensor(weight),
         bias: bias.map(Param::from_tensor),

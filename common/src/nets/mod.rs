@@ -14,15 +14,14 @@
 //! Initialisation: LSTM PyTorch default (U(±0.1) for all weights and both biases; TF-style is
 //! an option), Linear layers Kaiming-uniform (bound √(6/fan_in)) with zero biases, OR network
 //! pretrained (`imagine-pretrain-or`) and shipped in `common/assets/or_net_3.bpk`. All random
-//! draws come from the project's seeded [`crate::rng::Rng`]. No normalisation (spec §6.6).
+//! draws come from the project's seeded [`imagine_env::rng::Rng`]. No normalisation (spec §6.6).
 //! The three objects are folded into the batch dimension, so each shared per-object layer is
 //! one matmul over `[B·3, ·]`.
 
 pub mod actor_critic;
 pub mod encoder;
 pub mod flat;
-pub mod import;
-pub(crate) mod init;
+pub mod init;
 pub mod io;
 pub mod objects;
 pub mod or_net;

@@ -2,7 +2,7 @@
 
 use burn::prelude::*;
 
-use crate::playground::{BODY_DIM, N_OBJECTS, OBJ_DIM, OBS_DIM, STATE_DIM, obj_offset};
+use imagine_env::playground::{BODY_DIM, N_OBJECTS, OBJ_DIM, OBS_DIM, STATE_DIM, obj_offset};
 
 /// Width of one object's input x_i.
 pub const OBJ_INPUT_DIM: usize = 2 * BODY_DIM + 2 * OBJ_DIM;

@@ -11,8 +11,8 @@ use burn::tensor::activation::{sigmoid, tanh};
 
 use super::init::torch_default_linear;
 use super::io::{NetIoError, load_bytes};
-use crate::rng::Rng;
 use burn::nn::Linear;
+use imagine_env::rng::Rng;
 
 /// The shipped 3-input OR weights (burnpack), see [`OrNet::pretrained`].
 pub const OR_NET_3_BYTES: &[u8] = include_bytes!("../../assets/or_net_3.bpk");

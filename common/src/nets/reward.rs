@@ -10,8 +10,8 @@ use super::init::kaiming_linear;
 use super::io::{NetIoError, load_bytes};
 use super::objects::{OBJ_INPUT_DIM, object_inputs};
 use super::or_net::OrNet;
-use crate::playground::{N_OBJECTS, STATE_DIM};
-use crate::rng::Rng;
+use imagine_env::playground::{N_OBJECTS, STATE_DIM};
+use imagine_env::rng::Rng;
 
 /// Configuration of the [`RewardNet`].
 #[derive(Config, Debug)]

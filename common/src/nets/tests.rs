@@ -6,9 +6,9 @@ use burn::prelude::*;
 
 use super::or_net::{OR_REFERENCE, or_reference_values};
 use super::*;
-use crate::grammar::catalog;
-use crate::playground::{OBJ_DIM, OBS_DIM, STATE_DIM, obj_offset};
-use crate::rng::Rng;
+use imagine_env::grammar::catalog;
+use imagine_env::playground::{OBJ_DIM, OBS_DIM, STATE_DIM, obj_offset};
+use imagine_env::rng::Rng;
 
 fn dev() -> Device {
     Device::flex()
@@ -444,8 +444,8 @@ fn bad_bytes_are_errors() {
 
 #[test]
 fn fast_pair_scoring_matches_the_reference() {
-    use crate::playground::Playground;
-    use crate::social_partner::organise_scene;
+    use imagine_env::playground::Playground;
+    use imagine_env::social_partner::organise_scene;
     let d = dev();
     let mut rng = Rng::new(21);
     let model = RewardNetConfig::new().init(&d, &mut rng).unwrap();

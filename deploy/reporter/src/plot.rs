@@ -12,7 +12,7 @@ use plotters::prelude::*;
 use plotters::style::{FontStyle, register_font};
 
 /// The font plotters' ab_glyph backend uses for PNG text (no system font library is linked).
-const FONT: &[u8] = include_bytes!("../../../common/assets/DejaVuSans.ttf");
+const FONT: &[u8] = include_bytes!("../../../common/tools/assets/DejaVuSans.ttf");
 const FONT_NAME: &str = "sans-serif";
 
 /// PNG size in pixels (the SVG uses the same size in user units).

@@ -1,12 +1,12 @@
 //! Synthetic transitions for the DDPG tests and benchmark: uniform values in [−1, 1], with the
 //! Δ one-hot and Δ RGB blocks zero as in real Playground states (so the fast input path applies).
 
-use imagine_common::grammar::N_TYPES;
 use imagine_common::nets::EMBED_DIM;
-use imagine_common::playground::{
+use imagine_env::grammar::N_TYPES;
+use imagine_env::playground::{
     ACTION_DIM, N_OBJECTS, OBS_DIM, OFF_GRASPED, OFF_RGB, STATE_DIM, obj_offset,
 };
-use imagine_common::rng::Rng;
+use imagine_env::rng::Rng;
 
 use super::Batch;
 

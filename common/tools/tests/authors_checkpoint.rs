@@ -5,15 +5,15 @@
 use std::path::PathBuf;
 
 use burn::prelude::*;
-use imagine_common::authors_checkpoint::{AuthorsCheckpoint, Tensors};
-use imagine_common::evaluation::{EvalConfig, Policy, evaluate, evaluate_goals};
-use imagine_common::nets::import::{
+use imagine_common::nets::{goals_tensor, save_file, states_tensor};
+use imagine_env::playground::STATE_DIM;
+use imagine_env::reference_data::shared_file;
+use imagine_tools::authors_checkpoint::{AuthorsCheckpoint, Tensors};
+use imagine_tools::evaluation::{EvalConfig, Policy, evaluate, evaluate_goals};
+use imagine_tools::import::{
     AuthorsAgent, BuildError, actor_from_torch, load_checkpoint_dir, reward_from_torch,
     save_checkpoint_dir,
 };
-use imagine_common::nets::{goals_tensor, save_file, states_tensor};
-use imagine_common::paths::shared_file;
-use imagine_common::playground::STATE_DIM;
 
 const TOL: f64 = 1e-4;
 

@@ -1,9 +1,9 @@
 //! Every scenario the authors' Playground produced must replay to the same final observation
 //! (to 1e-6) and the same train / test / extra description sets.
 
-use imagine_common::grammar::Split;
-use imagine_common::paths::shared_file;
-use imagine_common::scenario::Scenario;
+use imagine_env::grammar::Split;
+use imagine_env::reference_data::shared_file;
+use imagine_env::scenario::Scenario;
 
 #[test]
 fn all_reference_scenarios_replay_exactly() {

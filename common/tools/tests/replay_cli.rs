@@ -3,8 +3,8 @@
 
 use std::process::Command;
 
-use imagine_common::paths::shared_file;
-use imagine_common::scenario::Scenario;
+use imagine_env::reference_data::shared_file;
+use imagine_env::scenario::Scenario;
 
 fn playground() -> Command {
     Command::new(env!("CARGO_BIN_EXE_playground"))

@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 use std::process::{Command, Output};
 
-use imagine_common::paths::shared_file;
+use imagine_env::reference_data::shared_file;
 
 fn ckpt() -> String {
     shared_file("data/authors_checkpoint")

@@ -38,6 +38,15 @@ pub fn goal_spec(goal: &str) -> (ObjectSpec, bool) {
     (spec, is_grow)
 }
 
+/// Whether a goal asks to grow a plant (named plant type, "plant", or "living_thing"): the
+/// goals for which the paper measures water vs food use.
+pub fn is_plant_growing_goal(goal: &str) -> bool {
+    let (spec, is_grow) = goal_spec(goal);
+    is_grow
+        && (spec.ty.is_some_and(|t| Category::Plant.contains(t))
+            || matches!(spec.category, Some(Category::Plant | Category::LivingThing)))
+}
+
 /// Sample the scene the SP builds for `goal` (spec §2.1): object 0 carries the goal's
 /// attributes; for "Grow" goals with neither category nor type it is an animal or a plant (fair
 /// coin), and object 1 is water when the target is a plant or a living thing (a named plant type

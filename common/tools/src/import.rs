@@ -8,7 +8,7 @@
 //! `input_transform`, `*_hh_*` to its `hidden_transform` (the two biases add, as in PyTorch).
 //!
 //! Our checkpoint format ([`load_checkpoint_dir`], [`save_checkpoint_dir`]): a directory with
-//! burnpack files written by [`super::io::save_file`]: `actor.bpk` (an [`Actor`]) and either
+//! burnpack files written by [`imagine_common::nets::io::save_file`]: `actor.bpk` (an [`Actor`]) and either
 //! `encoder.bpk` (a [`LanguageEncoder`]) or `reward.bpk` (a [`RewardNet`], whose encoder is
 //! used); `encoder.bpk` wins when both exist.
 
@@ -17,18 +17,20 @@ use std::path::{Path, PathBuf};
 use burn::nn::Linear;
 use burn::prelude::*;
 
-use super::actor_critic::{Actor, ActorConfig};
-use super::encoder::{EMBED_DIM, LanguageEncoder, LanguageEncoderConfig, goals_tensor};
-use super::init::linear_from;
-use super::io::{NetIoError, load_file, save_file};
-use super::objects::{OBJ_INPUT_DIM, states_tensor};
-use super::or_net::OrNet;
-use super::reward::{RewardNet, RewardNetConfig};
 use crate::authors_checkpoint::{AuthorsCheckpoint, ImportError, Tensors};
 use crate::evaluation::Policy;
-use crate::grammar::VOCAB_SIZE;
-use crate::playground::{ACTION_DIM, N_OBJECTS, STATE_DIM};
-use crate::rng::Rng;
+use imagine_common::nets::actor_critic::{Actor, ActorConfig};
+use imagine_common::nets::encoder::{
+    EMBED_DIM, LanguageEncoder, LanguageEncoderConfig, goals_tensor,
+};
+use imagine_common::nets::init::linear_from;
+use imagine_common::nets::io::{NetIoError, load_file, save_file};
+use imagine_common::nets::objects::{OBJ_INPUT_DIM, states_tensor};
+use imagine_common::nets::or_net::OrNet;
+use imagine_common::nets::reward::{RewardNet, RewardNetConfig};
+use imagine_env::grammar::VOCAB_SIZE;
+use imagine_env::playground::{ACTION_DIM, N_OBJECTS, STATE_DIM};
+use imagine_env::rng::Rng;
 
 /// Why modules could not be built or loaded.
 #[derive(Debug)]

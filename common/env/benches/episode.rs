@@ -1,17 +1,17 @@
 //! One full Playground episode, single thread: scene organisation for a goal, 50 steps, final
 //! descriptions. Also counts heap allocations per step (must be zero) with a counting allocator.
 //!
-//! Run: `cargo bench -p imagine-common --bench episode`.
+//! Run: `cargo bench -p imagine-env --bench episode`.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::hint::black_box;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
-use imagine_common::grammar::catalog;
-use imagine_common::playground::{EPISODE_STEPS, Obs, Playground};
-use imagine_common::rng::Rng;
-use imagine_common::social_partner::{describe, organise_scene};
+use imagine_env::grammar::catalog;
+use imagine_env::playground::{EPISODE_STEPS, Obs, Playground};
+use imagine_env::rng::Rng;
+use imagine_env::social_partner::{describe, organise_scene};
 
 struct Counting;
 static ALLOCS: AtomicU64 = AtomicU64::new(0);

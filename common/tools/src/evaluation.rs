@@ -10,20 +10,17 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use crate::grammar::{Category, Split, catalog};
-use crate::playground::{EPISODE_STEPS, N_OBJECTS, OBS_DIM, Obs, Playground, STATE_DIM};
-use crate::rng::Rng;
-use crate::rollout::{EpisodeSpec, run_batch};
-use crate::social_partner::{goal_spec, oracle_success, organise_scene};
-
-/// Size of a goal embedding.
-pub const EMBED_DIM: usize = 100;
+use imagine_env::grammar::{Split, catalog};
+use imagine_env::playground::{EPISODE_STEPS, N_OBJECTS, Obs, Playground, STATE_DIM};
+use imagine_env::rng::Rng;
+use imagine_env::rollout::{EpisodeSpec, run_batch};
+use imagine_env::social_partner::{is_plant_growing_goal, oracle_success, organise_scene};
 
 /// A deterministic goal-conditioned policy that acts on batches.
 pub trait Policy: Sync {
-    /// The embedding of each goal (EMBED_DIM floats each).
+    /// The embedding of each goal (`imagine_common::nets::EMBED_DIM` floats each).
     fn embed(&self, goals: &[&str]) -> Vec<Vec<f32>>;
-    /// Actions for `n` states: `states` is n×240 (f32, [o_t, o_t − o_0]), `goals` n×EMBED_DIM;
+    /// Actions for `n` states: `states` is n×240 (f32, [o_t, o_t − o_0]), `goals` n×100;
     /// returns n×3 actions.
     fn act(&self, states: &[f32], goals: &[f32], n: usize) -> Vec<f32>;
 }
@@ -99,15 +96,6 @@ pub struct Adaptation {
     pub food: f64,
 }
 
-/// Whether a goal asks to grow a plant (named plant type, "plant", or "living_thing"): the
-/// goals for which the paper measures water vs food use.
-pub fn is_plant_growing_goal(goal: &str) -> bool {
-    let (spec, is_grow) = goal_spec(goal);
-    is_grow
-        && (spec.ty.is_some_and(|t| Category::Plant.contains(t))
-            || matches!(spec.category, Some(Category::Plant | Category::LivingThing)))
-}
-
 /// The scene of evaluation episode `rep` of the goal at index `goal_index` of the evaluated
 /// goal list (SP scene organisation; depends only on seed, index and repetition).
 pub fn episode_scene(
@@ -115,7 +103,7 @@ pub fn episode_scene(
     seed: u64,
     goal_index: usize,
     rep: usize,
-) -> [crate::playground::Object; N_OBJECTS] {
+) -> [imagine_env::playground::Object; N_OBJECTS] {
     let mut rng = Rng::derive(seed, (goal_index as u64) << 20 | rep as u64);
     organise_scene(goal, &mut rng)
 }
@@ -153,10 +141,7 @@ pub fn record_episode(policy: &dyn Policy, goal: &str, seed: u64, rep: usize) ->
     for _ in 0..EPISODE_STEPS {
         let obs = w.observation();
         let init = w.initial_observation();
-        for j in 0..OBS_DIM {
-            state[j] = obs[j] as f32;
-            state[OBS_DIM + j] = (obs[j] - init[j]) as f32;
-        }
+        imagine_env::state::write(&obs, init, &mut state, |x| x as f32);
         let a = policy.act(&state, &emb, 1);
         w.step([a[0] as f64, a[1] as f64, a[2] as f64]);
         observations.push(w.observation());
@@ -382,6 +367,7 @@ impl EvalReport {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use imagine_common::nets::EMBED_DIM;
 
     /// Heads for the zone its goal names; embeds a goal as the target point.
     struct GoScript;

@@ -22,8 +22,10 @@ use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{FontStyle, register_font};
 
-use crate::grammar::{N_TYPES, ObjType, TypeClass};
-use crate::playground::{N_OBJECTS, OFF_GRASPED, OFF_POS, OFF_RGB, OFF_SIZE, Obs, obj_offset};
+use imagine_env::grammar::{N_TYPES, ObjType, TypeClass};
+use imagine_env::playground::{
+    N_OBJECTS, OFF_GRASPED, OFF_POS, OFF_RGB, OFF_SIZE, Obs, obj_offset,
+};
 
 /// DejaVu Sans (Bitstream Vera licence, see `assets/DejaVuSans-LICENSE.txt`): the only font
 /// plotters' ab_glyph backend can use here, since no system font library is linked.
@@ -875,8 +877,8 @@ pub fn write_png(path: &Path, img: &Image) -> Result<(), RenderError> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::grammar::{Colour, ObjType};
-    use crate::playground::{Object, Playground};
+    use imagine_env::grammar::{Colour, ObjType};
+    use imagine_env::playground::{Object, Playground};
 
     fn object(name: &str, rgb: [f64; 3], size: f64, pos: [f64; 2]) -> Object {
         Object {

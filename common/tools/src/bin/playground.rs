@@ -8,18 +8,16 @@ use std::process::ExitCode;
 
 use burn::prelude::Device;
 use clap::{Parser, Subcommand, ValueEnum};
-use imagine_common::evaluation::{EvalConfig, Policy, evaluate, record_episode};
-use imagine_common::grammar::{Split, catalog};
-use imagine_common::imagination::{
+use imagine_env::grammar::{Split, catalog};
+use imagine_env::imagination::{
     ImaginationConfig, ImaginationMethod, coverage_precision, imagine_from_train,
 };
-use imagine_common::nets::import::{
-    AuthorsAgent, BurnPolicy, load_checkpoint_dir, save_checkpoint_dir,
-};
-use imagine_common::playground::Obs;
-use imagine_common::render::{RenderOptions, render_episode};
-use imagine_common::scenario::{SCENARIO_STEPS, Scenario};
-use imagine_common::social_partner::{Descriptions, describe};
+use imagine_env::playground::Obs;
+use imagine_env::scenario::{SCENARIO_STEPS, Scenario};
+use imagine_env::social_partner::{Descriptions, describe};
+use imagine_tools::evaluation::{EvalConfig, Policy, evaluate, record_episode};
+use imagine_tools::import::{AuthorsAgent, BurnPolicy, load_checkpoint_dir, save_checkpoint_dir};
+use imagine_tools::render::{RenderOptions, render_episode};
 
 #[derive(Parser)]
 #[command(

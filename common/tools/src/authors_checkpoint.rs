@@ -12,8 +12,8 @@
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
-use crate::grammar::{N_TYPES, TYPE_NAMES, VOCAB_SIZE, vocabulary};
-use crate::playground::{BODY_DIM, N_OBJECTS, OBJ_DIM, OBS_DIM, STATE_DIM, obj_offset};
+use imagine_env::grammar::{N_TYPES, TYPE_NAMES, VOCAB_SIZE, vocabulary};
+use imagine_env::playground::{BODY_DIM, N_OBJECTS, OBJ_DIM, OBS_DIM, STATE_DIM, obj_offset};
 
 /// A dense f32 tensor with its shape (row-major).
 #[derive(Clone, Debug, PartialEq)]
@@ -456,8 +456,8 @@ impl AuthorsCheckpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::paths::shared_file;
-    use crate::social_partner::describe_state;
+    use imagine_env::reference_data::shared_file;
+    use imagine_env::social_partner::describe_state;
 
     fn dir() -> PathBuf {
         shared_file("data/authors_checkpoint").expect("authors checkpoint")

@@ -9,7 +9,6 @@ use crate::playground::{
 };
 use crate::rng::Rng;
 use crate::social_partner::{Descriptions, describe, oracle_success, organise_scene};
-use crate::wire::EMBED_DIM;
 
 /// Exploration noise of a training episode.
 #[derive(Clone, Copy, Debug)]
@@ -81,7 +80,7 @@ fn touches(w: &Playground, a: usize, b: usize) -> bool {
     (dx * dx + dy * dy).sqrt() < (oa.size + ob.size) / 2.0
 }
 
-/// Run the episodes together; `act(states n×240, goals n×100, n) -> n×3`.
+/// Run the episodes together; `act(states n×240, goals n×d, n) -> n×3` (d: the embedding width, 100).
 pub fn run_batch(
     episodes: Vec<EpisodeSpec<'_>>,
     mut act: impl FnMut(&[f32], &[f32], usize) -> Vec<f32>,
@@ -89,7 +88,7 @@ pub fn run_batch(
     let n = episodes.len();
     let mut worlds: Vec<Playground> = episodes.iter().map(|e| Playground::new(e.scene)).collect();
     let mut episodes = episodes;
-    let mut goals = Vec::with_capacity(n * EMBED_DIM);
+    let mut goals = Vec::with_capacity(episodes.iter().map(|e| e.embedding.len()).sum());
     for e in &episodes {
         goals.extend_from_slice(e.embedding);
     }
@@ -111,10 +110,7 @@ pub fn run_batch(
             w.observe(&mut obs);
             let init = w.initial_observation();
             let s = &mut states[k * STATE_DIM..(k + 1) * STATE_DIM];
-            for j in 0..OBS_DIM {
-                s[j] = obs[j] as f32;
-                s[OBS_DIM + j] = (obs[j] - init[j]) as f32;
-            }
+            crate::state::write(&obs, init, s, |x| x as f32);
         }
         let actions = act(&states, &goals, n);
         for k in 0..n {
@@ -165,7 +161,7 @@ mod tests {
 
     #[test]
     fn noise_is_stored_unclipped_and_seeds_fix_everything() {
-        let emb = vec![0.0f32; EMBED_DIM];
+        let emb = vec![0.0f32; 100];
         let spec = |seed, noise| EpisodeSpec::seeded("Grasp any cat", &emb, seed, noise);
         let noise = Some(Noise {
             gaussian: 0.2,

@@ -7,10 +7,9 @@ pub fn shared_dir() -> PathBuf {
     if let Some(p) = std::env::var_os("IMAGINE_SHARED") {
         return PathBuf::from(p);
     }
-    // common/ is one level below the repository root; shared/ sits beside the root.
+    // This crate is common/env, two levels below the repository root; shared/ sits beside the root.
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("..")
-        .join("..")
+        .join("../../..")
         .join("shared")
 }
 

@@ -222,10 +222,7 @@ impl Playground {
     pub fn state(&self, out: &mut [f64; STATE_DIM]) {
         let mut o = [0.0; OBS_DIM];
         self.observe(&mut o);
-        for k in 0..OBS_DIM {
-            out[k] = o[k];
-            out[OBS_DIM + k] = o[k] - self.initial[k];
-        }
+        crate::state::write(&o, &self.initial, out, |x| x);
     }
 
     /// The objects as they are now.
