@@ -3,12 +3,13 @@
 //! Unknown keys and bad values are rejected with the file, the key and the reason.
 
 use std::path::Path;
+use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
 use crate::nets::LstmInit;
 use imagine_env::exploration::I2cMode;
-use imagine_env::imagination::ImaginationMethod;
+pub use imagine_env::imagination::{ImaginationConfig, Onset};
 use imagine_env::social_partner::{Availability, FeedbackStrategy};
 
 /// The whole configuration.
@@ -64,6 +65,11 @@ pub struct RunConfig {
     /// waiting for its updates; older ones are skipped (counted in the metrics) so the
     /// update-to-episode ratio holds and the policy lag stays bounded. Default 2 (ours).
     pub free_pending_cycles: usize,
+    /// The shortest time any process waits for a peer before it gives up (exit 4, and the
+    /// launcher restarts the run from its checkpoint); waits whose work grows with the config
+    /// (reward updates, evaluations, a cycle's updates) get more, see [`Deadlines`]. Default
+    /// 300 s (ours).
+    pub peer_timeout_seconds: f64,
 }
 
 impl Default for RunConfig {
@@ -77,6 +83,7 @@ impl Default for RunConfig {
             actors: 6,
             schedule: Schedule::LockStep,
             free_pending_cycles: 2,
+            peer_timeout_seconds: 300.0,
         }
     }
 }
@@ -89,6 +96,55 @@ impl RunConfig {
     /// Episodes per epoch (code: 600).
     pub fn episodes_per_epoch(&self) -> u64 {
         self.episodes_per_cycle() as u64 * self.cycles_per_epoch
+    }
+}
+
+/// How long each wait for a peer may take: `run.peer_timeout_seconds` plus a generous bound on
+/// the peer's work for that wait, from the config's sizes and per-unit costs about 10× those
+/// measured on the 2-core development machine (a reward batch of 512 goals 25 ms, an evaluation
+/// episode 2 ms, a DDPG update of 6 × 256 transitions 0.2 s).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Deadlines {
+    /// A cycle's episodes or the reward-trainer's report of a cycle (ms of work: the floor).
+    pub cycle: Duration,
+    /// A reward update at the end of an epoch (≤ max_epochs × batches_per_epoch batches).
+    pub reward_update: Duration,
+    /// A whole evaluation (train goals, and test goals every `test_every` epochs).
+    pub evaluation: Duration,
+    /// The next order or cycle while the learner updates, updates the reward function and
+    /// evaluates (actors, reward-trainer): the sum of the above and a cycle's updates.
+    pub between_cycles: Duration,
+    /// A process starting up (the reward-trainer may replay a journal and redo a reward update).
+    pub start: Duration,
+}
+
+impl Deadlines {
+    /// The deadlines of `cfg`.
+    pub fn of(cfg: &Config) -> Deadlines {
+        let floor = cfg.run.peer_timeout_seconds;
+        let r = &cfg.reward;
+        let reward = r.max_epochs as f64
+            * r.batches_per_epoch as f64
+            * (r.batch_goals as f64 / 512.0)
+            * 0.25;
+        let e = &cfg.eval;
+        let c = imagine_env::grammar::catalog();
+        let episodes = c.ids(imagine_env::grammar::Split::Train).count() * e.train_episodes
+            + c.ids(imagine_env::grammar::Split::Test).count() * e.test_episodes;
+        let eval = episodes as f64 * 0.02;
+        let p = &cfg.policy;
+        let workers = cfg.run.logical_workers as f64;
+        let updates = p.updates_per_cycle as f64
+            * 2.0
+            * (workers * p.batch_per_worker as f64 / 1536.0).max(0.1);
+        let s = |x: f64| Duration::from_secs_f64(floor + x);
+        Deadlines {
+            cycle: s(0.0),
+            reward_update: s(reward),
+            evaluation: s(eval),
+            between_cycles: s(reward + eval + updates),
+            start: s(reward),
+        }
     }
 }
 
@@ -113,80 +169,8 @@ impl Default for SocialPartnerConfig {
     }
 }
 
-/// When goal imagination starts.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Onset {
-    /// After epoch 10 (first active epoch 12, 7,200 episodes).
-    Early,
-    /// After epoch 80 (first active epoch 82).
-    HalfWay,
-    /// Never.
-    Never,
-    /// After epoch X (code `from_epoch_X`).
-    FromEpoch(u64),
-}
-
-impl Onset {
-    /// The code's X of `from_epoch_X`, or `None` for never.
-    pub fn from_epoch(self) -> Option<u64> {
-        match self {
-            Onset::Early => Some(10),
-            Onset::HalfWay => Some(80),
-            Onset::Never => None,
-            Onset::FromEpoch(x) => Some(x),
-        }
-    }
-}
-
-/// Goal imagination.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct ImaginationConfig {
-    /// When imagination starts. Default "early" (code `from_epoch_10`); "half_way"
-    /// (`from_epoch_80`), "never", or `{ from_epoch = X }`.
-    pub onset: Onset,
-    /// Mechanism. Default "cgh".
-    pub variant: ImaginationMethod,
-    /// Merge overlapping equivalence sets instead of dropping them (the code drops). Default false.
-    pub fix_merge: bool,
-    /// Also run imagination at onset even if no new goal was described that cycle (the fix of
-    /// spec §7.9 / §12.3). Default true.
-    pub imagine_on_onset: bool,
-    /// Probability that a cycle's targets are all imagined goals after onset. Code: 0.5.
-    pub p_imagined_targets: f64,
-}
-
-impl Default for ImaginationConfig {
-    fn default() -> Self {
-        ImaginationConfig {
-            onset: Onset::Early,
-            variant: ImaginationMethod::Cgh,
-            fix_merge: false,
-            imagine_on_onset: true,
-            p_imagined_targets: 0.5,
-        }
-    }
-}
-
-impl ImaginationConfig {
-    /// The generator settings of this configuration.
-    pub fn generator(&self) -> imagine_env::imagination::ImaginationConfig {
-        imagine_env::imagination::ImaginationConfig {
-            method: self.variant,
-            fix_merge: self.fix_merge,
-        }
-    }
-
-    /// Whether imagination is active in `epoch` (0-based): epoch > X + 1, the code's shift of
-    /// `from_epoch_X` (spec §7.8).
-    pub fn active(&self, epoch: u64) -> bool {
-        self.onset.from_epoch().is_some_and(|x| epoch > x + 1)
-    }
-}
-
 /// Modular attention (the paper's MA) or flat attention (FA, an assumption: spec §6.5).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "snake_case")]
 pub enum Architecture {
     /// Per-object shared network with goal-cast attention.
@@ -284,6 +268,13 @@ pub struct PolicyConfig {
     pub buffer_episodes: usize,
 }
 
+impl PolicyConfig {
+    /// The target clip 1/(1 − γ): targets are clamped to [−clip, 0] (spec §7.1: 50).
+    pub fn clip_return(&self) -> f64 {
+        1.0 / (1.0 - self.gamma)
+    }
+}
+
 impl Default for PolicyConfig {
     fn default() -> Self {
         PolicyConfig {
@@ -314,6 +305,18 @@ pub enum HindsightState {
     After,
 }
 
+/// Which embedding scores the original goal of a transition whose stored goal id is −1
+/// ("Random Goal", spec §6.1) in the fill rule (spec §7.5 quirk).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RandomGoalScoring {
+    /// The last cached embedding (the code's negative indexing; default). Falls back to the
+    /// stored embedding when no goal is known.
+    LastCached,
+    /// The random vector stored with the episode.
+    Stored,
+}
+
 /// Reward-guided hindsight (spec §7.5).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -326,6 +329,8 @@ pub struct HindsightConfig {
     pub p_imagined: f64,
     /// State scored by the learned reward. Default "before" (o_t, code).
     pub score_state: HindsightState,
+    /// Embedding that scores an original "Random Goal" (id −1). Default "last_cached" (code).
+    pub random_goal: RandomGoalScoring,
 }
 
 impl Default for HindsightConfig {
@@ -335,6 +340,7 @@ impl Default for HindsightConfig {
             positive_ratio: 0.5,
             p_imagined: 0.5,
             score_state: HindsightState::Before,
+            random_goal: RandomGoalScoring::LastCached,
         }
     }
 }
@@ -520,7 +526,10 @@ mod tests {
             c.social_partner.availability,
             Availability::Probability { p: 0.1 }
         );
-        assert_eq!(c.imagination.variant, ImaginationMethod::LowCoverage);
+        assert_eq!(
+            c.imagination.variant,
+            imagine_env::imagination::ImaginationMethod::LowCoverage
+        );
         let c = Config::from_toml("[reward]\nlstm_init = \"Tf\"\n", "x.toml").unwrap();
         assert_eq!(c.reward.lstm_init, LstmInit::Tf);
         for (text, x) in [

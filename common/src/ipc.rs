@@ -16,6 +16,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
 
 use crate::wire::{EpisodeMsg, Services};
 
@@ -223,8 +224,10 @@ impl Ipc {
         let mut cfg = Config::global_config().clone();
         cfg.global.prefix =
             FileName::new(services.shm_prefix().as_bytes()).map_err(err("prefix"))?;
+        let runtime = runtime_dir();
+        ensure_private_dir(&runtime)?;
         let root = services.ipc_root();
-        std::fs::create_dir_all(&root).map_err(err("run root"))?;
+        ensure_private_dir(std::path::Path::new(&root))?;
         cfg.global
             .set_root_path(&Path::new(root.as_bytes()).map_err(err("root path"))?);
         let node = NodeBuilder::new()
@@ -381,29 +384,191 @@ impl Ipc {
             .map_err(err(w.name()))
     }
 
-    /// Block until woken or `timeout` passes (events are drained). Returns false once SIGTERM or
-    /// SIGINT was received: the caller should shut down.
-    pub fn wait(&self, listener: &Listener<ipc::Service>, timeout: Duration) -> bool {
-        let _ = listener.timed_wait(|_| {}, timeout);
-        let _ = listener.try_wait(|_| {});
-        self.alive()
+    /// Wait on `listener` until `ready` returns `Some` (it is asked at once, then after every
+    /// wake-up) or `deadline` passes, without polling: an iceoryx2 WaitSet blocks on the
+    /// listener. `ready` learns whether a [`Event::Hello`] arrived (a process joined and may
+    /// need the history of the publishers). `what` names the wait in the deadline error.
+    pub fn wait_for<T>(
+        &self,
+        listener: &Listener<ipc::Service>,
+        what: &str,
+        deadline: Duration,
+        mut ready: impl FnMut(Woken) -> Result<Option<T>, WaitError>,
+    ) -> Result<T, WaitError> {
+        let start = std::time::Instant::now();
+        let ws = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::HandleTerminationRequests)
+            .create::<ipc::Service>()
+            .map_err(err("waitset"))?;
+        let guard = ws.attach_notification(listener).map_err(err("waitset"))?;
+        let mut woken = Woken::default();
+        loop {
+            if let Some(v) = ready(woken)? {
+                return Ok(v);
+            }
+            if !self.alive() {
+                return Err(WaitError::Stopped);
+            }
+            let left = deadline.saturating_sub(start.elapsed());
+            if left.is_zero() {
+                return Err(WaitError::Deadline {
+                    what: what.to_string(),
+                    seconds: deadline.as_secs_f64(),
+                });
+            }
+            woken = Woken::default();
+            let on_event = |id: WaitSetAttachmentId<ipc::Service>| {
+                if id.has_event_from(&guard) {
+                    let _ = listener.try_wait(|e| {
+                        woken.any = true;
+                        woken.hello |= e.id == Event::Hello.id();
+                    });
+                }
+                CallbackProgression::Continue
+            };
+            match ws
+                .wait_and_process_once_with_timeout(on_event, left)
+                .map_err(err("waitset"))?
+            {
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => {
+                    return Err(WaitError::Stopped);
+                }
+                WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => {}
+            }
+        }
     }
 
     /// Drain pending wake-ups without blocking (a busy process looks for news between work
-    /// items; `wait` with a zero timeout is not guaranteed to return at once). Returns false once
-    /// SIGTERM or SIGINT was received.
-    pub fn poll(&self, listener: &Listener<ipc::Service>) -> bool {
-        let _ = listener.try_wait(|_| {});
-        self.alive()
+    /// items); returns what arrived, or `Err(Stopped)` once SIGTERM or SIGINT was received.
+    pub fn poll(&self, listener: &Listener<ipc::Service>) -> Result<Woken, WaitError> {
+        let mut woken = Woken::default();
+        let _ = listener.try_wait(|e| {
+            woken.any = true;
+            woken.hello |= e.id == Event::Hello.id();
+        });
+        if self.alive() {
+            Ok(woken)
+        } else {
+            Err(WaitError::Stopped)
+        }
     }
 
-    /// False once a termination request arrived.
+    /// False once a termination request (SIGTERM, SIGINT) arrived.
     pub fn alive(&self) -> bool {
         !matches!(
             self.node.wait(Duration::ZERO),
             Err(NodeWaitFailure::TerminationRequest | NodeWaitFailure::Interrupt)
         )
     }
+}
+
+/// What woke a waiting process.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Woken {
+    /// Any wake-up arrived.
+    pub any: bool,
+    /// A process announced itself ([`Event::Hello`]).
+    pub hello: bool,
+}
+
+/// Why a wait ended without what it waited for.
+#[derive(Debug, thiserror::Error)]
+pub enum WaitError {
+    /// SIGTERM or SIGINT arrived.
+    #[error("stopped by a signal")]
+    Stopped,
+    /// The peer did not answer in time.
+    #[error("no {what} within {seconds:.0} s")]
+    Deadline {
+        /// What was waited for.
+        what: String,
+        /// The deadline.
+        seconds: f64,
+    },
+    /// Shared memory failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The caller's check failed.
+    #[error("{0}")]
+    Other(String),
+}
+
+/// Kinds of wake-up (iceoryx2 event ids).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Event {
+    /// New data in a service the woken role reads.
+    Data,
+    /// A process (re)joined the run: publishers should deliver their history to it
+    /// (`update_connections`) and wake it.
+    Hello,
+}
+
+impl Event {
+    fn id(self) -> EventId {
+        EventId::new(match self {
+            Event::Data => 0,
+            Event::Hello => 1,
+        })
+    }
+}
+
+/// This user's private directory for run-time files: `$XDG_RUNTIME_DIR/im` when
+/// `XDG_RUNTIME_DIR` is a real directory owned by the user with mode 0700 (and short enough for
+/// iceoryx2's 108-byte socket paths), else `/tmp/imagine-<uid>`. It is created and checked by
+/// [`ensure_private_dir`] before use, never trusted because of its name.
+pub fn runtime_dir() -> std::path::PathBuf {
+    // SAFETY: getuid cannot fail and has no side effects.
+    let uid = unsafe { libc::getuid() };
+    if let Some(x) = std::env::var_os("XDG_RUNTIME_DIR") {
+        let p = std::path::PathBuf::from(x);
+        // Short enough that root + prefix + iceoryx2's own names stay under 108 bytes.
+        if p.is_absolute() && p.as_os_str().len() <= 21 && check_private_dir(&p, uid).is_ok() {
+            return p.join("im");
+        }
+    }
+    std::path::PathBuf::from(format!("/tmp/imagine-{uid}"))
+}
+
+/// `dir` (checked with lstat) is a directory, not a symlink, owned by `uid`, with mode 0700.
+fn check_private_dir(dir: &std::path::Path, uid: u32) -> Result<(), String> {
+    use std::os::unix::fs::{MetadataExt, PermissionsExt};
+    let m = std::fs::symlink_metadata(dir).map_err(|e| format!("{}: {e}", dir.display()))?;
+    if !m.file_type().is_dir() {
+        return Err(format!(
+            "{}: not a directory (a symlink or a file)",
+            dir.display()
+        ));
+    }
+    if m.uid() != uid {
+        return Err(format!(
+            "{}: owned by uid {}, not by this user (uid {uid})",
+            dir.display(),
+            m.uid()
+        ));
+    }
+    if m.permissions().mode() & 0o777 != 0o700 {
+        return Err(format!(
+            "{}: mode {:o}, expected 700 (private to this user)",
+            dir.display(),
+            m.permissions().mode() & 0o777
+        ));
+    }
+    Ok(())
+}
+
+/// Create `dir` (and missing parents) with mode 0700 if it does not exist, then check it is a
+/// private directory of this user ([`runtime_dir`]'s rules); a planted symlink or a directory
+/// of another user is refused, never used.
+pub fn ensure_private_dir(dir: &std::path::Path) -> Result<(), IpcError> {
+    use std::os::unix::fs::DirBuilderExt;
+    if std::fs::symlink_metadata(dir).is_err() {
+        let _ = std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(dir);
+    }
+    // SAFETY: getuid cannot fail and has no side effects.
+    check_private_dir(dir, unsafe { libc::getuid() }).map_err(IpcError)
 }
 
 /// Remove every shared-memory file and the iceoryx2 root directory of a run (after all its
@@ -429,7 +594,12 @@ pub fn remove_run_files(run_id: &str) -> std::io::Result<usize> {
 
 /// Wake a role, ignoring failures (a wake-up is a hint; the data is in the services).
 pub fn wake(n: &Notifier<ipc::Service>) {
-    let _ = n.notify();
+    let _ = n.notify_with_custom_event_id(Event::Data.id());
+}
+
+/// Announce this process to a role (it delivers its publishers' history and wakes us).
+pub fn hello(n: &Notifier<ipc::Service>) {
+    let _ = n.notify_with_custom_event_id(Event::Hello.id());
 }
 
 #[cfg(test)]
@@ -470,11 +640,23 @@ mod tests {
             .unwrap();
         assert_eq!(delivered, 1);
         wake(&notifier);
-        assert!(b.wait(&listener, Duration::from_secs(2)));
         let mut seen = Vec::new();
-        esub.drain(|m| seen.push((m.slot, m.observations[50][3])))
-            .unwrap();
+        b.wait_for(&listener, "the episode", Duration::from_secs(2), |_| {
+            esub.drain(|m| seen.push((m.slot, m.observations[50][3])))?;
+            Ok((!seen.is_empty()).then_some(()))
+        })
+        .unwrap();
         assert_eq!(seen, vec![(7, 0.25)]);
+        // A wait that nobody answers ends at its deadline, naming what it waited for.
+        let t = std::time::Instant::now();
+        let e = b
+            .wait_for(&listener, "nothing", Duration::from_millis(200), |_| {
+                Ok(None::<()>)
+            })
+            .unwrap_err();
+        assert!(matches!(e, WaitError::Deadline { .. }), "{e}");
+        assert!(e.to_string().contains("nothing"));
+        assert!(t.elapsed() >= Duration::from_millis(200));
         drop((
             pub_, sub, foreign, listener, notifier, esub, epub, a, b, other,
         ));

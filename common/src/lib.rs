@@ -4,9 +4,11 @@
 //! world itself lives in `imagine-env`; user tools in `imagine-tools`.
 
 pub mod config;
+pub mod durable;
+pub mod exit;
 pub mod ipc;
 pub mod logging;
 pub mod metrics;
 pub mod nets;
-pub mod tensorboard;
+pub mod run_dir;
 pub mod wire;

@@ -18,10 +18,21 @@ pub const EPISODE_OBS: usize = EPISODE_STEPS + 1;
 /// Goal id of the "Random Goal" used before any goal is known (spec §6.1).
 pub const RANDOM_GOAL: i32 = -1;
 
+/// The identity of this build's message definitions (a hash of this file, see build.rs).
+pub const WIRE_SCHEMA: &str = env!("IMAGINE_WIRE_SCHEMA");
+
+/// [`WIRE_SCHEMA`] as the number the episode message carries.
+pub fn wire_schema_id() -> u64 {
+    u64::from_str_radix(WIRE_SCHEMA, 16).expect("build.rs writes 16 hex digits")
+}
+
 /// One episode, as an actor publishes it: fixed size (≈ 25 KB), plain data.
 #[repr(C)]
 #[derive(Clone, Copy, Debug, ZeroCopySend)]
 pub struct EpisodeMsg {
+    /// [`wire_schema_id`] of the build that wrote it: a process built from other message
+    /// definitions is refused, not misread.
+    pub schema: u64,
     /// o_0 … o_T, 51 × 120 floats (f32; the actor's physics ran in f64).
     pub observations: [[f32; OBS_DIM]; EPISODE_OBS],
     /// The actions as stored: after noise, before the environment's clipping.
@@ -55,6 +66,7 @@ impl EpisodeMsg {
     /// An all-zero message (to be filled in place in a loaned sample).
     pub fn zeroed() -> EpisodeMsg {
         EpisodeMsg {
+            schema: wire_schema_id(),
             observations: [[0.0; OBS_DIM]; EPISODE_OBS],
             actions: [[0.0; ACTION_DIM]; EPISODE_STEPS],
             goal_embedding: [0.0; EMBED_DIM],
@@ -85,11 +97,127 @@ impl EpisodeMsg {
         }
     }
 
-    /// The description ids.
+    /// The description ids (the receiver checked `n_descriptions` with [`EpisodeMsg::problem`]).
     pub fn description_ids(&self) -> impl Iterator<Item = imagine_env::grammar::DescrId> + '_ {
-        self.descriptions[..self.n_descriptions as usize]
+        self.descriptions[..(self.n_descriptions as usize).min(MAX_DESCRIPTIONS)]
             .iter()
             .map(|&d| imagine_env::grammar::DescrId(d))
+    }
+
+    /// What is wrong with a received episode, if anything: another build, a count or an index
+    /// out of range, a value that is not finite.
+    pub fn problem(&self, episodes_per_cycle: usize) -> Option<String> {
+        if self.schema != wire_schema_id() {
+            return Some(format!(
+                "built from wire schema {:016x} but the run uses {WIRE_SCHEMA}",
+                self.schema
+            ));
+        }
+        if self.n_descriptions as usize > MAX_DESCRIPTIONS {
+            return Some(format!(
+                "{} descriptions, at most {MAX_DESCRIPTIONS}",
+                self.n_descriptions
+            ));
+        }
+        let catalogue = imagine_env::grammar::catalog().strings.len();
+        if let Some(d) = self.descriptions[..self.n_descriptions as usize]
+            .iter()
+            .find(|&&d| d as usize >= catalogue)
+        {
+            return Some(format!(
+                "description id {d} outside the catalogue of {catalogue}"
+            ));
+        }
+        if self.slot as usize >= episodes_per_cycle {
+            return Some(format!(
+                "slot {} of a {episodes_per_cycle}-episode cycle",
+                self.slot
+            ));
+        }
+        if self.goal_id < RANDOM_GOAL || self.exploit > 1 {
+            return Some(format!(
+                "goal id {} / exploit flag {}",
+                self.goal_id, self.exploit
+            ));
+        }
+        let finite = self.observations.iter().flatten().all(|x| x.is_finite())
+            && self.actions.iter().flatten().all(|x| x.is_finite())
+            && self.goal_embedding.iter().all(|x| x.is_finite());
+        (!finite)
+            .then(|| "a NaN or infinite value in the observations, actions or embedding".into())
+    }
+}
+
+/// Checks every received episode ([`EpisodeMsg::problem`] plus the receiver's own rules),
+/// counts the ones it drops and logs each kind of problem once; a stream of bad episodes is an
+/// error that stops the process ([`EpisodeCheck::too_many`]).
+pub struct EpisodeCheck {
+    per_cycle: usize,
+    dropped: std::cell::Cell<u64>,
+    in_a_row: std::cell::Cell<u64>,
+    logged: std::cell::RefCell<std::collections::BTreeSet<String>>,
+}
+
+/// Bad episodes in a row after which a receiver gives up.
+pub const BAD_EPISODES_IN_A_ROW: u64 = 64;
+
+impl EpisodeCheck {
+    /// A check for cycles of `episodes_per_cycle` episodes.
+    pub fn new(episodes_per_cycle: usize) -> EpisodeCheck {
+        EpisodeCheck {
+            per_cycle: episodes_per_cycle,
+            dropped: Default::default(),
+            in_a_row: Default::default(),
+            logged: Default::default(),
+        }
+    }
+
+    /// Whether to accept `m`; `extra` is the receiver's own check (e.g. what its storage needs).
+    pub fn accept_with(
+        &self,
+        m: &EpisodeMsg,
+        extra: impl Fn(&EpisodeMsg) -> Option<String>,
+    ) -> bool {
+        let Some(why) = m.problem(self.per_cycle).or_else(|| extra(m)) else {
+            self.in_a_row.set(0);
+            return true;
+        };
+        self.dropped.set(self.dropped.get() + 1);
+        self.in_a_row.set(self.in_a_row.get() + 1);
+        // Each kind of problem is logged once (its text up to the first number).
+        let kind: String = why.chars().take_while(|c| !c.is_ascii_digit()).collect();
+        if self.logged.borrow_mut().insert(kind) {
+            tracing::error!(
+                actor = m.actor,
+                cycle = m.cycle,
+                slot = m.slot,
+                dropped = self.dropped.get(),
+                "bad episode dropped: {why}"
+            );
+        }
+        false
+    }
+
+    /// Whether to accept `m` ([`EpisodeMsg::problem`] only).
+    pub fn accept(&self, m: &EpisodeMsg) -> bool {
+        self.accept_with(m, |_| None)
+    }
+
+    /// Episodes dropped so far.
+    pub fn dropped(&self) -> u64 {
+        self.dropped.get()
+    }
+
+    /// An error once [`BAD_EPISODES_IN_A_ROW`] bad episodes came in a row.
+    pub fn too_many(&self) -> Result<(), crate::ipc::WaitError> {
+        if self.in_a_row.get() >= BAD_EPISODES_IN_A_ROW {
+            return Err(crate::ipc::WaitError::Other(format!(
+                "{} bad episodes in a row (the first ones are in this log): a process of another \
+                 build or a broken actor",
+                self.in_a_row.get()
+            )));
+        }
+        Ok(())
     }
 }
 
@@ -113,8 +241,18 @@ pub enum BlobKind {
     Status = 7,
 }
 
-/// Bumped whenever a message layout changes.
-pub const SCHEMA_VERSION: u32 = 2;
+/// Bumped whenever the layout of a checkpoint file changes (`BlobKind::Control` blobs). Messages
+/// between processes carry the build's [`WIRE_SCHEMA`] instead, so processes of different builds
+/// never read each other's messages, while checkpoints survive rebuilds that keep their layout.
+pub const CHECKPOINT_FORMAT: u32 = 3;
+
+/// The schema number a blob of `kind` carries.
+fn schema_of(kind: BlobKind) -> u32 {
+    match kind {
+        BlobKind::Control => CHECKPOINT_FORMAT,
+        _ => wire_schema_id() as u32,
+    }
+}
 const MAGIC: [u8; 4] = *b"IMGN";
 /// Header bytes before the payload.
 pub const HEADER_LEN: usize = 4 + 4 + 1 + 8 + 8 + 8;
@@ -131,10 +269,12 @@ pub enum BlobError {
     },
     /// Not one of our messages.
     BadMagic,
-    /// Written by another schema version.
+    /// Written by another build (a message) or another format (a checkpoint).
     Schema {
-        /// Found version.
+        /// Found schema number.
         found: u32,
+        /// The kind expected.
+        kind: BlobKind,
     },
     /// A different kind than expected.
     Kind {
@@ -156,10 +296,17 @@ impl std::fmt::Display for BlobError {
                 write!(f, "message truncated: {len} bytes, {needed} needed")
             }
             BlobError::BadMagic => write!(f, "not an IMAGINE message (bad magic)"),
-            BlobError::Schema { found } => write!(
-                f,
-                "message schema version {found}, this build reads {SCHEMA_VERSION}"
-            ),
+            BlobError::Schema { found, kind } => match kind {
+                BlobKind::Control => write!(
+                    f,
+                    "checkpoint format {found}, this build reads format {CHECKPOINT_FORMAT}"
+                ),
+                _ => write!(
+                    f,
+                    "a {kind:?} message built from wire schema …{found:08x} but the run uses \
+                     {WIRE_SCHEMA}: every process of a run must come from the same build"
+                ),
+            },
             BlobError::Kind { expected, found } => {
                 write!(f, "expected a {expected:?} message, found kind {found}")
             }
@@ -192,7 +339,7 @@ pub fn encode<T: Serialize>(kind: BlobKind, version: u64, value: &T) -> Vec<u8> 
         .expect("in-memory encoding cannot fail");
     let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
     out.extend_from_slice(&MAGIC);
-    out.extend_from_slice(&SCHEMA_VERSION.to_le_bytes());
+    out.extend_from_slice(&schema_of(kind).to_le_bytes());
     out.push(kind as u8);
     out.extend_from_slice(&version.to_le_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
@@ -217,10 +364,13 @@ fn check_header(bytes: &[u8], kind: Option<BlobKind>) -> Result<(u64, &[u8]), Bl
         return Err(BlobError::BadMagic);
     }
     let schema = u32::from_le_bytes(bytes[4..8].try_into().expect("4"));
-    if schema != SCHEMA_VERSION {
-        return Err(BlobError::Schema { found: schema });
-    }
     if let Some(k) = kind {
+        if schema != schema_of(k) {
+            return Err(BlobError::Schema {
+                found: schema,
+                kind: k,
+            });
+        }
         if bytes[8] != k as u8 {
             return Err(BlobError::Kind {
                 expected: k,
@@ -275,6 +425,110 @@ pub struct GoalBook {
     pub goals: Vec<GoalEntry>,
 }
 
+fn embedding_problem(e: &[f32]) -> Option<String> {
+    if e.len() != EMBED_DIM {
+        return Some(format!(
+            "an embedding of {} floats, {EMBED_DIM} expected",
+            e.len()
+        ));
+    }
+    (!e.iter().all(|x| x.is_finite())).then(|| "a NaN or infinite embedding value".into())
+}
+
+impl GoalBook {
+    /// Check a received book: ids equal to their index, embeddings of 100 finite floats.
+    pub fn validate(&self) -> Result<(), String> {
+        for (i, g) in self.goals.iter().enumerate() {
+            if g.id as usize != i {
+                return Err(format!("goal {i} has id {}", g.id));
+            }
+            if let Some(p) = embedding_problem(&g.embedding) {
+                return Err(format!("goal {i} ({:?}): {p}", g.text));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Most actor processes of a run (the services are sized for them).
+pub const MAX_ACTORS: u32 = 64;
+
+impl Order {
+    /// Check a received order: an actor count the run can have, embeddings of 100 finite
+    /// floats, probabilities in [0, 1].
+    pub fn validate(&self) -> Result<(), String> {
+        let actors = match self {
+            Order::Cycle { actors, .. }
+            | Order::Eval { actors, .. }
+            | Order::Free { actors, .. } => *actors,
+            Order::Stop => return Ok(()),
+        };
+        if actors == 0 || actors > MAX_ACTORS {
+            return Err(format!("{actors} actors, expected 1 to {MAX_ACTORS}"));
+        }
+        let problem = match self {
+            Order::Cycle { slots, .. } => {
+                slots.iter().find_map(|s| embedding_problem(&s.embedding))
+            }
+            Order::Eval { jobs, .. } => jobs.iter().find_map(|j| embedding_problem(&j.embedding)),
+            Order::Free { pool, .. } => {
+                let probability = |p: f64| (0.0..=1.0).contains(&p);
+                if !probability(pool.p_imagined)
+                    || !probability(pool.p_exploit)
+                    || pool.episodes_per_worker == 0
+                {
+                    Some(format!(
+                        "p_imagined {}, p_exploit {}, {} episodes per worker",
+                        pool.p_imagined, pool.p_exploit, pool.episodes_per_worker
+                    ))
+                } else {
+                    pool.known
+                        .iter()
+                        .chain(&pool.imagined)
+                        .find_map(|t| embedding_problem(&t.embedding))
+                }
+            }
+            Order::Stop => None,
+        };
+        problem.map_or(Ok(()), Err)
+    }
+}
+
+impl EvalResult {
+    /// Check a received result against its order of `jobs` episodes: job indices in range,
+    /// final states of 240 finite floats, description ids in the catalogue.
+    pub fn validate(&self, jobs: usize) -> Result<(), String> {
+        if let Some((k, ..)) = self.outcomes.iter().find(|o| o.0 as usize >= jobs) {
+            return Err(format!("job {k} of a {jobs}-job evaluation"));
+        }
+        let catalogue = imagine_env::grammar::catalog().strings.len();
+        for f in &self.finals {
+            if f.job as usize >= jobs {
+                return Err(format!(
+                    "final state of job {} of a {jobs}-job evaluation",
+                    f.job
+                ));
+            }
+            if f.state.len() != imagine_env::playground::STATE_DIM
+                || !f.state.iter().all(|x| x.is_finite())
+            {
+                return Err(format!(
+                    "job {}: a final state of {} floats (240 finite expected)",
+                    f.job,
+                    f.state.len()
+                ));
+            }
+            if let Some(d) = f.descriptions.iter().find(|&&d| d as usize >= catalogue) {
+                return Err(format!(
+                    "job {}: description id {d} outside the catalogue",
+                    f.job
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
 /// Service names of one run: everything lives under `imagine/<run-id>/`, so two runs never
 /// see each other's messages.
 #[derive(Clone, Debug, PartialEq, Eq)]
@@ -320,9 +574,10 @@ impl Services {
     pub fn shm_prefix(&self) -> String {
         format!("im{}_", self.tag())
     }
-    /// The iceoryx2 root directory of this run (node and service metadata, event sockets).
+    /// The iceoryx2 root directory of this run (node and service metadata, event sockets):
+    /// `<this user's runtime dir>/<tag>/` ([`crate::ipc::runtime_dir`]).
     pub fn ipc_root(&self) -> String {
-        format!("/tmp/iox2im/{}/", self.tag())
+        format!("{}/{}/", crate::ipc::runtime_dir().display(), self.tag())
     }
 }
 
@@ -415,10 +670,13 @@ mod tests {
             Err(BlobError::Truncated { .. })
         ));
         let mut other = bytes.clone();
-        other[4] = 99;
+        other[4..8].copy_from_slice(&99u32.to_le_bytes());
         assert_eq!(
             decode::<GoalBook>(BlobKind::GoalBook, &other).unwrap_err(),
-            BlobError::Schema { found: 99 }
+            BlobError::Schema {
+                found: 99,
+                kind: BlobKind::GoalBook
+            }
         );
         assert_eq!(
             decode::<GoalBook>(
@@ -442,7 +700,8 @@ mod tests {
         );
         // Socket paths stay short whatever the run id's length.
         let long = Services::new(&"x".repeat(64)).unwrap();
-        assert!(long.ipc_root().len() + long.shm_prefix().len() < 40);
+        // (The runtime directory is at most 24 bytes, see `ipc::runtime_dir`.)
+        assert!(long.ipc_root().len() + long.shm_prefix().len() <= 24 + 12 + 13);
     }
 }
 
@@ -624,4 +883,46 @@ pub struct TrainerStatus {
     pub reward_updates: u64,
     /// Seconds the latest update took.
     pub reward_update_seconds: f64,
+    /// Epochs whose end-of-epoch work (the reward update when one is due) is done.
+    pub epochs_done: u64,
+}
+
+/// serde for bulk `Vec<f32>` (replay storage, states): written as one byte string (bincode: a
+/// length and the raw little-endian bytes, via bytemuck) instead of element by element, so a
+/// 400 MB replay checkpoint encodes and decodes at memory speed.
+pub mod bulk_f32 {
+    use serde::{Deserializer, Serializer, de};
+
+    /// Serialise as bytes (`Vec<f32>` or `&[f32]` fields).
+    pub fn serialize<S: Serializer, V: AsRef<[f32]>>(v: &V, s: S) -> Result<S::Ok, S::Error> {
+        // The project runs on little-endian machines only (x86-64, aarch64); say so if not.
+        const {
+            assert!(
+                cfg!(target_endian = "little"),
+                "bulk_f32 assumes little-endian"
+            )
+        };
+        s.serialize_bytes(bytemuck::cast_slice(v.as_ref()))
+    }
+
+    /// Deserialise from bytes (a length that is not a multiple of 4 is an error).
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f32>, D::Error> {
+        struct V;
+        impl<'de> de::Visitor<'de> for V {
+            type Value = Vec<f32>;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a byte string of little-endian f32")
+            }
+            fn visit_bytes<E: de::Error>(self, b: &[u8]) -> Result<Vec<f32>, E> {
+                if b.len() % 4 != 0 {
+                    return Err(E::custom(format!("{} bytes are not whole f32s", b.len())));
+                }
+                Ok(bytemuck::pod_collect_to_vec(b))
+            }
+            fn visit_byte_buf<E: de::Error>(self, b: Vec<u8>) -> Result<Vec<f32>, E> {
+                self.visit_bytes(&b)
+            }
+        }
+        d.deserialize_bytes(V)
+    }
 }

@@ -13,9 +13,10 @@
 
 use std::time::Instant;
 
+use imagine_common::config::PolicyConfig;
 use imagine_env::rng::Rng;
 use imagine_learner::ddpg::synthetic::OwnedBatch;
-use imagine_learner::{Batch, Ddpg, DdpgConfig, MaArch, UpdateOptions};
+use imagine_learner::{Batch, Ddpg, UpdateOptions};
 
 /// Process CPU time (all threads, user + system) in ms, from /proc/self/stat (10 ms ticks).
 fn cpu_ms() -> f64 {
@@ -101,7 +102,11 @@ fn main() {
             if !wanted.is_empty() && !wanted.iter().any(|w| w == name) {
                 continue;
             }
-            let mut d = Ddpg::<MaArch>::new(DdpgConfig::default(), &mut Rng::new(1));
+            let mut d = Ddpg::new(
+                &PolicyConfig::default(),
+                burn::prelude::Device::flex(),
+                &mut Rng::new(1),
+            );
             d.options = UpdateOptions {
                 fast_inputs: fast,
                 freeze_critic_in_actor: freeze,

@@ -7,12 +7,11 @@
 
 use std::time::Instant;
 
+use imagine_common::config::HindsightConfig;
 use imagine_common::wire::EMBED_DIM;
 use imagine_env::playground::STATE_DIM;
 use imagine_env::rng::Rng;
-use imagine_learner::hindsight::{
-    GoalMemory, HindsightConfig, HindsightPlan, materialise_training_batch,
-};
+use imagine_learner::hindsight::{GoalMemory, HindsightPlan, materialise_training_batch};
 use imagine_learner::replay::{
     BATCH_SIZE, DEFAULT_CAPACITY, ReplayShard, noisy_playground_episodes,
 };

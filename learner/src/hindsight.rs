@@ -8,18 +8,12 @@
 //! [`HindsightPlan`] splits the work in two so that a caller can also merge the queries of
 //! several workers into a single network call.
 
+use imagine_common::config::{HindsightConfig, HindsightState, RandomGoalScoring};
 use imagine_common::wire::{EMBED_DIM, EpisodeMsg, GoalBook, RANDOM_GOAL};
 use imagine_env::playground::STATE_DIM;
 use imagine_env::rng::Rng;
 
 use crate::replay::{ReplayShard, TransitionRef, materialise, materialise_states, state_from_msg};
-
-/// Default number of candidate goals per batch (code: 50; the paper says 40).
-pub const MAX_CANDIDATES: usize = 50;
-/// Default positive ratio of a relabelled batch.
-pub const POSITIVE_RATIO: f64 = 0.5;
-/// Default number of goals tested on s_T per cycle (imagined per worker; known when SP is away).
-pub const MAX_ACCEPTANCE_GOALS: usize = 50;
 
 /// The goal memory as the replay side needs it: every goal's current cached embedding (index =
 /// goal id, in order of discovery) and the known (non-imagined) / imagined id lists.
@@ -128,52 +122,6 @@ impl<F: FnMut(&ScoreQuery, &mut [bool])> RewardScorer for F {
     }
 }
 
-/// Which state the hindsight scoring reads.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum ScoreState {
-    /// s_t, the state before the action (the code's quirk; default).
-    #[default]
-    Current,
-    /// s_{t+1}.
-    Next,
-}
-
-/// Which embedding scores the original goal of a transition whose stored goal id is −1
-/// ("Random Goal", §6.1) in the fill rule (§7.5 quirk).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
-pub enum RandomGoalScoring {
-    /// The last cached embedding (the code's negative indexing; default). Falls back to the
-    /// stored embedding when memory is empty.
-    #[default]
-    LastCached,
-    /// The random vector stored with the episode.
-    Stored,
-}
-
-/// Hindsight settings (code values by default).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct HindsightConfig {
-    /// Candidate list length cap (50).
-    pub max_candidates: usize,
-    /// Positive ratio (0.5): at most ⌊ratio · batch⌋ positives.
-    pub positive_ratio: f64,
-    /// State scored (s_t by default).
-    pub score_state: ScoreState,
-    /// Embedding scoring an original goal id −1.
-    pub random_goal: RandomGoalScoring,
-}
-
-impl Default for HindsightConfig {
-    fn default() -> Self {
-        HindsightConfig {
-            max_candidates: MAX_CANDIDATES,
-            positive_ratio: POSITIVE_RATIO,
-            score_state: ScoreState::Current,
-            random_goal: RandomGoalScoring::LastCached,
-        }
-    }
-}
-
 /// `min(max, ids.len())` ids drawn uniformly without replacement, in draw order.
 pub fn sample_goals(ids: &[u32], max: usize, rng: &mut Rng) -> Vec<u32> {
     rng.sample_indices(ids.len(), max.min(ids.len()))
@@ -183,17 +131,18 @@ pub fn sample_goals(ids: &[u32], max: usize, rng: &mut Rng) -> Vec<u32> {
 }
 
 /// The batch's candidate goal list (§7.5 step 1): n = min(max, goals in memory); after the
-/// onset m = min(⌊n/2⌋, #imagined) imagined ids without replacement, then min(n − m, #known)
-/// known ids without replacement (so the list can be shorter than n); before it m = 0.
+/// onset m = min(⌊p_imagined · n⌋, #imagined) imagined ids without replacement (code: p = 0.5),
+/// then min(n − m, #known) known ids without replacement (so the list can be shorter than n);
+/// before it m = 0.
 pub fn candidate_goals(
     memory: &GoalMemory,
     imagination_active: bool,
-    max_candidates: usize,
+    cfg: &HindsightConfig,
     rng: &mut Rng,
 ) -> Vec<u32> {
-    let n = max_candidates.min(memory.len());
+    let n = cfg.candidates.min(memory.len());
     let m = if imagination_active {
-        (n / 2).min(memory.imagined().len())
+        ((cfg.p_imagined * n as f64).floor() as usize).min(memory.imagined().len())
     } else {
         0
     };
@@ -280,7 +229,7 @@ impl HindsightPlan {
         cfg: &HindsightConfig,
         rng: &mut Rng,
     ) -> HindsightPlan {
-        let candidates = candidate_goals(memory, imagination_active, cfg.max_candidates, rng);
+        let candidates = candidate_goals(memory, imagination_active, cfg, rng);
         let n = batch.len();
         let k = candidates.len();
         let mut q = ScoreQuery {
@@ -289,8 +238,8 @@ impl HindsightPlan {
             pairs: Vec::with_capacity(n * (k + 1)),
         };
         let offset = match cfg.score_state {
-            ScoreState::Current => 0,
-            ScoreState::Next => 1,
+            HindsightState::Before => 0,
+            HindsightState::After => 1,
         };
         materialise_states(shards, batch, offset, &mut q.states);
         let mut row_of_id = vec![u32::MAX; memory.len()];

@@ -1,21 +1,28 @@
 //! The learner role: replay shards with the modular buffer and batch sampling (`replay`),
 //! reward-guided goal substitution with the s_T acceptance tests (`hindsight`), the DDPG update
-//! over the MA or flat actor/critic (`ddpg`), the cycle coordinator (`coordinator`) and the
-//! pure computations of its metrics rows (`metrics`).
+//! (`ddpg`, its loss terms in `ddpg::losses`), and the process: its state and top-level loop
+//! (`learner`), the lock-step and free-running schedules, storing and training
+//! (`train`), the end of an epoch (`evaluate`), the records (`record`), the checkpoint
+//! (`checkpoint`), its ports (`ports`) and its copy of the reward function (`scorer`).
 
-pub mod coordinator;
+mod checkpoint;
 pub mod ddpg;
+mod evaluate;
+mod free_running;
 pub mod hindsight;
+pub mod learner;
+mod lockstep;
 pub mod metrics;
+mod ports;
+mod record;
 pub mod replay;
+mod scorer;
+mod train;
 
 #[cfg(test)]
 mod replay_tests;
 
-pub use ddpg::{
-    Arch, Batch, Ddpg, DdpgConfig, DdpgError, FlatArch, MaArch, PhaseTimes, UpdateOptions,
-    UpdateStats,
-};
+pub use ddpg::{Batch, Ddpg, DdpgError, PhaseTimes, UpdateOptions, UpdateStats};
 
 /// Keep freed tensor buffers in the process heap (glibc only; a no-op elsewhere).
 ///

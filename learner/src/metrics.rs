@@ -120,54 +120,6 @@ pub fn adaptation(
     (n > 0).then(|| (w as f64 / n as f64, f as f64 / n as f64, n))
 }
 
-/// The TensorBoard tag of a metrics column (`None` for the step itself, `episodes`).
-pub fn tag_of(column: &str) -> Option<String> {
-    let fixed = match column {
-        "episodes" => return None,
-        "epoch" => "progress/epoch",
-        "cycles" => "progress/cycles",
-        "updates" => "progress/updates",
-        "known_goals" => "goals/known",
-        "imagined_goals" => "goals/imagined",
-        "imagined_in_test" => "goals/imagined_in_test",
-        "imagination_active" => "goals/imagination_active",
-        "reward_f1" => "reward/f1_heldout",
-        "reward_updates" => "reward/updates",
-        "critic_loss" => "loss/critic",
-        "actor_loss" => "loss/actor",
-        "mean_q" => "q/mean",
-        "pos_rew_ratio" => "replay/pos_rew_ratio",
-        "episodes_per_s" => "speed/episodes_per_s",
-        "updates_per_s" => "speed/updates_per_s",
-        "policy_lag" => "policy/lag_max",
-        "policy_lag_mean" => "policy/lag_mean",
-        "episodes_skipped" => "speed/episodes_skipped",
-        "learner_peak_rss_mib" => "speed/learner_peak_rss_mib",
-        "epoch_seconds" => "time/epoch_seconds",
-        "wall_seconds" => "time/wall_seconds",
-        "adapt_water" => "adaptation/water",
-        "adapt_food" => "adaptation/food",
-        _ => "",
-    };
-    if !fixed.is_empty() {
-        return Some(fixed.to_string());
-    }
-    let mapped = if let Some(r) = column.strip_prefix("sr_") {
-        format!("success/{r}")
-    } else if let Some(r) = column.strip_prefix("i2c_") {
-        format!("i2c/{r}")
-    } else if let Some(r) = column.strip_prefix("seconds_") {
-        format!("time/{r}")
-    } else if let Some(r) = column.strip_prefix("reward_") {
-        format!("reward/{r}")
-    } else if column.starts_with("known_") || column.starts_with("imagined_") {
-        format!("goals/{column}")
-    } else {
-        format!("other/{column}")
-    };
-    Some(mapped)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -284,20 +236,5 @@ mod tests {
         ];
         assert_eq!(adaptation(out), Some((0.75, 0.25, 4)));
         assert_eq!(adaptation([(flower, true, true)]), None);
-    }
-
-    #[test]
-    fn every_column_has_a_distinct_tag() {
-        let cols: Vec<&str> = crate::coordinator::METRICS_HEADER.split(',').collect();
-        let tags: Vec<String> = cols.iter().filter_map(|c| tag_of(c)).collect();
-        assert_eq!(tags.len(), cols.len() - 1, "all but `episodes`");
-        let mut uniq = tags.clone();
-        uniq.sort();
-        uniq.dedup();
-        assert_eq!(uniq.len(), tags.len());
-        assert!(tags.iter().all(|t| !t.starts_with("other/")), "{tags:?}");
-        assert_eq!(tag_of("sr_test_type3").unwrap(), "success/test_type3");
-        assert_eq!(tag_of("reward_f1_zs_type2").unwrap(), "reward/f1_zs_type2");
-        assert_eq!(tag_of("seconds_rollout").unwrap(), "time/rollout");
     }
 }

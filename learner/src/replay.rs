@@ -13,13 +13,14 @@
 
 use std::collections::VecDeque;
 
-use imagine_common::wire::{EMBED_DIM, EPISODE_OBS, EpisodeMsg};
+use imagine_common::wire::{BlobKind, EMBED_DIM, EPISODE_OBS, EpisodeMsg};
 use imagine_env::grammar::N_TYPES;
 use imagine_env::playground::{
     ACTION_DIM, BODY_DIM, EPISODE_STEPS, N_OBJECTS, OBS_DIM, OFF_GRASPED, OFF_POS, OFF_RGB,
     OFF_SIZE, STATE_DIM, obj_offset,
 };
 use imagine_env::rng::Rng;
+use serde::{Deserialize, Serialize};
 
 /// Dynamic floats per observation: agent x, y, gripper + per object x, y, size, grasped.
 pub const DYN_DIM: usize = BODY_DIM + 4 * N_OBJECTS;
@@ -40,9 +41,10 @@ pub const BYTES_PER_EPISODE: usize = EPISODE_OBS * DYN_DIM * 4 // dynamic part o
 pub const BYTES_PER_LIST_ENTRY: usize = 8;
 
 /// A stored episode that does not have the observation layout the compact format relies on.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
 pub enum ReplayError {
     /// Object `object`'s type block is not an exact one-hot at observation `t`.
+    #[error("object {object} has no exact type one-hot at o_{t}")]
     NotOneHot {
         /// Observation index.
         t: usize,
@@ -50,6 +52,7 @@ pub enum ReplayError {
         object: usize,
     },
     /// A static feature (type or RGB) changed within the episode.
+    #[error("object {object}'s type or RGB changed at o_{t}")]
     StaticChanged {
         /// Observation index.
         t: usize,
@@ -57,24 +60,9 @@ pub enum ReplayError {
         object: usize,
     },
     /// A checkpoint blob does not decode.
+    #[error("replay checkpoint does not decode: {0}")]
     Decode(String),
 }
-
-impl std::fmt::Display for ReplayError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            ReplayError::NotOneHot { t, object } => {
-                write!(f, "object {object} has no exact type one-hot at o_{t}")
-            }
-            ReplayError::StaticChanged { t, object } => {
-                write!(f, "object {object}'s type or RGB changed at o_{t}")
-            }
-            ReplayError::Decode(e) => write!(f, "replay checkpoint does not decode: {e}"),
-        }
-    }
-}
-
-impl std::error::Error for ReplayError {}
 
 /// One sampled transition: where it lives and which goal it is trained with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -170,41 +158,7 @@ impl ReplayShard {
     /// code). Returns its absolute index. Evicts the oldest episode when full and drops it from
     /// every goal list.
     pub fn add_episode(&mut self, msg: &EpisodeMsg, reached: &[u32]) -> Result<u64, ReplayError> {
-        // Static features from o_0, checked constant over the episode.
-        let mut types = [0u8; N_OBJECTS];
-        let mut rgb = [0f32; 3 * N_OBJECTS];
-        let o0 = &msg.observations[0];
-        for i in 0..N_OBJECTS {
-            let b = obj_offset(i);
-            let hot = &o0[b..b + N_TYPES];
-            let mut idx = None;
-            for (k, &v) in hot.iter().enumerate() {
-                if v.to_bits() == 1f32.to_bits() && idx.is_none() {
-                    idx = Some(k);
-                } else if v.to_bits() != 0f32.to_bits() {
-                    return Err(ReplayError::NotOneHot { t: 0, object: i });
-                }
-            }
-            types[i] = idx.ok_or(ReplayError::NotOneHot { t: 0, object: i })? as u8;
-            rgb[3 * i..3 * i + 3].copy_from_slice(&o0[b + OFF_RGB..b + OFF_RGB + 3]);
-        }
-        for (t, o) in msg.observations.iter().enumerate().skip(1) {
-            for i in 0..N_OBJECTS {
-                let b = obj_offset(i);
-                let same = o[b..b + N_TYPES]
-                    .iter()
-                    .zip(&o0[b..b + N_TYPES])
-                    .chain(
-                        o[b + OFF_RGB..b + OFF_RGB + 3]
-                            .iter()
-                            .zip(&rgb[3 * i..3 * i + 3]),
-                    )
-                    .all(|(a, c)| a.to_bits() == c.to_bits());
-                if !same {
-                    return Err(ReplayError::StaticChanged { t, object: i });
-                }
-            }
-        }
+        let (types, rgb) = statics(msg)?;
 
         let episode = self.stored;
         let full = self.stored as usize >= self.capacity;
@@ -415,150 +369,190 @@ impl ReplayShard {
                 .sum::<usize>()
     }
 
-    // -----------------------------------------------------------------------------------------
-    // Checkpoint format: magic, version, capacity, stored, the held slots in slot order, then
-    // the goal lists; little-endian; a trailing checksum (`wire::checksum`) of all the above.
-
-    /// Serialise the shard (for checkpoints).
+    /// Serialise the shard for a checkpoint: serde through the checked blob of
+    /// `imagine_common::wire` (magic, schema, checksum), the bulk arrays as raw bytes.
     pub fn to_bytes(&self) -> Vec<u8> {
-        let n = self.len();
-        let mut w = Vec::with_capacity(64 + n * BYTES_PER_EPISODE + self.list_entries() * 8);
-        w.extend_from_slice(SHARD_MAGIC);
-        w.extend_from_slice(&SHARD_FORMAT.to_le_bytes());
-        w.extend_from_slice(&(self.capacity as u64).to_le_bytes());
-        w.extend_from_slice(&self.stored.to_le_bytes());
-        for t in &self.types {
-            w.extend_from_slice(t);
-        }
-        let put_f32 = |w: &mut Vec<u8>, xs: &[f32]| {
-            for x in xs {
-                w.extend_from_slice(&x.to_le_bytes());
-            }
-        };
-        for c in &self.rgb {
-            put_f32(&mut w, c);
-        }
-        put_f32(&mut w, &self.dynamic);
-        put_f32(&mut w, &self.actions);
-        put_f32(&mut w, &self.embeddings);
-        for g in &self.goal_ids {
-            w.extend_from_slice(&g.to_le_bytes());
-        }
-        w.extend_from_slice(&(self.lists.len() as u64).to_le_bytes());
-        for l in &self.lists {
-            w.extend_from_slice(&(l.len() as u64).to_le_bytes());
-            for e in l {
-                w.extend_from_slice(&e.to_le_bytes());
-            }
-        }
-        let sum = imagine_common::wire::checksum(&w);
-        w.extend_from_slice(&sum.to_le_bytes());
-        w
+        imagine_common::wire::encode(BlobKind::Control, self.stored, self)
     }
 
-    /// Read a shard written by [`ReplayShard::to_bytes`].
+    /// Read a shard written by [`ReplayShard::to_bytes`]; corruption, truncation and a shard
+    /// whose contents break the storage invariants are errors.
     pub fn from_bytes(bytes: &[u8]) -> Result<ReplayShard, ReplayError> {
-        let err = |m: &str| ReplayError::Decode(m.to_string());
-        if bytes.len() < 8 + 4 + 8 + 8 + 8 + 8 {
-            return Err(err("truncated header"));
+        let (_, shard): (u64, ReplayShard) = imagine_common::wire::decode(BlobKind::Control, bytes)
+            .map_err(|e| ReplayError::Decode(e.to_string()))?;
+        Ok(shard)
+    }
+
+    /// Check what a decoded shard must satisfy: lengths consistent with `stored` and the
+    /// capacity, type indices in range, list entries held and ascending.
+    fn validate(self) -> Result<ReplayShard, String> {
+        if self.capacity == 0 {
+            return Err("zero capacity".into());
         }
-        let (body, sum) = bytes.split_at(bytes.len() - 8);
-        if imagine_common::wire::checksum(body).to_le_bytes() != sum {
-            return Err(err("checksum mismatch (truncated or corrupted)"));
-        }
-        let mut r = Reader { b: body, at: 0 };
-        if r.take(SHARD_MAGIC.len())? != SHARD_MAGIC {
-            return Err(err("bad magic"));
-        }
-        let format = r.u32()?;
-        if format != SHARD_FORMAT {
-            return Err(ReplayError::Decode(format!(
-                "replay format {format}, this build reads {SHARD_FORMAT}"
-            )));
-        }
-        let capacity = r.u64()? as usize;
-        let stored = r.u64()?;
-        if capacity == 0 {
-            return Err(err("zero capacity"));
-        }
-        let n = (stored as usize).min(capacity);
-        let mut shard = ReplayShard::new(capacity);
-        shard.stored = stored;
-        for _ in 0..n {
-            let t = r.take(N_OBJECTS)?;
-            if t.iter().any(|&x| x as usize >= N_TYPES) {
-                return Err(err("type index out of range"));
+        let n = self.len();
+        let lengths = [
+            (self.types.len(), n, "types"),
+            (self.rgb.len(), n, "rgb"),
+            (
+                self.dynamic.len(),
+                n * EPISODE_OBS * DYN_DIM,
+                "observations",
+            ),
+            (
+                self.actions.len(),
+                n * EPISODE_STEPS * ACTION_DIM,
+                "actions",
+            ),
+            (self.embeddings.len(), n * EMBED_DIM, "embeddings"),
+            (self.goal_ids.len(), n, "goal ids"),
+        ];
+        for (got, want, what) in lengths {
+            if got != want {
+                return Err(format!(
+                    "{what}: {got} values for {n} episodes, {want} expected"
+                ));
             }
-            shard.types.push(t.try_into().expect("N_OBJECTS bytes"));
         }
-        for _ in 0..n {
-            let mut c = [0f32; 3 * N_OBJECTS];
-            r.f32s(&mut c)?;
-            shard.rgb.push(c);
+        if self.types.iter().flatten().any(|&t| t as usize >= N_TYPES) {
+            return Err("type index out of range".into());
         }
-        shard.dynamic.resize(n * EPISODE_OBS * DYN_DIM, 0.0);
-        r.f32s(&mut shard.dynamic)?;
-        shard.actions.resize(n * EPISODE_STEPS * ACTION_DIM, 0.0);
-        r.f32s(&mut shard.actions)?;
-        shard.embeddings.resize(n * EMBED_DIM, 0.0);
-        r.f32s(&mut shard.embeddings)?;
-        for _ in 0..n {
-            shard.goal_ids.push(r.u32()? as i32);
-        }
-        let n_lists = r.u64()? as usize;
-        let oldest = shard.oldest();
-        for _ in 0..n_lists {
-            let len = r.u64()? as usize;
-            if len > r.b.len() / 8 {
-                return Err(err("list longer than the blob"));
+        let oldest = self.oldest();
+        for l in &self.lists {
+            let sorted = l.iter().zip(l.iter().skip(1)).all(|(a, b)| a <= b);
+            if !sorted || l.iter().any(|&e| e < oldest || e >= self.stored) {
+                return Err("list entry out of range or out of order".into());
             }
-            let mut l = VecDeque::with_capacity(len);
-            for _ in 0..len {
-                let e = r.u64()?;
-                if e < oldest || e >= stored || l.back().is_some_and(|&p| p > e) {
-                    return Err(err("list entry out of range or out of order"));
-                }
-                l.push_back(e);
-            }
-            shard.lists.push(l);
         }
-        if r.at != r.b.len() {
-            return Err(err("trailing bytes"));
+        Ok(self)
+    }
+}
+
+/// The serialised form of a shard, borrowed on the way out ([`ShardData`] is the same layout,
+/// owned, on the way in), so a checkpoint does not copy the replay first.
+#[derive(Serialize)]
+struct ShardRef<'a> {
+    capacity: usize,
+    stored: u64,
+    types: &'a [[u8; N_OBJECTS]],
+    rgb: &'a [[f32; 3 * N_OBJECTS]],
+    #[serde(with = "imagine_common::wire::bulk_f32")]
+    dynamic: &'a [f32],
+    #[serde(with = "imagine_common::wire::bulk_f32")]
+    actions: &'a [f32],
+    #[serde(with = "imagine_common::wire::bulk_f32")]
+    embeddings: &'a [f32],
+    goal_ids: &'a [i32],
+    lists: &'a [VecDeque<u64>],
+}
+
+/// [`ShardRef`], owned (the episode arrays get their full capacity reserved again after
+/// decoding, so a restored shard grows exactly like a fresh one).
+#[derive(Deserialize)]
+struct ShardData {
+    capacity: usize,
+    stored: u64,
+    types: Vec<[u8; N_OBJECTS]>,
+    rgb: Vec<[f32; 3 * N_OBJECTS]>,
+    #[serde(with = "imagine_common::wire::bulk_f32")]
+    dynamic: Vec<f32>,
+    #[serde(with = "imagine_common::wire::bulk_f32")]
+    actions: Vec<f32>,
+    #[serde(with = "imagine_common::wire::bulk_f32")]
+    embeddings: Vec<f32>,
+    goal_ids: Vec<i32>,
+    lists: Vec<VecDeque<u64>>,
+}
+
+impl Serialize for ReplayShard {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        ShardRef {
+            capacity: self.capacity,
+            stored: self.stored,
+            types: &self.types,
+            rgb: &self.rgb,
+            dynamic: &self.dynamic,
+            actions: &self.actions,
+            embeddings: &self.embeddings,
+            goal_ids: &self.goal_ids,
+            lists: &self.lists,
         }
+        .serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for ReplayShard {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<ReplayShard, D::Error> {
+        let x = ShardData::deserialize(d)?;
+        let mut shard = ReplayShard {
+            capacity: x.capacity,
+            stored: x.stored,
+            types: x.types,
+            rgb: x.rgb,
+            dynamic: x.dynamic,
+            actions: x.actions,
+            embeddings: x.embeddings,
+            goal_ids: x.goal_ids,
+            lists: x.lists,
+        }
+        .validate()
+        .map_err(serde::de::Error::custom)?;
+        let spare = shard.capacity.saturating_sub(shard.len());
+        shard.types.reserve_exact(spare);
+        shard.rgb.reserve_exact(spare);
+        shard.dynamic.reserve_exact(spare * EPISODE_OBS * DYN_DIM);
+        shard
+            .actions
+            .reserve_exact(spare * EPISODE_STEPS * ACTION_DIM);
+        shard.embeddings.reserve_exact(spare * EMBED_DIM);
+        shard.goal_ids.reserve_exact(spare);
         Ok(shard)
     }
 }
 
-const SHARD_MAGIC: &[u8; 8] = b"IMGNRPL\0";
-const SHARD_FORMAT: u32 = 1;
-
-struct Reader<'a> {
-    b: &'a [u8],
-    at: usize,
+/// The static features of an episode (type index and RGB per object, from o_0), checked to be
+/// an exact one-hot and constant over the episode, as the compact storage requires. The learner
+/// checks every received episode with it before storing.
+pub fn statics(msg: &EpisodeMsg) -> Result<([u8; N_OBJECTS], [f32; 3 * N_OBJECTS]), ReplayError> {
+    let mut types = [0u8; N_OBJECTS];
+    let mut rgb = [0f32; 3 * N_OBJECTS];
+    let o0 = &msg.observations[0];
+    for i in 0..N_OBJECTS {
+        let b = obj_offset(i);
+        let hot = &o0[b..b + N_TYPES];
+        let mut idx = None;
+        for (k, &v) in hot.iter().enumerate() {
+            if v.to_bits() == 1f32.to_bits() && idx.is_none() {
+                idx = Some(k);
+            } else if v.to_bits() != 0f32.to_bits() {
+                return Err(ReplayError::NotOneHot { t: 0, object: i });
+            }
+        }
+        types[i] = idx.ok_or(ReplayError::NotOneHot { t: 0, object: i })? as u8;
+        rgb[3 * i..3 * i + 3].copy_from_slice(&o0[b + OFF_RGB..b + OFF_RGB + 3]);
+    }
+    for (t, o) in msg.observations.iter().enumerate().skip(1) {
+        for i in 0..N_OBJECTS {
+            let b = obj_offset(i);
+            let same = o[b..b + N_TYPES]
+                .iter()
+                .zip(&o0[b..b + N_TYPES])
+                .chain(
+                    o[b + OFF_RGB..b + OFF_RGB + 3]
+                        .iter()
+                        .zip(&rgb[3 * i..3 * i + 3]),
+                )
+                .all(|(a, c)| a.to_bits() == c.to_bits());
+            if !same {
+                return Err(ReplayError::StaticChanged { t, object: i });
+            }
+        }
+    }
+    Ok((types, rgb))
 }
 
-impl<'a> Reader<'a> {
-    fn take(&mut self, n: usize) -> Result<&'a [u8], ReplayError> {
-        if self.b.len() - self.at < n {
-            return Err(ReplayError::Decode("truncated".into()));
-        }
-        let s = &self.b[self.at..self.at + n];
-        self.at += n;
-        Ok(s)
-    }
-    fn u32(&mut self) -> Result<u32, ReplayError> {
-        Ok(u32::from_le_bytes(self.take(4)?.try_into().expect("4")))
-    }
-    fn u64(&mut self) -> Result<u64, ReplayError> {
-        Ok(u64::from_le_bytes(self.take(8)?.try_into().expect("8")))
-    }
-    fn f32s(&mut self, out: &mut [f32]) -> Result<(), ReplayError> {
-        let s = self.take(out.len() * 4)?;
-        for (o, c) in out.iter_mut().zip(s.chunks_exact(4)) {
-            *o = f32::from_le_bytes(c.try_into().expect("4"));
-        }
-        Ok(())
-    }
+/// Why an episode cannot be stored, if it cannot ([`statics`]).
+pub fn storable(msg: &EpisodeMsg) -> Option<String> {
+    statics(msg).err().map(|e| e.to_string())
 }
 
 /// Build s_t = [o_t, o_t − o_0] in f32 straight from an episode message (the reference the

@@ -2,6 +2,7 @@
 
 use std::collections::HashSet;
 
+use imagine_common::config::{HindsightConfig, HindsightState, RandomGoalScoring};
 use imagine_common::wire::{EMBED_DIM, EpisodeMsg, RANDOM_GOAL};
 use imagine_env::playground::{
     ACTION_DIM, EPISODE_STEPS, N_OBJECTS, OBS_DIM, OFF_GRASPED, OFF_POS, OFF_RGB, OFF_SIZE,
@@ -646,8 +647,8 @@ fn original_goal_scoring_and_the_random_goal_quirk() {
         b.goal_id = RANDOM_GOAL;
     }
     for (random_goal, score_state) in [
-        (RandomGoalScoring::LastCached, ScoreState::Current),
-        (RandomGoalScoring::Stored, ScoreState::Next),
+        (RandomGoalScoring::LastCached, HindsightState::Before),
+        (RandomGoalScoring::Stored, HindsightState::After),
     ] {
         let cfg = HindsightConfig {
             random_goal,
@@ -662,7 +663,7 @@ fn original_goal_scoring_and_the_random_goal_quirk() {
         let mut s = [0f32; STATE_DIM];
         for (i, b) in batch.iter().enumerate() {
             let sh = &fx.shards[b.shard as usize];
-            let off = if score_state == ScoreState::Next {
+            let off = if score_state == HindsightState::After {
                 1
             } else {
                 0
@@ -712,7 +713,7 @@ fn candidate_list_counts_before_and_after_onset() {
         let imagined: Vec<bool> = (0..nk + ni).map(|g| g >= nk).collect();
         let mem = GoalMemory::new(emb.iter().map(|e| e.as_slice()).collect(), &imagined);
         for _ in 0..20 {
-            let c = candidate_goals(&mem, active, MAX_CANDIDATES, &mut rng);
+            let c = candidate_goals(&mem, active, &HindsightConfig::default(), &mut rng);
             let got_i = c.iter().filter(|&&g| imagined[g as usize]).count();
             let got_k = c.len() - got_i;
             assert_eq!(
@@ -736,7 +737,12 @@ fn candidate_list_counts_before_and_after_onset() {
     let mem = GoalMemory::new(emb.iter().map(|e| e.as_slice()).collect(), &[false; 80]);
     let mut seen = HashSet::new();
     for _ in 0..20 {
-        seen.extend(candidate_goals(&mem, true, MAX_CANDIDATES, &mut rng));
+        seen.extend(candidate_goals(
+            &mem,
+            true,
+            &HindsightConfig::default(),
+            &mut rng,
+        ));
     }
     assert_eq!(seen.len(), 80);
 }
@@ -816,14 +822,7 @@ fn cycle_acceptance_on_final_states() {
                     *o = f(&[], q.goal(j as usize));
                 }
             };
-            cycle_reached_goals(
-                &eps,
-                &mem,
-                MAX_ACCEPTANCE_GOALS,
-                &mut rng,
-                &mut worker_rngs,
-                &mut scorer,
-            )
+            cycle_reached_goals(&eps, &mem, 50, &mut rng, &mut worker_rngs, &mut scorer)
         };
         assert_eq!(calls, 1);
         let mut want = [0f32; STATE_DIM];

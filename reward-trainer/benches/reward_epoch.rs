@@ -40,9 +40,11 @@ fn main() {
         }
     }
     let device = Device::flex().autodiff();
-    let model = RewardNetConfig::new()
-        .init(&device, &mut Rng::new(1))
-        .unwrap();
+    let model = imagine_common::nets::RewardModel::Modular(
+        RewardNetConfig::new()
+            .init(&device, &mut Rng::new(1))
+            .unwrap(),
+    );
     let cfg = RewardConfig {
         batches_per_epoch: batches,
         max_epochs: 1,

@@ -1,14 +1,14 @@
-//! `imagine-reward-trainer`: the reward-function trainer role.
-//!
-//! Today it has the offline benchmark (`offline`); the process that serves a run (ingesting
-//! episodes over iceoryx2, retraining every 1,200 episodes, publishing the goal book) is still
-//! to be written.
+//! `imagine-reward-trainer`: the reward-function trainer role. `serve` is the process of a run
+//! (ingesting episodes over iceoryx2, retraining every 1,200 episodes, publishing the goal book
+//! and the reward model; exit statuses in docs/processes.md); `offline` is the reward-function
+//! benchmark (scripted episodes, F1 per goal).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{Parser, Subcommand};
 use imagine_common::config::Architecture;
+use imagine_common::exit::RoleError;
 use imagine_reward_trainer::offline::{OfflineConfig, run};
 
 #[derive(Parser)]
@@ -20,14 +20,6 @@ use imagine_reward_trainer::offline::{OfflineConfig, run};
 struct Cli {
     #[command(subcommand)]
     command: Command,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum Arch {
-    /// Modular attention (MA-R): per-object network + frozen OR net.
-    Modular,
-    /// Flat attention (FA-R): the whole state at once (an assumption, spec §6.5).
-    Flat,
 }
 
 #[derive(Subcommand)]
@@ -59,7 +51,7 @@ enum Command {
         out: PathBuf,
         /// Architecture.
         #[arg(long, value_enum, default_value = "modular")]
-        arch: Arch,
+        arch: Architecture,
         /// Batches per training epoch (code 200, paper 100).
         #[arg(long)]
         batches_per_epoch: Option<usize>,
@@ -82,44 +74,12 @@ enum Command {
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    if let Command::Serve {
-        run_id,
-        run_dir,
-        config,
-    } = &cli.command
-    {
-        let _log = match imagine_common::logging::init(run_dir, "reward-trainer-0") {
-            Ok(g) => g,
-            Err(e) => {
-                eprintln!("imagine-reward-trainer: {}: {e}", run_dir.display());
-                return ExitCode::from(2);
-            }
-        };
-        let cfg = match imagine_common::config::Config::load(config) {
-            Ok(c) => c,
-            Err(e) => {
-                eprintln!("imagine-reward-trainer: {e}");
-                return ExitCode::from(2);
-            }
-        };
-        return match imagine_reward_trainer::serve::serve(cfg, run_id, run_dir) {
-            Ok(()) => ExitCode::SUCCESS,
-            Err(e) => {
-                tracing::error!("reward-trainer failed: {e}");
-                ExitCode::FAILURE
-            }
-        };
-    }
-    tracing_subscriber::fmt()
-        .with_writer(std::io::stderr)
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
-        )
-        .init();
-    match cli.command {
-        Command::Serve { .. } => unreachable!("handled above"),
+    match Cli::parse().command {
+        Command::Serve {
+            run_id,
+            run_dir,
+            config,
+        } => serve_main(&run_id, &run_dir, &config),
         Command::Offline {
             episodes,
             seed,
@@ -132,14 +92,6 @@ fn main() -> ExitCode {
             eval_episodes,
             quiet,
         } => {
-            if episodes < 10 {
-                eprintln!("imagine-reward-trainer: --episodes: at least 10 episodes are needed");
-                return ExitCode::from(2);
-            }
-            let arch = match arch {
-                Arch::Modular => Architecture::Modular,
-                Arch::Flat => Architecture::Flat,
-            };
             let mut cfg = OfflineConfig::new(episodes, seed, arch);
             if let Some(b) = batches_per_epoch {
                 cfg.reward.batches_per_epoch = b;
@@ -153,22 +105,66 @@ fn main() -> ExitCode {
             cfg.eval_steps = eval_steps.max(1);
             cfg.eval_episodes_max = eval_episodes;
             cfg.progress = !quiet;
-            let report = run(&cfg);
-            let json = serde_json::to_string_pretty(&report).expect("report serialises");
-            if let Err(e) = std::fs::write(&out, &json) {
-                eprintln!("imagine-reward-trainer: {}: {e}", out.display());
-                return ExitCode::from(2);
-            }
-            println!(
-                "f1_train {:.3}  f1_test {:.3}  by type {:?}  ({} episodes, {:.0} s) -> {}",
-                report.f1_train,
-                report.f1_test,
-                report.f1_by_type,
-                report.episodes,
-                report.seconds,
-                out.display()
-            );
-            ExitCode::SUCCESS
+            offline_main(&cfg, &out)
         }
     }
+}
+
+/// The process of a run: logs to `<run-dir>/logs/reward-trainer-0.log`, exit status per
+/// docs/processes.md.
+fn serve_main(run_id: &str, run_dir: &Path, config: &Path) -> ExitCode {
+    let _log = match imagine_common::logging::init(run_dir, "reward-trainer-0") {
+        Ok(g) => g,
+        Err(e) => return fail(RoleError::Refused(format!("{}: {e}", run_dir.display()))),
+    };
+    let result = imagine_common::config::Config::load(config)
+        .map_err(|e| RoleError::Refused(e.to_string()))
+        .and_then(|cfg| imagine_reward_trainer::serve::serve(cfg, run_id, run_dir));
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => fail(e),
+    }
+}
+
+/// Log why the process ends early, print it on stderr, exit with its status.
+fn fail(e: RoleError) -> ExitCode {
+    match &e {
+        RoleError::Stopped => tracing::info!("reward-trainer stopped by a signal"),
+        e => {
+            tracing::error!("reward-trainer failed: {e}");
+            eprintln!("imagine-reward-trainer: {e}");
+        }
+    }
+    e.exit_code()
+}
+
+/// The offline benchmark: train on scripted episodes, write the JSON report.
+fn offline_main(cfg: &OfflineConfig, out: &Path) -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("warn")),
+        )
+        .init();
+    if cfg.episodes < 10 {
+        eprintln!("imagine-reward-trainer: --episodes: at least 10 episodes are needed");
+        return ExitCode::from(2);
+    }
+    let report = run(cfg);
+    let json = serde_json::to_string_pretty(&report).expect("report serialises");
+    if let Err(e) = std::fs::write(out, &json) {
+        eprintln!("imagine-reward-trainer: {}: {e}", out.display());
+        return ExitCode::from(2);
+    }
+    println!(
+        "f1_train {:.3}  f1_test {:.3}  by type {:?}  ({} episodes, {:.0} s) -> {}",
+        report.f1_train,
+        report.f1_test,
+        report.f1_by_type,
+        report.episodes,
+        report.seconds,
+        out.display()
+    );
+    ExitCode::SUCCESS
 }

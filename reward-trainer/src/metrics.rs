@@ -3,20 +3,13 @@
 //! same scalars in a TensorBoard event file. Files are appended to (header only when new), so a
 //! restarted process continues them.
 
-use std::fs::File;
-use std::io::Write;
-use std::path::Path;
-
-use imagine_common::metrics::{GoalF1, append_csv, summarise};
-use imagine_common::tensorboard::EventWriter;
+use imagine_common::exit::RoleError;
+use imagine_common::metrics::tensorboard::EventWriter;
+use imagine_common::metrics::{
+    CsvAppender, GoalF1, Real, RewardGoalRow, RewardRow, drop_rows_from, summarise,
+};
+use imagine_common::run_dir::RunPaths;
 use imagine_env::grammar::catalog;
-
-/// Header of `reward.csv`.
-pub const REWARD_HEADER: &str = "update,epoch,episodes,memory_states,f1_train,f1_test,f1_type1,\
-f1_type2,f1_type3,f1_type4,f1_type5,epochs_trained,best_epoch,seconds";
-
-/// Header of `reward_goals.csv`.
-pub const REWARD_GOALS_HEADER: &str = "update,episodes,goal,split,type,f1,positives,negatives";
 
 /// What one update reports besides the per-goal F1.
 #[derive(Clone, Debug)]
@@ -37,68 +30,70 @@ pub struct UpdateRow {
     pub seconds: f64,
 }
 
-fn cell(x: f64) -> String {
-    if x.is_nan() {
-        String::new()
-    } else {
-        format!("{x:.6}")
-    }
-}
-
-/// The CSV rows of one update: (reward.csv line, reward_goals.csv lines).
-pub fn rows(row: &UpdateRow, per_goal: &[GoalF1]) -> (String, Vec<String>) {
+/// The rows of one update: (reward.csv row, reward_goals.csv rows).
+pub fn rows(row: &UpdateRow, per_goal: &[GoalF1]) -> (RewardRow, Vec<RewardGoalRow>) {
     let s = summarise(per_goal);
-    let mut main = vec![
-        row.update.to_string(),
-        row.epoch.to_string(),
-        row.episodes.to_string(),
-        row.memory_states.to_string(),
-        cell(s.train),
-        cell(s.test),
-    ];
-    main.extend(s.by_type.iter().map(|&x| cell(x)));
-    main.extend([
-        row.epochs_trained.to_string(),
-        row.best_epoch.map_or(String::new(), |e| e.to_string()),
-        cell(row.seconds),
-    ]);
+    let main = RewardRow {
+        update: row.update,
+        epoch: row.epoch,
+        episodes: row.episodes,
+        memory_states: row.memory_states as u64,
+        f1_train: Real(s.train),
+        f1_test: Real(s.test),
+        f1_type1: Real(s.by_type[0]),
+        f1_type2: Real(s.by_type[1]),
+        f1_type3: Real(s.by_type[2]),
+        f1_type4: Real(s.by_type[3]),
+        f1_type5: Real(s.by_type[4]),
+        epochs_trained: row.epochs_trained as u64,
+        best_epoch: row.best_epoch.map(|e| e as u64),
+        seconds: Real(row.seconds),
+    };
     let c = catalog();
     let goals = per_goal
         .iter()
-        .map(|g| {
-            format!(
-                "{},{},{},{},{},{},{},{}",
-                row.update,
-                row.episodes,
-                c.text(g.goal),
-                c.split(g.goal).name(),
-                c.test_type(g.goal).map_or(String::new(), |t| t.to_string()),
-                cell(g.f1),
-                g.positives,
-                g.negatives
-            )
+        .map(|g| RewardGoalRow {
+            update: row.update,
+            episodes: row.episodes,
+            goal: c.text(g.goal).to_string(),
+            split: c.split(g.goal).name().to_string(),
+            ty: c.test_type(g.goal),
+            f1: Real(g.f1),
+            positives: g.positives as u64,
+            negatives: g.negatives as u64,
         })
         .collect();
-    (main.join(","), goals)
+    (main, goals)
 }
 
 /// The open metrics files of the reward-trainer.
 pub struct RewardMetrics {
-    main: File,
-    goals: File,
+    main: CsvAppender<RewardRow>,
+    goals: CsvAppender<RewardGoalRow>,
     tb: Option<EventWriter>,
 }
 
 impl RewardMetrics {
-    /// Open (or continue) the files of the run in `run_dir`.
-    pub fn open(run_dir: &Path) -> std::io::Result<RewardMetrics> {
-        let dir = run_dir.join("metrics");
-        std::fs::create_dir_all(&dir)?;
-        let main = append_csv(&dir.join("reward.csv"), REWARD_HEADER)?;
-        let goals = append_csv(&dir.join("reward_goals.csv"), REWARD_GOALS_HEADER)?;
-        let tb = match EventWriter::create(
-            &run_dir.join("tensorboard").join("reward-trainer"),
+    /// Open (or continue) the files of the run: rows of updates from `next_update` on and
+    /// TensorBoard points after episode `last_step` were written after the checkpoint the
+    /// trainer resumes from, and are dropped first (they are written again).
+    pub fn open(
+        paths: &RunPaths,
+        next_update: u64,
+        last_step: i64,
+    ) -> Result<RewardMetrics, RoleError> {
+        let main = paths.metrics("reward.csv");
+        let goals = paths.metrics("reward_goals.csv");
+        let dir = main.parent().expect("metrics dir");
+        std::fs::create_dir_all(dir)
+            .map_err(|e| imagine_common::durable::WriteError::at(dir, e))?;
+        for f in [&main, &goals] {
+            drop_rows_from(f, next_update)?;
+        }
+        let tb = match EventWriter::resume(
+            &paths.tensorboard("reward-trainer"),
             "reward-trainer",
+            |s| s <= last_step,
         ) {
             Ok(w) => Some(w),
             Err(e) => {
@@ -106,18 +101,20 @@ impl RewardMetrics {
                 None
             }
         };
-        Ok(RewardMetrics { main, goals, tb })
+        Ok(RewardMetrics {
+            main: CsvAppender::open(&main)?,
+            goals: CsvAppender::open(&goals)?,
+            tb,
+        })
     }
 
     /// Append one update's rows and scalars, and flush everything.
-    pub fn record(&mut self, row: &UpdateRow, per_goal: &[GoalF1]) -> std::io::Result<()> {
+    pub fn record(&mut self, row: &UpdateRow, per_goal: &[GoalF1]) -> Result<(), RoleError> {
         let (main, goals) = rows(row, per_goal);
-        writeln!(self.main, "{main}")?;
-        for g in goals {
-            writeln!(self.goals, "{g}")?;
+        self.main.append(&main)?;
+        for g in &goals {
+            self.goals.append(g)?;
         }
-        self.main.flush()?;
-        self.goals.flush()?;
         if let Some(tb) = &mut self.tb {
             let s = summarise(per_goal);
             let mut v = vec![
@@ -140,8 +137,9 @@ impl RewardMetrics {
                 "reward/f1_type5",
             ];
             v.extend(names.iter().copied().zip(s.by_type));
-            tb.scalars(row.episodes as i64, &v)?;
-            tb.flush()?;
+            if let Err(e) = tb.scalars(row.episodes as i64, &v).and_then(|_| tb.flush()) {
+                tracing::warn!("TensorBoard events not written: {e}");
+            }
         }
         Ok(())
     }
@@ -151,6 +149,18 @@ impl RewardMetrics {
 mod tests {
     use super::*;
     use imagine_env::grammar::Split;
+
+    /// A row as the CSV file holds it.
+    fn csv_line<R: serde::Serialize>(r: &R) -> String {
+        let mut w = csv::WriterBuilder::new()
+            .has_headers(false)
+            .from_writer(Vec::new());
+        w.serialize(r).unwrap();
+        String::from_utf8(w.into_inner().unwrap())
+            .unwrap()
+            .trim_end()
+            .to_string()
+    }
 
     #[test]
     fn rows_follow_the_headers() {
@@ -181,17 +191,19 @@ mod tests {
             seconds: 2.5,
         };
         let (main, goals) = rows(&row, &per);
-        assert_eq!(main.split(',').count(), REWARD_HEADER.split(',').count());
-        assert_eq!(main, "3,4,3000,2400,0.500000,,,,,,,17,1,2.500000");
+        assert_eq!(
+            csv_line(&main),
+            "3,4,3000,2400,0.500000,,,,,,,17,1,2.500000"
+        );
         assert_eq!(goals.len(), 2);
         assert_eq!(
-            goals[0],
+            csv_line(&goals[0]),
             format!("3,3000,{},train,,0.500000,2,8", c.text(train))
         );
         let t = c.test_type(test).unwrap();
-        assert_eq!(goals[1], format!("3,3000,{},test,{t},,0,10", c.text(test)));
-        for g in &goals {
-            assert_eq!(g.split(',').count(), REWARD_GOALS_HEADER.split(',').count());
-        }
+        assert_eq!(
+            csv_line(&goals[1]),
+            format!("3,3000,{},test,{t},,0,10", c.text(test))
+        );
     }
 }

@@ -7,7 +7,7 @@ use std::time::Instant;
 
 use burn::prelude::*;
 use imagine_common::config::{Architecture, RewardConfig};
-use imagine_common::nets::{FlatRewardConfig, LanguageEncoderConfig, RewardNetConfig};
+use imagine_common::nets::RewardModel;
 use imagine_env::grammar::{DescrId, Split, catalog};
 use imagine_env::playground::{EPISODE_STEPS, Obs, STATE_DIM};
 use imagine_env::rng::Rng;
@@ -16,7 +16,7 @@ use rayon::prelude::*;
 
 use crate::memory::{Example, MemoryConfig, RewardMemory, f1_per_goal};
 use crate::scripted::scripted_episode;
-use crate::trainer::{RewardModule, RewardTrainer};
+use crate::trainer::RewardTrainer;
 
 /// Settings of an offline run.
 #[derive(Clone, Debug)]
@@ -185,7 +185,6 @@ pub fn run(cfg: &OfflineConfig) -> OfflineReport {
     // 3. Train.
     let device = Device::flex().autodiff();
     let mut rng = Rng::derive(cfg.seed, 1 << 40);
-    let encoder = LanguageEncoderConfig::new().with_init(cfg.reward.lstm_init);
     let epochs_bar = bar(cfg.reward.max_epochs, "train", cfg.progress);
     let on_epoch = |epoch: usize, loss: f64, f1: f64| {
         tracing::info!(epoch, loss, early_stop_f1 = f1, "reward training epoch");
@@ -194,39 +193,20 @@ pub fn run(cfg: &OfflineConfig) -> OfflineReport {
             b.set_message(format!("loss {loss:.4} f1 {f1:.3}"));
         }
     };
-    let report = match cfg.arch {
-        Architecture::Modular => {
-            let model = RewardNetConfig::new()
-                .with_encoder(encoder)
-                .init(&device, &mut rng)
-                .expect("shipped OR weights load");
-            train_and_eval(
-                model,
-                cfg,
-                &memory,
-                held_out_from,
-                eval_eps,
-                &device,
-                &mut rng,
-                on_epoch,
-            )
-        }
-        Architecture::Flat => {
-            let model = FlatRewardConfig::new()
-                .with_encoder(encoder)
-                .init(&device, &mut rng);
-            train_and_eval(
-                model,
-                cfg,
-                &memory,
-                held_out_from,
-                eval_eps,
-                &device,
-                &mut rng,
-                on_epoch,
-            )
-        }
-    };
+    let model = cfg
+        .arch
+        .reward_model(cfg.reward.lstm_init, &device, &mut rng)
+        .expect("shipped OR weights load");
+    let report = train_and_eval(
+        model,
+        cfg,
+        &memory,
+        held_out_from,
+        eval_eps,
+        &device,
+        &mut rng,
+        on_epoch,
+    );
     if let Some(b) = epochs_bar {
         b.finish_and_clear();
     }
@@ -291,8 +271,8 @@ pub fn run(cfg: &OfflineConfig) -> OfflineReport {
 /// Train, then score every achievable goal on sampled states of the evaluation episodes.
 /// Returns (update report, (goal, F1, positives), states evaluated, evaluation seconds).
 #[allow(clippy::too_many_arguments)]
-fn train_and_eval<M: RewardModule>(
-    model: M,
+fn train_and_eval(
+    model: RewardModel,
     cfg: &OfflineConfig,
     memory: &RewardMemory,
     held_out_from: u64,

@@ -6,51 +6,17 @@
 use std::collections::HashMap;
 
 use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use imagine_common::config::RewardConfig;
 use imagine_common::nets::{
-    EMBED_DIM, FlatReward, LanguageEncoder, NetIoError, RewardNet, load_bytes, param_ids,
-    set_param_ids, to_bytes,
+    EMBED_DIM, NetIoError, RewardModel, TrainingState, adam, load_bytes, to_bytes,
 };
 use imagine_env::grammar::{DescrId, MAX_TOKENS, VOCAB_SIZE, catalog, encode_goal};
 use imagine_env::playground::STATE_DIM;
 use imagine_env::rng::Rng;
 
 use crate::memory::{Example, RewardMemory, f1_per_goal};
-
-/// What the trainer needs from a reward architecture (MA-R or FA-R).
-pub trait RewardModule: Module + Clone + Send + 'static {
-    /// The language encoder inside.
-    fn encoder(&self) -> &LanguageEncoder;
-    /// Reward probability from states `[B, 240]` and goal embeddings `[B, 100]` → `[B, 1]`.
-    fn prob(&self, states: Tensor<2>, h: Tensor<2>) -> Tensor<2>;
-    /// Restore invariants after loading parameters (MA-R: keep the OR network frozen).
-    fn after_load(self) -> Self {
-        self
-    }
-}
-
-impl RewardModule for RewardNet {
-    fn encoder(&self) -> &LanguageEncoder {
-        &self.encoder
-    }
-    fn prob(&self, states: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
-        self.forward_embedding(states, h)
-    }
-    fn after_load(self) -> Self {
-        self.freeze_or()
-    }
-}
-
-impl RewardModule for FlatReward {
-    fn encoder(&self) -> &LanguageEncoder {
-        &self.encoder
-    }
-    fn prob(&self, states: Tensor<2>, h: Tensor<2>) -> Tensor<2> {
-        self.forward_embedding(states, h)
-    }
-}
 
 /// Mean binary cross-entropy of probabilities `p` against labels `y` (both `[B, 1]`).
 fn bce(p: Tensor<2>, y: Tensor<2>) -> Tensor<1> {
@@ -98,20 +64,9 @@ pub struct UpdateReport {
     pub per_goal: Vec<(DescrId, f64, usize)>,
 }
 
-/// A reward trainer's parameters and optimiser state, as a checkpoint stores them.
-#[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-pub struct TrainerState {
-    /// Burnpack parameter bytes.
-    pub model: Vec<u8>,
-    /// Adam's state.
-    pub optimizer: Vec<u8>,
-    /// Parameter ids in visiting order (the optimiser state is keyed by them).
-    pub param_ids: Vec<u64>,
-}
-
 /// The reward function with its optimiser; the optimiser persists across updates, as in the code.
-pub struct RewardTrainer<M: RewardModule> {
-    model: M,
+pub struct RewardTrainer {
+    model: RewardModel,
     optimizer: ModuleOptimizer,
     cfg: RewardConfig,
     device: Device,
@@ -121,10 +76,10 @@ pub struct RewardTrainer<M: RewardModule> {
     pub f1_with_cached_embeddings: bool,
 }
 
-impl<M: RewardModule> RewardTrainer<M> {
+impl RewardTrainer {
     /// A trainer for `model` (on an autodiff device) with Adam(lr, betas 0.9/0.999, eps 1e-8).
-    pub fn new(model: M, cfg: RewardConfig, device: Device) -> Self {
-        let optimizer = AdamConfig::new().with_epsilon(1e-8).init();
+    pub fn new(model: RewardModel, cfg: RewardConfig, device: Device) -> Self {
+        let optimizer = adam();
         RewardTrainer {
             model,
             optimizer,
@@ -144,7 +99,7 @@ impl<M: RewardModule> RewardTrainer<M> {
     }
 
     /// The current model.
-    pub fn model(&self) -> &M {
+    pub fn model(&self) -> &RewardModel {
         &self.model
     }
 
@@ -337,66 +292,23 @@ impl<M: RewardModule> RewardTrainer<M> {
         })
     }
 
-    /// Parameters as burnpack bytes (for broadcasting and checkpoints).
+    /// Parameters as burnpack bytes of the inner network (for broadcasting; the learner's
+    /// `RewardModel::load` reads them).
     pub fn model_bytes(&self) -> Result<Vec<u8>, NetIoError> {
-        to_bytes(&self.model)
+        self.model.to_bytes()
     }
 
     /// Everything a checkpoint needs to continue training exactly: parameters, the Adam state
     /// and the parameter ids it is keyed by.
-    pub fn save_state(&self) -> Result<TrainerState, NetIoError> {
-        Ok(TrainerState {
-            model: to_bytes(&self.model)?,
-            optimizer: self
-                .optimizer
-                .into_bytes()
-                .map_err(|e| NetIoError::Record(format!("optimiser state: {e}")))?
-                .to_vec(),
-            param_ids: param_ids(&self.model),
-        })
+    pub fn save_state(&self) -> Result<TrainingState, NetIoError> {
+        TrainingState::save(&self.model, &self.optimizer)
     }
 
-    /// Continue from a [`TrainerState`] saved by a trainer of the same architecture.
-    pub fn restore_state(&mut self, state: &TrainerState) -> Result<(), NetIoError> {
-        let model = load_bytes(self.model.clone(), &state.model)?.after_load();
-        if param_ids(&model).len() != state.param_ids.len() {
-            return Err(NetIoError::Record(format!(
-                "{} parameter ids for a model with {}",
-                state.param_ids.len(),
-                param_ids(&model).len()
-            )));
-        }
-        let owned = state.optimizer.clone();
-        let optimizer = std::panic::catch_unwind(move || {
-            AdamConfig::new()
-                .with_epsilon(1e-8)
-                .init()
-                .from_bytes(burn::tensor::Bytes::from_bytes_vec(owned))
-        })
-        .map_err(|_| NetIoError::Record("optimiser reader panicked on malformed bytes".into()))?
-        .map_err(|e| NetIoError::Record(format!("optimiser state: {e}")))?;
-        self.model = set_param_ids(model, state.param_ids.clone());
+    /// Continue from a [`TrainingState`] saved by a trainer of the same architecture.
+    pub fn restore_state(&mut self, state: &TrainingState) -> Result<(), NetIoError> {
+        let (model, optimizer) = state.restore(self.model.clone())?;
+        self.model = model.after_load();
         self.optimizer = optimizer;
         Ok(())
     }
-}
-
-/// The per-state reward of every (state, goal) pair, without building a batch tensor per goal
-/// on the caller's side: `states` n×240, returns goals.len() × n probabilities (goal-major).
-pub fn score_all<M: RewardModule>(
-    trainer: &mut RewardTrainer<M>,
-    states: &[f32],
-    goals: &[DescrId],
-) -> Vec<Vec<f32>> {
-    let n = states.len() / STATE_DIM;
-    let emb = trainer.embeddings(goals);
-    emb.iter()
-        .map(|e| {
-            let mut h = Vec::with_capacity(n * EMBED_DIM);
-            for _ in 0..n {
-                h.extend_from_slice(e);
-            }
-            trainer.probabilities(states, &h)
-        })
-        .collect()
 }

@@ -79,7 +79,7 @@ fn kill_during_run(
     let child = launch_bg(run, "6");
     let dir = repo_root().join("runs").join(run);
     wait_for("a checkpoint", Duration::from_secs(120), || {
-        dir.join("checkpoints/learner.epoch").exists()
+        dir.join("checkpoints/manifest.json").exists()
             && std::fs::read_to_string(dir.join("metrics/epochs.csv"))
                 .is_ok_and(|t| t.lines().count() > epochs_done)
     });

@@ -21,7 +21,7 @@ pub enum I2cMode {
 }
 
 /// Per-description counters over a window (usually one epoch).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct InteractionCounts {
     counts: Vec<u32>,
     episodes: u64,

@@ -28,22 +28,30 @@ pub const PAD: &str = " ";
 /// The original random generator's per-call draw cap: it gives up after 5001 draws.
 pub const RANDOM_MAX_DRAWS: usize = 5001;
 
-/// Which filter is applied to CGH's candidates (`--imagination_method`, spec §4.5).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// Which filter is applied to CGH's candidates (`--imagination_method`, spec §4.5). The same
+/// names in config files (`imagination.variant`) and on command lines (`--variant`).
+#[derive(
+    Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum,
+)]
 #[serde(rename_all = "snake_case")]
+#[value(rename_all = "snake_case")]
 pub enum ImaginationMethod {
     /// The construction-grammar heuristic: keep every candidate.
     #[default]
     Cgh,
     /// Keep half of the test and half of the non-test candidates (paper: coverage 0.44).
+    #[value(alias = "low-coverage")]
     LowCoverage,
     /// Keep CGH's test candidates, and twice as many non-test sentences (CGH's plus random ones).
+    #[value(alias = "low-precision")]
     LowPrecision,
     /// Keep only test candidates, plus the 8 "flower" goals once the 56 reachable ones are in.
     Oracle,
     /// The code's "random": CGH's non-test candidates, topped up with random sentences.
+    #[value(alias = "random", alias = "random-code")]
     RandomCode,
     /// The paper's "random": random sentences only, as many as CGH has candidates.
+    #[value(alias = "random-paper")]
     RandomPaper,
 }
 
@@ -71,15 +79,70 @@ impl ImaginationMethod {
     }
 }
 
-/// Configuration of the goal generator.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
+/// When goal imagination starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Onset {
+    /// After epoch 10 (first active epoch 12, 7,200 episodes).
+    Early,
+    /// After epoch 80 (first active epoch 82).
+    HalfWay,
+    /// Never.
+    Never,
+    /// After epoch X (code `from_epoch_X`).
+    FromEpoch(u64),
+}
+
+impl Onset {
+    /// The code's X of `from_epoch_X`, or `None` for never.
+    pub fn from_epoch(self) -> Option<u64> {
+        match self {
+            Onset::Early => Some(10),
+            Onset::HalfWay => Some(80),
+            Onset::Never => None,
+            Onset::FromEpoch(x) => Some(x),
+        }
+    }
+}
+
+/// Goal imagination: the `[imagination]` section of the run configuration (also what the
+/// generator is built from).
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
 pub struct ImaginationConfig {
-    /// Candidate filter.
-    pub method: ImaginationMethod,
+    /// When imagination starts. Default "early" (code `from_epoch_10`); "half_way"
+    /// (`from_epoch_80`), "never", or `{ from_epoch = X }`.
+    pub onset: Onset,
+    /// Mechanism. Default "cgh".
+    pub variant: ImaginationMethod,
     /// Merge overlapping equivalence sets instead of dropping the later one (spec §12 item 2).
-    /// Off by default because the code drops them; in this grammar it rarely changes anything.
+    /// Default false: the code drops them; in this grammar it rarely changes anything.
     pub fix_merge: bool,
+    /// Also run imagination at onset even if no new goal was described that cycle (the fix of
+    /// spec §7.9 / §12.3). Default true.
+    pub imagine_on_onset: bool,
+    /// Probability that a cycle's targets are all imagined goals after onset. Code: 0.5.
+    pub p_imagined_targets: f64,
+}
+
+impl Default for ImaginationConfig {
+    fn default() -> Self {
+        ImaginationConfig {
+            onset: Onset::Early,
+            variant: ImaginationMethod::Cgh,
+            fix_merge: false,
+            imagine_on_onset: true,
+            p_imagined_targets: 0.5,
+        }
+    }
+}
+
+impl ImaginationConfig {
+    /// Whether imagination is active in `epoch` (0-based): epoch > X + 1, the code's shift of
+    /// `from_epoch_X` (spec §7.8).
+    pub fn active(&self, epoch: u64) -> bool {
+        self.onset.from_epoch().is_some_and(|x| epoch > x + 1)
+    }
 }
 
 /// The goal generator's whole state; `Clone` + serde so that it can be checkpointed.
@@ -326,7 +389,7 @@ impl GoalGenerator {
         let cands = self.candidates();
         let (test, other): (Vec<String>, Vec<String>) = cands.into_iter().partition(|s| is_test(s));
         let (n_t, n_g) = (test.len(), other.len());
-        let (target_t, target_g) = match self.config.method {
+        let (target_t, target_g) = match self.config.variant {
             ImaginationMethod::Cgh => (n_t, n_g),
             ImaginationMethod::LowCoverage => (n_t / 2, n_g / 2),
             ImaginationMethod::LowPrecision => (n_t, 2 * n_g),
@@ -352,7 +415,7 @@ impl GoalGenerator {
                 count_t += 1;
             }
         }
-        if self.config.method == ImaginationMethod::Oracle && n_t == 56 {
+        if self.config.variant == ImaginationMethod::Oracle && n_t == 56 {
             let flowers: Vec<String> = catalog()
                 .test()
                 .iter()
@@ -372,7 +435,7 @@ impl GoalGenerator {
                 }
             }
         }
-        if self.config.method != ImaginationMethod::RandomPaper {
+        if self.config.variant != ImaginationMethod::RandomPaper {
             for s in other {
                 if count_g >= target_g {
                     break;
@@ -384,7 +447,7 @@ impl GoalGenerator {
             }
         }
         if matches!(
-            self.config.method,
+            self.config.variant,
             ImaginationMethod::LowPrecision
                 | ImaginationMethod::RandomCode
                 | ImaginationMethod::RandomPaper
@@ -483,8 +546,9 @@ mod tests {
 
     fn cfg(method: ImaginationMethod) -> ImaginationConfig {
         ImaginationConfig {
-            method,
+            variant: method,
             fix_merge: false,
+            ..ImaginationConfig::default()
         }
     }
 
@@ -541,8 +605,9 @@ mod tests {
         assert_eq!(g.equivalences, vec![set("a b"), set("c d"), set("f g")]);
         let mut g = GoalGenerator::new(
             ImaginationConfig {
-                method: ImaginationMethod::Cgh,
+                variant: ImaginationMethod::Cgh,
                 fix_merge: true,
+                ..ImaginationConfig::default()
             },
             0,
         );
@@ -644,8 +709,9 @@ mod tests {
             assert!(z.len() >= 3, "seed {seed}: {z:?}");
             full += usize::from(z == zones);
             let fixed = ImaginationConfig {
-                method: ImaginationMethod::Cgh,
+                variant: ImaginationMethod::Cgh,
                 fix_merge: true,
+                ..ImaginationConfig::default()
             };
             let (g, _) = imagine_from_train(fixed, seed);
             let got = g.equivalence_sets();
@@ -715,8 +781,9 @@ mod tests {
             let mut goals = catalog().train().to_vec();
             Rng::new(50_000 + seed).shuffle(&mut goals);
             let config = ImaginationConfig {
-                method: ImaginationMethod::Cgh,
+                variant: ImaginationMethod::Cgh,
                 fix_merge,
+                ..ImaginationConfig::default()
             };
             let mut g = GoalGenerator::new(config, seed);
             let mut out = g.imagine(&goals[..150]);

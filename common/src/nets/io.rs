@@ -113,3 +113,87 @@ pub fn param_ids<M: Module>(m: &M) -> Vec<u64> {
 pub fn set_param_ids<M: Module>(m: M, ids: Vec<u64>) -> M {
     m.map(&mut SetIds(ids.into_iter()))
 }
+
+/// Adam as every trained network of the project uses it: β 0.9 / 0.999, ε 1e-8 (PyTorch's
+/// defaults, spec §7.1 and §8; burn's own default ε is 1e-5).
+pub fn adam() -> burn::optim::ModuleOptimizer {
+    burn::optim::AdamConfig::new()
+        .with_beta_1(0.9)
+        .with_beta_2(0.999)
+        .with_epsilon(1e-8)
+        .init()
+}
+
+/// A trained module as a checkpoint keeps it: its parameters, its optimiser's state and the
+/// parameter ids that state is keyed by (a fresh module gets these ids back on restore).
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainingState {
+    /// Burnpack parameter bytes.
+    pub params: Vec<u8>,
+    /// The optimiser's state (burn's own bytes).
+    pub optimizer: Vec<u8>,
+    /// Parameter ids in visiting order.
+    pub param_ids: Vec<u64>,
+}
+
+impl TrainingState {
+    /// Capture `module` and `optimizer`.
+    pub fn save<M: Module>(
+        module: &M,
+        optimizer: &burn::optim::ModuleOptimizer,
+    ) -> Result<TrainingState, NetIoError> {
+        Ok(TrainingState {
+            params: to_bytes(module)?,
+            optimizer: optimizer
+                .into_bytes()
+                .map_err(|e| NetIoError::Record(format!("optimiser state: {e}")))?
+                .to_vec(),
+            param_ids: param_ids(module),
+        })
+    }
+
+    /// Load the parameters into `fresh` (same architecture) and rebuild the optimiser; bad bytes
+    /// are errors, never panics.
+    pub fn restore<M: Module>(
+        &self,
+        fresh: M,
+    ) -> Result<(M, burn::optim::ModuleOptimizer), NetIoError> {
+        let module = load_bytes(fresh, &self.params)?;
+        let n = param_ids(&module).len();
+        if n != self.param_ids.len() {
+            return Err(NetIoError::Record(format!(
+                "{} parameter ids for a module with {n} parameters",
+                self.param_ids.len()
+            )));
+        }
+        let owned = self.optimizer.clone();
+        // burn's optimiser reader is not guaranteed panic-free on arbitrary input: guard it.
+        let optimizer =
+            std::panic::catch_unwind(move || adam().from_bytes(Bytes::from_bytes_vec(owned)))
+                .map_err(|_| {
+                    NetIoError::Record("optimiser reader panicked on malformed bytes".into())
+                })?
+                .map_err(|e| NetIoError::Record(format!("optimiser state: {e}")))?;
+        Ok((set_param_ids(module, self.param_ids.clone()), optimizer))
+    }
+}
+
+/// Whether every parameter of `module` is finite (received parameters are checked: a NaN
+/// would poison every network that trains on their outputs).
+pub fn all_finite<M: Module>(module: &M) -> bool {
+    struct Finite(bool);
+    impl burn::module::ModuleVisitor for Finite {
+        fn visit_float<const D: usize>(
+            &mut self,
+            p: &burn::module::Param<burn::tensor::Tensor<D>>,
+        ) {
+            if self.0 {
+                let v = p.val().into_data();
+                self.0 = v.iter::<f32>().all(|x| x.is_finite());
+            }
+        }
+    }
+    let mut f = Finite(true);
+    module.visit(&mut f);
+    f.0
+}

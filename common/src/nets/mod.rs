@@ -25,7 +25,10 @@ pub mod init;
 pub mod io;
 pub mod objects;
 pub mod or_net;
+pub mod packed;
+pub mod policy;
 pub mod reward;
+pub mod reward_model;
 
 #[cfg(test)]
 mod tests;
@@ -34,9 +37,11 @@ pub use actor_critic::{Actor, ActorConfig, Critic, CriticConfig};
 pub use encoder::{EMBED_DIM, LanguageEncoder, LanguageEncoderConfig, LstmInit, goals_tensor};
 pub use flat::{FlatActor, FlatConfig, FlatCritic, FlatReward, FlatRewardConfig};
 pub use io::{
-    NetIoError, inference_copy, load_bytes, load_file, param_ids, save_file, set_param_ids,
-    to_bytes,
+    NetIoError, TrainingState, adam, all_finite, inference_copy, load_bytes, load_file, param_ids,
+    save_file, set_param_ids, to_bytes,
 };
 pub use objects::{OBJ_INPUT_DIM, object_inputs, object_inputs_host, states_tensor};
 pub use or_net::{OrNet, OrNetConfig, OrPretrainConfig, pretrain_or};
+pub use policy::{ActorNet, CriticNet, PolicyInputs};
 pub use reward::{RewardNet, RewardNetConfig, binary_reward, binary_rewards};
+pub use reward_model::RewardModel;

@@ -1,5 +1,9 @@
 use super::*;
 use burn::tensor::Gradients;
+use imagine_common::config::Architecture;
+use imagine_common::nets::{ActorConfig, adam};
+use imagine_common::wire::{BlobKind, decode, encode};
+use imagine_env::playground::{OBS_DIM, obj_offset};
 
 use super::synthetic::OwnedBatch as Owned;
 
@@ -54,14 +58,76 @@ fn vals<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_to_vec::<f32>().unwrap()
 }
 
-fn ma(seed: u64) -> Ddpg<MaArch> {
-    Ddpg::new(DdpgConfig::default(), &mut Rng::new(seed))
+fn ma(seed: u64) -> Ddpg {
+    Ddpg::new(
+        &PolicyConfig::default(),
+        Device::flex(),
+        &mut Rng::new(seed),
+    )
+}
+
+fn flat_arch(seed: u64) -> Ddpg {
+    let cfg = PolicyConfig {
+        arch: Architecture::Flat,
+        ..PolicyConfig::default()
+    };
+    Ddpg::new(&cfg, Device::flex(), &mut Rng::new(seed))
+}
+
+/// The batches' tensors and their targets y `[B, 1]`.
+fn prepared(d: &Ddpg, bs: &[Batch]) -> (Prepared, Tensor<2>) {
+    let p = d.prepare_batches(bs);
+    let r: Vec<f32> = bs.iter().flat_map(|b| b.rewards.iter().copied()).collect();
+    let s2: Vec<f32> = bs
+        .iter()
+        .flat_map(|b| b.next_states.iter().copied())
+        .collect();
+    let y = d.targets(&r, &s2, &p.goals);
+    let y = tensor2(y, [p.total, 1], &d.device);
+    (p, y)
+}
+
+fn critic_loss(d: &Ddpg, p: &Prepared, y: Tensor<2>) -> Tensor<1> {
+    losses::critic_loss(&d.critic, &p.x, p.a.clone(), y, p.w.clone()).0
+}
+
+fn actor_loss(d: &Ddpg, p: &Prepared) -> Tensor<1> {
+    let through = if d.options.freeze_critic_in_actor {
+        d.critic.clone().no_grad()
+    } else {
+        d.critic.clone()
+    };
+    losses::actor_loss(&d.actor, &through, &p.x, p.w.clone(), d.config.action_l2)
+}
+
+/// The actor step alone.
+fn actor_step(d: &mut Ddpg, p: &Prepared) {
+    let mut g = actor_loss(d, p).backward();
+    let g = GradientsParams::from_module(&mut g, &d.actor);
+    d.actor = d.opt_actor.step(d.config.lr_actor, d.actor.clone(), g);
+}
+
+/// The critic step alone.
+fn critic_step(d: &mut Ddpg, p: &Prepared, y: Tensor<2>) {
+    let mut g = critic_loss(d, p, y).backward();
+    let g = GradientsParams::from_module(&mut g, &d.critic);
+    d.critic = d.opt_critic.step(d.config.lr_critic, d.critic.clone(), g);
+}
+
+/// Through serde and the checked blob, as a checkpoint stores it.
+fn round_trip(d: &Ddpg) -> Ddpg {
+    let bytes = encode(BlobKind::Control, 0, &d.state().unwrap());
+    let (_, st): (u64, DdpgState) = decode(BlobKind::Control, &bytes).unwrap();
+    Ddpg::from_state(&st, &d.config, Device::flex()).unwrap()
 }
 
 /// Target critic forced to output the constant `c` (last layer weight 0, bias c).
-fn constant_target_critic(d: &mut Ddpg<MaArch>, c: f32) {
+fn constant_target_critic(d: &mut Ddpg, c: f32) {
     let dev = d.plain.clone();
-    let l4 = &mut d.target_critic.l4;
+    let CriticNet::Modular(critic) = &mut d.target_critic else {
+        panic!("MA critic")
+    };
+    let l4 = &mut critic.l4;
     l4.weight = Param::from_tensor(Tensor::zeros(l4.weight.val().dims(), &dev));
     l4.bias = Some(Param::from_tensor(Tensor::from_data(
         TensorData::new(vec![c], [1]),
@@ -102,20 +168,20 @@ fn fast_path_equals_reference_networks() {
     let o = owned(37, &mut rng);
     let d = ma(2);
     let fast = d.prepare(&o.s, &o.g);
-    assert!(matches!(fast, MaInputs::Packed { .. }));
-    let full = MaArch::prepare(&o.s, &o.g, false, &d.device);
-    assert!(matches!(full, MaInputs::Full { .. }));
+    assert!(matches!(fast, PolicyInputs::Packed(_)));
+    let full = PolicyInputs::new(Architecture::Modular, &o.s, &o.g, false, &d.device);
+    assert!(matches!(full, PolicyInputs::Full { .. }));
     let a = tensor2(o.a.clone(), [37, ACTION_DIM], &d.device);
-    let pa = vals(MaArch::actor(&d.actor, &fast));
-    let pr = vals(MaArch::actor(&d.actor, &full));
+    let pa = vals(d.actor.forward(&fast));
+    let pr = vals(d.actor.forward(&full));
     assert!(max_diff(&pa, &pr) < 1e-5, "actor {}", max_diff(&pa, &pr));
-    let qa = vals(MaArch::critic(&d.critic, &fast, a.clone()));
-    let qr = vals(MaArch::critic(&d.critic, &full, a));
+    let qa = vals(d.critic.forward(&fast, a.clone()));
+    let qr = vals(d.critic.forward(&full, a));
     assert!(max_diff(&qa, &qr) < 1e-4 * max_abs(&qr).max(1.0), "critic");
     // A state with a non-zero Δ one-hot entry falls back to the reference path.
     let mut s = o.s.clone();
     s[OBS_DIM + obj_offset(1) + 3] = 1.0;
-    assert!(matches!(d.prepare(&s, &o.g), MaInputs::Full { .. }));
+    assert!(matches!(d.prepare(&s, &o.g), PolicyInputs::Full { .. }));
 
     // Losses and gradients agree with and without the fast path and the frozen critic.
     let bs = [o.batch()];
@@ -127,10 +193,9 @@ fn fast_path_equals_reference_networks() {
             freeze_critic_in_actor: freeze,
             ..UpdateOptions::default()
         };
-        let p = d.prepare_batches(&bs);
-        let (y, _) = d.target_tensor(&bs, &p);
-        let (lc, _) = d.critic_loss(&p, y);
-        let la = d.actor_loss(&p);
+        let (p, y) = prepared(&d, &bs);
+        let lc = critic_loss(&d, &p, y);
+        let la = actor_loss(&d, &p);
         let (vc, va) = (scalar(lc.clone()), scalar(la.clone()));
         let gc = grads_of(&d.critic, &lc.backward()).0;
         let ga = grads_of(&d.actor, &la.backward()).0;
@@ -155,10 +220,9 @@ fn loss_and_gradient_are_sums_over_shards() {
     let d = ma(4);
     let both = [b1.batch(), b2.batch()];
     let eval = |bs: &[Batch]| {
-        let p = d.prepare_batches(bs);
-        let (y, _) = d.target_tensor(bs, &p);
-        let (lc, _) = d.critic_loss(&p, y);
-        let la = d.actor_loss(&p);
+        let (p, y) = prepared(&d, bs);
+        let lc = critic_loss(&d, &p, y);
+        let la = actor_loss(&d, &p);
         let (vc, va) = (scalar(lc.clone()), scalar(la.clone()));
         let gc = grads_of(&d.critic, &lc.backward()).0;
         let ga = grads_of(&d.actor, &la.backward()).0;
@@ -194,21 +258,20 @@ fn actor_and_critic_steps_are_independent() {
     let d0 = ma(5);
     // The actor loss gives no critic gradient (frozen copy), the critic loss no actor gradient.
     let bs = [o.batch()];
-    let p = d0.prepare_batches(&bs);
-    let (y, _) = d0.target_tensor(&bs, &p);
-    let ga = d0.actor_loss(&p).backward();
+    let (p, y) = prepared(&d0, &bs);
+    let ga = actor_loss(&d0, &p).backward();
     assert_eq!(grads_of(&d0.critic, &ga).1, 0);
     assert_eq!(grads_of(&d0.actor, &ga).1, 10);
-    let gc = d0.critic_loss(&p, y.clone()).0.backward();
+    let gc = critic_loss(&d0, &p, y.clone()).backward();
     assert_eq!(grads_of(&d0.actor, &gc).1, 0);
     assert_eq!(grads_of(&d0.critic, &gc).1, 10);
     // A full update = actor-only step + critic-only step from the same start.
     let mut d = d0.clone();
     d.update(&bs);
     let mut only_actor = d0.clone();
-    only_actor.actor_step(&p);
+    actor_step(&mut only_actor, &p);
     let mut only_critic = d0.clone();
-    only_critic.critic_step(&p, y);
+    critic_step(&mut only_critic, &p, y);
     assert_eq!(flat(&only_actor.critic), flat(&d0.critic));
     assert_eq!(flat(&only_critic.actor), flat(&d0.actor));
     assert_eq!(flat(&d.actor), flat(&only_actor.actor));
@@ -270,15 +333,13 @@ fn critic_learns_constant_reward_fixed_point() {
     let mut rng = Rng::new(7);
     let mut o = owned(64, &mut rng);
     o.r = vec![-1.0; 64];
-    let mut d = Ddpg::<MaArch>::new(
-        DdpgConfig {
-            gamma: 0.5,
-            clip_return: 2.0,
-            polyak: 0.8,
-            ..DdpgConfig::default()
-        },
-        &mut Rng::new(7),
-    );
+    let cfg = PolicyConfig {
+        gamma: 0.5,
+        polyak: 0.8,
+        ..PolicyConfig::default()
+    };
+    assert_eq!(cfg.clip_return(), 2.0);
+    let mut d = Ddpg::new(&cfg, Device::flex(), &mut Rng::new(7));
     let mut last = UpdateStats::default();
     for _ in 0..150 {
         last = d.update(&[o.batch()]);
@@ -296,8 +357,7 @@ fn save_load_round_trip_is_exact() {
     d.update(&[o1.batch()]);
     d.soft_update();
     d.update(&[o2.batch()]);
-    let bytes = d.to_bytes().unwrap();
-    let mut e = Ddpg::<MaArch>::from_bytes(&bytes).unwrap();
+    let mut e = round_trip(&d);
     assert_eq!(e.config, d.config);
     for (a, b) in [
         (flat(&d.actor), flat(&e.actor)),
@@ -308,10 +368,7 @@ fn save_load_round_trip_is_exact() {
         assert_eq!(a, b);
     }
     let x = d.prepare(&o1.s, &o1.g);
-    assert_eq!(
-        vals(MaArch::actor(&d.actor, &x)),
-        vals(MaArch::actor(&e.actor, &x))
-    );
+    assert_eq!(vals(d.actor.forward(&x)), vals(e.actor.forward(&x)));
     // The next update (Adam moments included) is identical.
     let sd = d.update(&[o1.batch(), o2.batch()]);
     let se = e.update(&[o1.batch(), o2.batch()]);
@@ -319,7 +376,7 @@ fn save_load_round_trip_is_exact() {
     assert_eq!(flat(&d.actor), flat(&e.actor));
     assert_eq!(flat(&d.critic), flat(&e.critic));
     // ... and differs from an update with fresh Adam state (so the test can fail).
-    let mut fresh_opt = Ddpg::<MaArch>::from_bytes(&bytes).unwrap();
+    let mut fresh_opt = round_trip(&e);
     fresh_opt.opt_actor = adam();
     fresh_opt.update(&[o1.batch(), o2.batch()]);
     assert_ne!(flat(&fresh_opt.actor), flat(&d.actor));
@@ -333,29 +390,40 @@ fn save_load_round_trip_is_exact() {
 }
 
 #[test]
-fn malformed_state_bytes_are_errors() {
+fn a_state_that_does_not_fit_is_an_error() {
     let d = ma(9);
-    let bytes = d.to_bytes().unwrap();
-    assert!(Ddpg::<MaArch>::from_bytes(&bytes[..bytes.len() - 1]).is_err());
-    assert!(Ddpg::<MaArch>::from_bytes(b"nonsense").is_err());
-    assert!(Ddpg::<FlatArch>::from_bytes(&bytes).is_err());
-    let mut bad = bytes.clone();
-    let mid = bad.len() / 2;
-    bad[mid..mid + 64].fill(0xA5);
-    let _ = Ddpg::<MaArch>::from_bytes(&bad); // must not panic (Ok only if padding was hit)
+    let st = d.state().unwrap();
+    let flat_cfg = PolicyConfig {
+        arch: Architecture::Flat,
+        ..PolicyConfig::default()
+    };
+    let e = Ddpg::from_state(&st, &flat_cfg, Device::flex())
+        .err()
+        .unwrap();
+    assert!(e.to_string().contains("policy.arch"), "{e}");
+    let mut cut = st.clone();
+    cut.actor.params.truncate(cut.actor.params.len() / 2);
+    assert!(Ddpg::from_state(&cut, &d.config, Device::flex()).is_err());
+    let mut bad = st.clone();
+    let mid = bad.critic.optimizer.len() / 2;
+    bad.critic.optimizer[mid..mid + 64].fill(0xA5);
+    let _ = Ddpg::from_state(&bad, &d.config, Device::flex()); // must not panic
+    let mut ids = st;
+    ids.actor.param_ids.pop();
+    assert!(Ddpg::from_state(&ids, &d.config, Device::flex()).is_err());
 }
 
 #[test]
 fn flat_architecture_updates_and_round_trips() {
     let mut rng = Rng::new(10);
     let o = owned(24, &mut rng);
-    let mut d = Ddpg::<FlatArch>::new(DdpgConfig::default(), &mut Rng::new(10));
+    let mut d = flat_arch(10);
     let before = flat(&d.actor);
     let st = d.update(&[o.batch(), o.batch()]);
     assert!(st.critic_loss.is_finite() && st.actor_loss.is_finite());
     assert_ne!(flat(&d.actor), before);
     d.soft_update();
-    let mut e = Ddpg::<FlatArch>::from_bytes(&d.to_bytes().unwrap()).unwrap();
+    let mut e = round_trip(&d);
     d.update(&[o.batch()]);
     e.update(&[o.batch()]);
     assert_eq!(flat(&d.critic), flat(&e.critic));

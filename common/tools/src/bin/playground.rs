@@ -38,36 +38,6 @@ enum SplitArg {
     All,
 }
 
-#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
-enum VariantArg {
-    /// Construction-grammar heuristic.
-    Cgh,
-    /// Half of CGH's test and non-test candidates.
-    LowCoverage,
-    /// CGH plus as many random sentences as it has non-test candidates.
-    LowPrecision,
-    /// Test goals only, plus the 8 "flower" goals.
-    Oracle,
-    /// The code's random variant: CGH's non-test candidates plus random filler.
-    #[value(alias = "random")]
-    RandomCode,
-    /// The paper's random variant: random sentences only.
-    RandomPaper,
-}
-
-impl From<VariantArg> for ImaginationMethod {
-    fn from(v: VariantArg) -> ImaginationMethod {
-        match v {
-            VariantArg::Cgh => ImaginationMethod::Cgh,
-            VariantArg::LowCoverage => ImaginationMethod::LowCoverage,
-            VariantArg::LowPrecision => ImaginationMethod::LowPrecision,
-            VariantArg::Oracle => ImaginationMethod::Oracle,
-            VariantArg::RandomCode => ImaginationMethod::RandomCode,
-            VariantArg::RandomPaper => ImaginationMethod::RandomPaper,
-        }
-    }
-}
-
 #[derive(Subcommand)]
 enum Command {
     /// Replay a scenario file (scene + 50 actions) and print o_0, o_T and the descriptions as JSON.
@@ -154,7 +124,7 @@ enum Command {
     Imagine {
         /// Imagination variant.
         #[arg(long, value_enum, default_value = "cgh")]
-        variant: VariantArg,
+        variant: ImaginationMethod,
         /// Seed of the processing order (stands in for Python's hash order).
         #[arg(long, default_value_t = 0)]
         seed: u64,
@@ -369,8 +339,9 @@ fn run(cli: Cli) -> Result<(), UserError> {
             json,
         } => {
             let config = ImaginationConfig {
-                method: variant.into(),
+                variant,
                 fix_merge,
+                ..ImaginationConfig::default()
             };
             let (_, imagined) = imagine_from_train(config, seed);
             let c = catalog();
@@ -390,7 +361,7 @@ fn run(cli: Cli) -> Result<(), UserError> {
                     })
                     .collect();
                 let out = serde_json::json!({
-                    "variant": config.method.name(),
+                    "variant": config.variant.name(),
                     "seed": seed,
                     "fix_merge": fix_merge,
                     "imagined": goals,
@@ -409,7 +380,7 @@ fn run(cli: Cli) -> Result<(), UserError> {
                 }
                 println!(
                     "# variant {} seed {seed}: {} imagined, {in_test} in test, coverage {coverage:.4}, precision {precision:.4}",
-                    config.method.name(),
+                    config.variant.name(),
                     imagined.len()
                 );
             }

@@ -101,9 +101,110 @@ pub struct EventWriter {
     path: PathBuf,
 }
 
+/// The records of a TFRecord file, in order, up to the first torn or corrupted one (a kill while
+/// appending leaves at most a torn tail).
+pub fn records(bytes: &[u8]) -> Vec<&[u8]> {
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i + 12 <= bytes.len() {
+        let len_bytes = &bytes[i..i + 8];
+        let n = u64::from_le_bytes(len_bytes.try_into().expect("8")) as usize;
+        let crc_len = u32::from_le_bytes(bytes[i + 8..i + 12].try_into().expect("4"));
+        if crc_len != masked_crc32c(len_bytes) || bytes.len() - i - 12 < n.saturating_add(4) {
+            break;
+        }
+        let data = &bytes[i + 12..i + 12 + n];
+        let crc = u32::from_le_bytes(bytes[i + 12 + n..i + 16 + n].try_into().expect("4"));
+        if crc != masked_crc32c(data) {
+            break;
+        }
+        out.push(data);
+        i += 16 + n;
+    }
+    out
+}
+
+/// The `step` (field 2) of an encoded `Event`; 0 when absent (the file-version event).
+pub fn event_step(data: &[u8]) -> i64 {
+    let mut i = 0;
+    let varint = |i: &mut usize| -> Option<u64> {
+        let (mut v, mut shift) = (0u64, 0);
+        loop {
+            let x = *data.get(*i)?;
+            *i += 1;
+            v |= ((x & 0x7f) as u64) << shift;
+            if x < 0x80 {
+                return Some(v);
+            }
+            shift += 7;
+        }
+    };
+    while i < data.len() {
+        let Some(k) = varint(&mut i) else { break };
+        match (k >> 3, k & 7) {
+            (2, 0) => return varint(&mut i).map_or(0, |v| v as i64),
+            (_, 0) => {
+                if varint(&mut i).is_none() {
+                    break;
+                }
+            }
+            (_, 1) => i += 8,
+            (_, 5) => i += 4,
+            (_, 2) => match varint(&mut i) {
+                Some(n) => i += n as usize,
+                None => break,
+            },
+            _ => break,
+        }
+    }
+    0
+}
+
 impl EventWriter {
-    /// Create `dir` if needed and start a new event file (TensorBoard merges every file of a
-    /// directory, so a restarted process simply adds one).
+    /// Continue `role`'s event file in `dir` (or start one): existing files of the role keep
+    /// only the events whose step satisfies `keep` (a resumed process writes the later ones
+    /// again, so no point appears twice), rewritten atomically; new events are appended to the
+    /// newest file.
+    pub fn resume(
+        dir: &Path,
+        role: &str,
+        keep: impl Fn(i64) -> bool,
+    ) -> std::io::Result<EventWriter> {
+        std::fs::create_dir_all(dir)?;
+        let suffix = format!(".{role}");
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
+            .flatten()
+            .map(|e| e.path())
+            .filter(|p| {
+                p.file_name()
+                    .map(|n| n.to_string_lossy())
+                    .is_some_and(|n| n.starts_with("events.out.tfevents.") && n.ends_with(&suffix))
+            })
+            .collect();
+        files.sort();
+        let Some(newest) = files.last().cloned() else {
+            return EventWriter::create(dir, role);
+        };
+        for f in &files {
+            let bytes = std::fs::read(f)?;
+            let mut kept = Vec::with_capacity(bytes.len());
+            for r in records(&bytes) {
+                if event_step(r) == 0 || keep(event_step(r)) {
+                    kept.extend_from_slice(&frame(r));
+                }
+            }
+            if kept != bytes {
+                crate::durable::write_atomic(f, &kept).map_err(|e| e.source)?;
+            }
+        }
+        let file = std::fs::OpenOptions::new().append(true).open(&newest)?;
+        Ok(EventWriter {
+            out: BufWriter::new(file),
+            path: newest,
+        })
+    }
+
+    /// Create `dir` if needed and start a new event file.
     pub fn create(dir: &Path, role: &str) -> std::io::Result<EventWriter> {
         std::fs::create_dir_all(dir)?;
         let t = now();
@@ -242,7 +343,7 @@ mod tests {
     }
 
     /// Read a TFRecord file back, checking both checksums of every record.
-    fn read_records(bytes: &[u8]) -> Vec<Vec<u8>> {
+    fn read_records_strict(bytes: &[u8]) -> Vec<Vec<u8>> {
         let mut i = 0;
         let mut out = Vec::new();
         while i < bytes.len() {
@@ -271,7 +372,7 @@ mod tests {
         w.flush().unwrap();
         let name = w.path().file_name().unwrap().to_string_lossy().into_owned();
         assert!(name.starts_with("events.out.tfevents.") && name.ends_with(".learner"));
-        let events: Vec<Ev> = read_records(&std::fs::read(w.path()).unwrap())
+        let events: Vec<Ev> = read_records_strict(&std::fs::read(w.path()).unwrap())
             .iter()
             .map(|r| parse_event(r))
             .collect();
@@ -290,6 +391,37 @@ mod tests {
             events[2].values,
             vec![("time/epoch_seconds".to_string(), 3.0)]
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_resumed_writer_drops_later_points_and_a_torn_tail() {
+        let dir = std::env::temp_dir().join(format!("imagine-tb-resume-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut w = EventWriter::create(&dir, "learner").unwrap();
+        for step in [10, 20, 30] {
+            w.scalars(step, &[("success/train", step as f64)]).unwrap();
+        }
+        w.flush().unwrap();
+        let path = w.path().to_path_buf();
+        drop(w);
+        // A kill while appending: half a record at the end.
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes.extend_from_slice(&frame(b"torn record")[..9]);
+        std::fs::write(&path, &bytes).unwrap();
+        let mut w = EventWriter::resume(&dir, "learner", |s| s <= 20).unwrap();
+        assert_eq!(w.path(), path, "the same file continues");
+        w.scalars(30, &[("success/train", 31.0)]).unwrap();
+        w.flush().unwrap();
+        let steps: Vec<(i64, Vec<(String, f32)>)> =
+            read_records_strict(&std::fs::read(&path).unwrap())
+                .iter()
+                .map(|r| parse_event(r))
+                .map(|e| (e.step, e.values))
+                .collect();
+        assert_eq!(steps.len(), 4, "version, 10, 20 and the new 30: {steps:?}");
+        assert_eq!(steps[3], (30, vec![("success/train".to_string(), 31.0)]));
+        assert!(steps.iter().filter(|(s, _)| *s == 30).count() == 1);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -1,3 +1,8 @@
+//! What a run records, defined once: the rows of `epochs.csv`, `reward.csv` and
+//! `reward_goals.csv` (`rows`: one serde struct each, which gives the CSV header, the row and the
+//! TensorBoard tags), appending and resuming those files (`files`), the TensorBoard writer
+//! (`tensorboard`), and the F1 rule below.
+//!
 //! Reward-function F1 per goal on labelled states, and its means by split and generalisation
 //! type: shared by the learner (zero-shot F1 on evaluation final states) and the reward-trainer
 //! (F1 on its held-out states after each update), so both files use one definition.
@@ -6,6 +11,13 @@
 //! (otherwise precision and recall say nothing about it); with positives, F1 = 2·TP / (2·TP +
 //! FP + FN), which is 0 when there is no true positive. Means are plain means over the goals
 //! whose F1 is defined; NaN (an empty CSV cell) when there is none.
+
+pub mod files;
+pub mod rows;
+pub mod tensorboard;
+
+pub use files::{CsvAppender, drop_rows_from, read_rows};
+pub use rows::{EpochRow, Real, RewardGoalRow, RewardRow};
 
 use imagine_env::grammar::{DescrId, Split, catalog};
 
@@ -109,47 +121,6 @@ pub fn summarise(per_goal: &[GoalF1]) -> F1Summary {
     }
 }
 
-/// Open a metrics CSV for appending, writing `header` first if the file is new.
-pub fn append_csv(path: &std::path::Path, header: &str) -> std::io::Result<std::fs::File> {
-    use std::io::Write;
-    let fresh = !path.exists();
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(path)?;
-    if fresh {
-        writeln!(f, "{header}")?;
-    }
-    Ok(f)
-}
-
-/// After a resume: drop the rows of a metrics CSV whose first column (an epoch or update
-/// counter) is `limit` or more: they were written after the checkpoint the process resumed
-/// from, and will be written again. The header and unparsable lines stay. Returns the rows
-/// dropped; a missing file is not an error.
-pub fn drop_rows_from(path: &std::path::Path, limit: u64) -> std::io::Result<usize> {
-    let Ok(text) = std::fs::read_to_string(path) else {
-        return Ok(0);
-    };
-    let mut kept = String::with_capacity(text.len());
-    let mut dropped = 0;
-    for (k, line) in text.lines().enumerate() {
-        let counter = line.split(',').next().and_then(|c| c.parse::<u64>().ok());
-        if k > 0 && counter.is_some_and(|c| c >= limit) {
-            dropped += 1;
-        } else {
-            kept.push_str(line);
-            kept.push('\n');
-        }
-    }
-    if dropped > 0 {
-        // In place, not write-and-rename: the process already holds the file open for
-        // appending, and its handle must keep pointing at this file.
-        std::fs::write(path, kept)?;
-    }
-    Ok(dropped)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -203,22 +174,5 @@ mod tests {
             vec![true, true, false, false, true, false]
         );
         assert!(summarise(&[]).test.is_nan());
-    }
-
-    #[test]
-    fn rows_written_after_a_checkpoint_are_dropped() {
-        let dir = std::env::temp_dir().join(format!("imagine-drop-rows-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join("epochs.csv");
-        std::fs::write(&p, "epoch,x\n0,a\n1,b\n2,c\n1,b\n").unwrap();
-        assert_eq!(drop_rows_from(&p, 2).unwrap(), 1);
-        assert_eq!(
-            std::fs::read_to_string(&p).unwrap(),
-            "epoch,x\n0,a\n1,b\n1,b\n"
-        );
-        assert_eq!(drop_rows_from(&p, 1).unwrap(), 2);
-        assert_eq!(std::fs::read_to_string(&p).unwrap(), "epoch,x\n0,a\n");
-        assert_eq!(drop_rows_from(&dir.join("missing.csv"), 0).unwrap(), 0);
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }

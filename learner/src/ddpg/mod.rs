@@ -1,0 +1,425 @@
+//! DDPG learner (spec §7.1–7.3): actor, critic, their targets, two Adam optimisers.
+//!
+//! One [`Ddpg::update`] takes the batches of the logical workers (6 × 256 in IMAGINE) and
+//! minimises Σ_k L_k (the loss terms are in [`losses`]):
+//! * target  y = clamp(r + γ·Q'(s', π'(s', g), g), −1/(1−γ), 0), no terminal mask;
+//! * critic  Σ_k mean_k (y − Q(s, a, g))²;
+//! * actor   Σ_k [−mean_k Q(s, π(s, g), g) + action_l2 · mean_k over rows and dims π(s, g)²];
+//! * both from the same batch and the pre-update networks, so the two steps touch disjoint
+//!   parameters and can run in either order or at once;
+//! * [`Ddpg::soft_update`]: target ← polyak · target + (1 − polyak) · main (once per cycle).
+//!
+//! Speed (see docs/ddpg.md): the target networks live on the plain (non-autodiff) device; the
+//! critic used in the actor loss is a `no_grad` copy (the gradient still flows to the actions,
+//! but no critic weight gradients are computed); the MA networks take the packed fast path
+//! (`imagine_common::nets::packed`) when its precondition holds; and the critic side (targets +
+//! critic step) runs on a second thread while this one does the actor step.
+
+pub mod losses;
+mod state;
+pub mod synthetic;
+#[cfg(test)]
+mod tests;
+
+use std::time::Instant;
+
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param};
+use burn::optim::{GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+
+use imagine_common::config::PolicyConfig;
+use imagine_common::nets::{ActorNet, CriticNet, EMBED_DIM, NetIoError, PolicyInputs, adam};
+use imagine_env::playground::{ACTION_DIM, STATE_DIM};
+use imagine_env::rng::Rng;
+
+pub use state::{DdpgError, DdpgState};
+
+/// Implementation switches, for benchmarking and ablation only: every combination computes the
+/// same update up to float rounding. Defaults: all on (measured wins; concurrent steps give
+/// the identical update, bit for bit, and −22 % wall time on an idle 2-core machine; see
+/// docs/ddpg.md).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct UpdateOptions {
+    /// Use a `no_grad` critic copy in the actor loss (no critic weight gradients).
+    pub freeze_critic_in_actor: bool,
+    /// MA only: the packed fast path (zero columns skipped, shared first-layer part once per sample).
+    pub fast_inputs: bool,
+    /// Run the critic side (targets + critic step) on a second thread, concurrently with the
+    /// actor step.
+    pub concurrent_steps: bool,
+}
+
+impl Default for UpdateOptions {
+    fn default() -> Self {
+        UpdateOptions {
+            freeze_critic_in_actor: true,
+            fast_inputs: true,
+            concurrent_steps: true,
+        }
+    }
+}
+
+/// One logical worker's transitions, row-major flat slices (n rows).
+#[derive(Clone, Copy, Debug)]
+pub struct Batch<'a> {
+    /// s_t, `[n × 240]`.
+    pub states: &'a [f32],
+    /// a_t, `[n × 3]`.
+    pub actions: &'a [f32],
+    /// r_t, `[n]`.
+    pub rewards: &'a [f32],
+    /// s_{t+1}, `[n × 240]`.
+    pub next_states: &'a [f32],
+    /// Goal embeddings, `[n × 100]`.
+    pub goals: &'a [f32],
+}
+
+impl Batch<'_> {
+    /// Number of transitions; panics (a caller bug) if the slices disagree.
+    pub fn len(&self) -> usize {
+        let n = self.rewards.len();
+        let ok = self.states.len() == n * STATE_DIM
+            && self.next_states.len() == n * STATE_DIM
+            && self.actions.len() == n * ACTION_DIM
+            && self.goals.len() == n * EMBED_DIM;
+        assert!(
+            ok,
+            "a batch of {n} rewards needs [n × {STATE_DIM}] states and next states, \
+             [n × {ACTION_DIM}] actions, [n × {EMBED_DIM}] goals"
+        );
+        n
+    }
+
+    /// True when the batch has no transitions.
+    pub fn is_empty(&self) -> bool {
+        self.rewards.is_empty()
+    }
+}
+
+/// Wall-clock time of the phases of one update, in milliseconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct PhaseTimes {
+    /// Host-side concatenation and tensor creation.
+    pub prepare_ms: f64,
+    /// Target actor + target critic forward and the clamp.
+    pub target_ms: f64,
+    /// Actor forward through the critic, backward, Adam step.
+    pub actor_ms: f64,
+    /// Critic forward, backward, Adam step.
+    pub critic_ms: f64,
+    /// The whole update. With `concurrent_steps` the critic side and the actor step overlap,
+    /// so this is less than the sum of the phases.
+    pub total_ms: f64,
+}
+
+/// Statistics of one update (losses are the minimised objectives Σ_k L_k, computed with the
+/// pre-update networks).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct UpdateStats {
+    /// Σ_k mean_k (y − Q(s, a))².
+    pub critic_loss: f64,
+    /// Σ_k [−mean_k Q(s, π(s)) + action_l2 · mean_k π²].
+    pub actor_loss: f64,
+    /// Mean of Q(s, a) over all rows.
+    pub mean_q: f64,
+    /// Mean of the clamped target y over all rows.
+    pub mean_target: f64,
+    /// Phase timings.
+    pub times: PhaseTimes,
+}
+
+/// All float parameters of a module, flattened, in visiting order.
+pub(crate) struct Collect(pub(crate) Vec<Tensor<1>>);
+
+impl ModuleVisitor for Collect {
+    fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
+        let t = p.val();
+        let n = t.dims().iter().product::<usize>();
+        self.0.push(t.reshape([n]));
+    }
+}
+
+/// target ← polyak·target + (1−polyak)·source, parameter by parameter in visiting order.
+struct Polyak {
+    src: std::vec::IntoIter<Tensor<1>>,
+    polyak: f64,
+}
+
+impl ModuleMapper for Polyak {
+    fn map_float<const D: usize>(&mut self, p: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let src = self.src.next().expect("same architecture");
+        let polyak = self.polyak;
+        p.map(|t| {
+            let s: Tensor<D> = src.reshape(t.dims());
+            t.mul_scalar(polyak) + s.mul_scalar(1.0 - polyak)
+        })
+    }
+}
+
+/// The DDPG learner of `policy.arch` (MA or FA).
+#[derive(Clone)]
+pub struct Ddpg {
+    /// Hyperparameters (the run's `[policy]` section).
+    pub config: PolicyConfig,
+    /// Implementation switches (benchmarks only).
+    pub options: UpdateOptions,
+    actor: ActorNet,
+    critic: CriticNet,
+    /// Targets on the plain (non-autodiff) device.
+    target_actor: ActorNet,
+    target_critic: CriticNet,
+    opt_actor: ModuleOptimizer,
+    opt_critic: ModuleOptimizer,
+    device: Device,
+    plain: Device,
+}
+
+/// One update's tensors on the training device.
+struct Prepared {
+    x: PolicyInputs,
+    a: Tensor<2>,
+    /// Per-row weight 1/n_k, `[B, 1]`.
+    w: Tensor<2>,
+    total: usize,
+    goals: Vec<f32>,
+}
+
+/// What the critic side of an update returns: (mean target, target ms, critic loss, mean Q,
+/// critic ms).
+type CriticSide = (f64, f64, f64, f64, f64);
+
+fn concat<'a>(batches: &[Batch<'a>], f: impl Fn(&Batch<'a>) -> &'a [f32]) -> Vec<f32> {
+    let mut v = Vec::with_capacity(batches.iter().map(|b| f(b).len()).sum());
+    for b in batches {
+        v.extend_from_slice(f(b));
+    }
+    v
+}
+
+fn tensor2(v: Vec<f32>, shape: [usize; 2], device: &Device) -> Tensor<2> {
+    Tensor::from_data(TensorData::new(v, shape), device)
+}
+
+fn scalar(t: Tensor<1>) -> f64 {
+    t.into_data().try_to_vec::<f32>().expect("f32 tensor")[0] as f64
+}
+
+fn ms(a: Instant, b: Instant) -> f64 {
+    (b - a).as_secs_f64() * 1e3
+}
+
+/// y for host transitions `(rewards, next states, goals)` with the target networks on `plain`.
+fn targets_of(
+    (target_actor, target_critic): (&ActorNet, &CriticNet),
+    config: &PolicyConfig,
+    fast: bool,
+    plain: &Device,
+    (rewards, next_states, goals): (&[f32], &[f32], &[f32]),
+) -> Vec<f32> {
+    let next = PolicyInputs::new(config.arch, next_states, goals, fast, plain);
+    let n = rewards.len();
+    let r = Tensor::<1>::from_data(TensorData::new(rewards.to_vec(), [n]), plain);
+    let (gamma, clip) = (config.gamma, config.clip_return());
+    losses::target_y(target_actor, target_critic, &next, r, gamma, clip)
+        .into_data()
+        .try_to_vec::<f32>()
+        .expect("f32 tensor")
+}
+
+/// Run `a` on a second thread while this one runs `b`, or one after the other.
+fn both<A: Send, B>(
+    concurrent: bool,
+    a: impl FnOnce() -> A + Send,
+    b: impl FnOnce() -> B,
+) -> (A, B) {
+    if concurrent {
+        std::thread::scope(|sc| {
+            let h = sc.spawn(a);
+            let rb = b();
+            (h.join().expect("critic thread panicked"), rb)
+        })
+    } else {
+        let ra = a();
+        (ra, b())
+    }
+}
+
+impl Ddpg {
+    /// Fresh networks from `rng` on `plain` (its autodiff version is used for training); the
+    /// targets start as copies.
+    pub fn new(config: &PolicyConfig, plain: Device, rng: &mut Rng) -> Self {
+        let device = plain.clone().autodiff();
+        let (actor, critic) = config.arch.actor_critic(&device, rng);
+        Ddpg {
+            config: config.clone(),
+            options: UpdateOptions::default(),
+            target_actor: actor.valid(),
+            target_critic: critic.valid(),
+            actor,
+            critic,
+            opt_actor: adam(),
+            opt_critic: adam(),
+            device,
+            plain,
+        }
+    }
+
+    /// The training (autodiff) device.
+    pub fn device(&self) -> &Device {
+        &self.device
+    }
+
+    /// The main actor (autodiff device).
+    pub fn actor(&self) -> &ActorNet {
+        &self.actor
+    }
+
+    /// The main critic (autodiff device).
+    pub fn critic(&self) -> &CriticNet {
+        &self.critic
+    }
+
+    /// Prepared inputs for the training device (tests and tools).
+    pub fn prepare(&self, states: &[f32], goals: &[f32]) -> PolicyInputs {
+        PolicyInputs::new(
+            self.config.arch,
+            states,
+            goals,
+            self.options.fast_inputs,
+            &self.device,
+        )
+    }
+
+    /// The clamped targets y for one set of transitions (host vectors), with the current targets.
+    pub fn targets(&self, rewards: &[f32], next_states: &[f32], goals: &[f32]) -> Vec<f32> {
+        targets_of(
+            (&self.target_actor, &self.target_critic),
+            &self.config,
+            self.options.fast_inputs,
+            &self.plain,
+            (rewards, next_states, goals),
+        )
+    }
+
+    /// Concatenate the workers' batches and build the tensors of both steps.
+    fn prepare_batches(&self, batches: &[Batch]) -> Prepared {
+        let sizes: Vec<usize> = batches.iter().map(|b| b.len()).collect();
+        let total: usize = sizes.iter().sum();
+        assert!(total > 0, "update needs at least one transition");
+        let states = concat(batches, |b| b.states);
+        let actions = concat(batches, |b| b.actions);
+        let goals = concat(batches, |b| b.goals);
+        let mut weights = Vec::with_capacity(total);
+        for &n in &sizes {
+            weights.extend(std::iter::repeat_n(1.0 / n as f32, n));
+        }
+        let dev = &self.device;
+        Prepared {
+            x: self.prepare(&states, &goals),
+            a: tensor2(actions, [total, ACTION_DIM], dev),
+            w: tensor2(weights, [total, 1], dev),
+            total,
+            goals,
+        }
+    }
+
+    /// One DDPG update on the workers' batches: minimises Σ_k L_k (one backward and one Adam
+    /// step per network; both losses from the pre-update networks). Panics if a batch's slices
+    /// disagree in length or there is no transition at all.
+    pub fn update(&mut self, batches: &[Batch]) -> UpdateStats {
+        let t0 = Instant::now();
+        let p = self.prepare_batches(batches);
+        let t1 = Instant::now();
+        // The actor loss goes through the pre-update critic (a no_grad copy: no critic weight
+        // gradients), so the two steps touch disjoint parameters.
+        let through = if self.options.freeze_critic_in_actor {
+            self.critic.clone().no_grad()
+        } else {
+            self.critic.clone()
+        };
+        let Ddpg {
+            config,
+            options,
+            actor,
+            critic,
+            target_actor,
+            target_critic,
+            opt_actor,
+            opt_critic,
+            device,
+            plain,
+        } = self;
+        let (config, fast, plain, device, p) =
+            (&*config, options.fast_inputs, &*plain, &*device, &p);
+        let targets = (&*target_actor, &*target_critic);
+        let critic_side = move || -> CriticSide {
+            let s = Instant::now();
+            let rewards = concat(batches, |b| b.rewards);
+            let next_states = concat(batches, |b| b.next_states);
+            let y = targets_of(
+                targets,
+                config,
+                fast,
+                plain,
+                (&rewards, &next_states, &p.goals),
+            );
+            let mean = y.iter().map(|&v| v as f64).sum::<f64>() / p.total as f64;
+            let y = tensor2(y, [p.total, 1], device);
+            let s2 = Instant::now();
+            let (loss, q) = losses::critic_loss(critic, &p.x, p.a.clone(), y, p.w.clone());
+            let (cl, mq) = (scalar(loss.clone()), scalar(q.mean().detach()));
+            let mut grads = loss.backward();
+            let g = GradientsParams::from_module(&mut grads, &*critic);
+            drop(grads);
+            *critic = opt_critic.step(config.lr_critic, critic.clone(), g);
+            (mean, ms(s, s2), cl, mq, ms(s2, Instant::now()))
+        };
+        let actor_side = move || -> (f64, f64) {
+            let s = Instant::now();
+            let loss = losses::actor_loss(actor, &through, &p.x, p.w.clone(), config.action_l2);
+            let al = scalar(loss.clone());
+            let mut grads = loss.backward();
+            let g = GradientsParams::from_module(&mut grads, &*actor);
+            drop(grads);
+            *actor = opt_actor.step(config.lr_actor, actor.clone(), g);
+            (al, ms(s, Instant::now()))
+        };
+        let ((y_mean, tms, cl, mq, cms), (al, ams)) =
+            both(options.concurrent_steps, critic_side, actor_side);
+        UpdateStats {
+            critic_loss: cl,
+            actor_loss: al,
+            mean_q: mq,
+            mean_target: y_mean,
+            times: PhaseTimes {
+                prepare_ms: ms(t0, t1),
+                target_ms: tms,
+                actor_ms: ams,
+                critic_ms: cms,
+                total_ms: ms(t0, Instant::now()),
+            },
+        }
+    }
+
+    /// Polyak averaging of both targets: target ← polyak·target + (1−polyak)·main.
+    pub fn soft_update(&mut self) {
+        let p = self.config.polyak;
+        let mut ca = Collect(Vec::new());
+        self.actor.valid().visit(&mut ca);
+        self.target_actor = self.target_actor.clone().map(&mut Polyak {
+            src: ca.0.into_iter(),
+            polyak: p,
+        });
+        let mut cc = Collect(Vec::new());
+        self.critic.valid().visit(&mut cc);
+        self.target_critic = self.target_critic.clone().map(&mut Polyak {
+            src: cc.0.into_iter(),
+            polyak: p,
+        });
+    }
+
+    /// The main actor's parameters as burnpack bytes (for broadcasting to the actors).
+    pub fn actor_bytes(&self) -> Result<Vec<u8>, NetIoError> {
+        self.actor.to_bytes()
+    }
+}

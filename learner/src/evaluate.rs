@@ -1,0 +1,253 @@
+//! The end of an epoch: wait for the reward-trainer's end-of-epoch work, evaluate the policy on
+//! the actors (spec §9: each train goal `eval.train_episodes` times, and every `test_every`
+//! epochs and at the last epoch each test goal `test_episodes` times, deterministic, oracle on
+//! s_T), write the metrics row and checkpoint.
+
+use std::collections::BTreeMap;
+use std::time::Instant;
+
+use imagine_common::exit::RoleError;
+use imagine_common::ipc::WaitError;
+use imagine_common::metrics::{F1Summary, f1_by_goal, labels_from_descriptions, summarise};
+use imagine_common::wire::{BlobKind, EvalFinal, EvalJob, EvalResult, Order, decode};
+use imagine_env::grammar::{DescrId, Split, catalog};
+use imagine_env::rng::Rng;
+
+use crate::learner::{EpochStats, Learner};
+use crate::metrics::{SuccessRates, adaptation};
+use crate::ports::Ports;
+use crate::record::EvalOutcome;
+
+/// One answered evaluation: per job (success, water touched, food touched), and the final
+/// states when they were asked for.
+struct Answers {
+    outcomes: BTreeMap<u32, (bool, bool, bool)>,
+    finals: BTreeMap<u32, EvalFinal>,
+}
+
+impl Learner {
+    /// Close the epoch of the cycles done: reward-trainer's end of epoch → evaluate → record →
+    /// checkpoint.
+    pub(crate) fn end_epoch(&mut self, ports: &Ports) -> Result<(), RoleError> {
+        let epoch = self.c.epoch;
+        let what = format!("the reward-trainer's end of epoch {epoch}");
+        let deadline = self.deadlines.reward_update;
+        ports
+            .ipc
+            .wait_for(&ports.listener, &what, deadline, |woken| {
+                ports.greet(woken);
+                self.refresh(ports).map_err(WaitError::Other)?;
+                Ok((self.status.epochs_done > epoch).then_some(()))
+            })?;
+        let t = Instant::now();
+        let eval = self.evaluate(ports, epoch)?;
+        let t_eval = t.elapsed().as_secs_f64();
+        self.c.epoch += 1;
+        self.record(epoch, &eval, t_eval)?;
+        // The checkpoint is the state at the start of the next epoch: empty accumulators.
+        self.stats = EpochStats::default();
+        self.epoch_start = Instant::now();
+        self.mark_boundary();
+        crate::checkpoint::save(self)?;
+        let (rss, peak) = imagine_common::logging::resident_mib().unwrap_or((-1.0, -1.0));
+        tracing::info!(
+            epoch,
+            episodes_skipped = self.c.skipped,
+            rss_mib = rss,
+            peak_rss_mib = peak,
+            "epoch done"
+        );
+        Ok(())
+    }
+
+    /// Which goal sets `epoch` evaluates: (train goals, test goals). The last epoch always
+    /// evaluates both, so a run reports its final SR_test.
+    fn evaluation_sets(&self, epoch: u64) -> (bool, bool) {
+        let e = &self.cfg.eval;
+        let last = epoch + 1 == self.cfg.run.epochs;
+        (
+            (epoch + 1) % e.train_every == 0 || last,
+            (epoch + 1) % e.test_every == 0,
+        )
+    }
+
+    /// Evaluate on the actors. Success rates, adaptation and the zero-shot reward F1.
+    fn evaluate(&mut self, ports: &Ports, epoch: u64) -> Result<EvalOutcome, RoleError> {
+        let (train_now, test_now) = self.evaluation_sets(epoch);
+        let c = catalog();
+        let mut goals: Vec<(DescrId, usize)> = Vec::new();
+        if train_now {
+            goals.extend(
+                c.ids(Split::Train)
+                    .map(|id| (id, self.cfg.eval.train_episodes)),
+            );
+        }
+        if test_now {
+            goals.extend(
+                c.ids(Split::Test)
+                    .map(|id| (id, self.cfg.eval.test_episodes)),
+            );
+        }
+        if goals.is_empty() {
+            return Ok(EvalOutcome::none());
+        }
+        let job_goal: Vec<DescrId> = goals
+            .iter()
+            .flat_map(|&(g, reps)| std::iter::repeat_n(g, reps))
+            .collect();
+        let answers = self.run_evaluation(ports, epoch, &goals, test_now)?;
+        let sr = SuccessRates::from_outcomes(
+            answers
+                .outcomes
+                .iter()
+                .map(|(k, (s, _, _))| (job_goal[*k as usize], *s)),
+        );
+        // Adaptation and zero-shot reward F1 are test-set measures: only on test epochs.
+        let adapt = test_now
+            .then(|| {
+                adaptation(
+                    answers
+                        .outcomes
+                        .iter()
+                        .map(|(k, (_, w, f))| (job_goal[*k as usize], *w, *f)),
+                )
+            })
+            .flatten();
+        let zero_shot =
+            (test_now && !answers.finals.is_empty()).then(|| self.zero_shot_f1(&answers.finals));
+        tracing::info!(
+            epoch,
+            sr_train = sr.train,
+            sr_test = sr.test,
+            f1_zs_test = zero_shot.map_or(f64::NAN, |z| z.test),
+            "evaluation"
+        );
+        Ok(EvalOutcome {
+            sr_train: if train_now { sr.train } else { f64::NAN },
+            sr_test: sr.test,
+            by_type: sr.by_type,
+            by_predicate: if train_now {
+                sr.by_predicate
+            } else {
+                vec![f64::NAN; 3]
+            },
+            adaptation: adapt.map(|(w, f, _)| (w, f)),
+            zero_shot,
+        })
+    }
+
+    /// Send the evaluation order (job k goes to actor k mod n) and gather every answer.
+    fn run_evaluation(
+        &mut self,
+        ports: &Ports,
+        epoch: u64,
+        goals: &[(DescrId, usize)],
+        final_states: bool,
+    ) -> Result<Answers, RoleError> {
+        let c = catalog();
+        let texts: Vec<&str> = goals.iter().map(|(g, _)| c.text(*g)).collect();
+        let emb = self.scorer.embed(&texts);
+        let mut jobs = Vec::new();
+        for (k, ((g, reps), e)) in goals.iter().zip(&emb).enumerate() {
+            for rep in 0..*reps {
+                let stream = (epoch << 32) | ((k as u64) << 12) | rep as u64;
+                jobs.push(EvalJob {
+                    goal: c.text(*g).to_string(),
+                    embedding: e.clone(),
+                    seed: Rng::derive(self.cfg.run.seed ^ 0xE7A1, stream).next_u64(),
+                });
+            }
+        }
+        self.c.eval_id += 1;
+        let id = self.c.eval_id;
+        let n = jobs.len();
+        let order = Order::Eval {
+            incarnation: self.incarnation,
+            id,
+            policy_version: self.c.policy_version,
+            actors: self.cfg.run.actors as u32,
+            jobs,
+            final_states,
+        };
+        ports.send_order(id, &order)?;
+        let mut answers = Answers {
+            outcomes: BTreeMap::new(),
+            finals: BTreeMap::new(),
+        };
+        let free = self.cfg.run.schedule == imagine_common::config::Schedule::FreeRunning;
+        let what = format!("evaluation results of epoch {epoch} ({n} episodes)");
+        let deadline = self.deadlines.evaluation;
+        let mut bad = 0u64;
+        ports
+            .ipc
+            .wait_for(&ports.listener, &what, deadline, |woken| {
+                ports.greet(woken);
+                if free {
+                    // Actors keep publishing while they evaluate: keep their episodes.
+                    self.drain_free(ports)
+                        .map_err(|e| WaitError::Other(e.to_string()))?;
+                }
+                ports
+                    .results
+                    .drain(|b| match decode::<EvalResult>(BlobKind::Eval, b) {
+                        Ok((_, r)) if r.id == id => match r.validate(n) {
+                            Ok(()) => {
+                                answers
+                                    .outcomes
+                                    .extend(r.outcomes.iter().map(|&(k, s, w, f)| (k, (s, w, f))));
+                                answers
+                                    .finals
+                                    .extend(r.finals.into_iter().map(|f| (f.job, f)));
+                            }
+                            Err(e) => {
+                                bad += 1;
+                                tracing::error!(
+                                    actor = r.actor,
+                                    "bad evaluation result dropped: {e}"
+                                );
+                            }
+                        },
+                        Ok(_) => {}
+                        Err(e) => {
+                            bad += 1;
+                            tracing::error!("bad evaluation result dropped: {e}");
+                        }
+                    })?;
+                if bad > 64 {
+                    return Err(WaitError::Other(format!(
+                        "{bad} bad evaluation results; stopping"
+                    )));
+                }
+                Ok((answers.outcomes.len() == n).then_some(()))
+            })?;
+        Ok(answers)
+    }
+
+    /// Zero-shot F1 of the current reward function on the test goals, over the final states of
+    /// the evaluation episodes, labelled by the social partner's descriptions of those states.
+    fn zero_shot_f1(&self, finals: &BTreeMap<u32, EvalFinal>) -> F1Summary {
+        let c = catalog();
+        let goals: Vec<DescrId> = c.ids(Split::Test).collect();
+        let texts: Vec<&str> = goals.iter().map(|&g| c.text(g)).collect();
+        let emb = self.scorer.embed(&texts).concat();
+        let states: Vec<f32> = finals
+            .values()
+            .flat_map(|f| f.state.iter().copied())
+            .collect();
+        let descriptions: Vec<Vec<DescrId>> = finals
+            .values()
+            .map(|f| f.descriptions.iter().map(|&d| DescrId(d)).collect())
+            .collect();
+        let labels = labels_from_descriptions(&goals, &descriptions);
+        let predictions = self.scorer.reward_matrix(&states, &emb);
+        let per_goal = f1_by_goal(&goals, &labels, &predictions);
+        let summary = summarise(&per_goal);
+        tracing::info!(
+            states = descriptions.len(),
+            goals_with_positives = per_goal.iter().filter(|g| g.positives > 0).count(),
+            f1_test = summary.test,
+            "zero-shot reward F1"
+        );
+        summary
+    }
+}

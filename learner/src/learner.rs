@@ -1,0 +1,281 @@
+//! The learner's state and its top-level loop.
+//!
+//! One lock-step epoch, top to bottom (spec §7.7, `lockstep.rs`): for each of the 50 cycles,
+//! draw the 12 targets → publish the order → wait for the 12 episodes and for the
+//! reward-trainer to have ingested them → store them (modular buffer) → 50 updates (from epoch
+//! 1) → soft target update → publish the new policy. Then: wait for the reward-trainer's
+//! end-of-epoch work (the reward update every second epoch) → evaluate on the actors → write
+//! the metrics row → checkpoint. The free-running schedule is in `free_running.rs`.
+//!
+//! A stop (SIGTERM, SIGINT) is honoured at the next cycle boundary: the state of the last
+//! boundary is checkpointed and the process exits with status 3.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::path::Path;
+use std::time::Instant;
+
+use burn::prelude::Device;
+use serde::{Deserialize, Serialize};
+
+use imagine_common::config::{Config, Deadlines, Schedule};
+use imagine_common::exit::RoleError;
+use imagine_common::ipc::{Ipc, WaitError};
+use imagine_common::run_dir::RunPaths;
+use imagine_common::wire::{BlobKind, EpisodeCheck, EpisodeMsg, GoalBook, TrainerStatus, encode};
+use imagine_env::exploration::InteractionCounts;
+use imagine_env::rng::Rng;
+
+use crate::ddpg::Ddpg;
+use crate::ports::Ports;
+use crate::record::Recorder;
+use crate::replay::ReplayShard;
+use crate::scorer::Scorer;
+
+/// Counters and random streams that a checkpoint restores.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub(crate) struct Counters {
+    /// Epochs closed (metrics rows written).
+    pub epoch: u64,
+    /// Cycles done.
+    pub cycle: u64,
+    /// Version of the policy the actors act with.
+    pub policy_version: u64,
+    /// Evaluation request counter.
+    pub eval_id: u64,
+    /// DDPG updates done.
+    pub updates: u64,
+    /// Rank 0's stream: targets, exploit flags, SP-away acceptance samples.
+    pub rng: Rng,
+    /// Each logical worker's stream: batch sampling, hindsight, imagined acceptance samples.
+    pub worker_rngs: Vec<Rng>,
+    /// Rank 0's stream of the goal-acceptance sample when the social partner is away.
+    pub rank0_rng: Rng,
+    /// Free-running: received episodes skipped because the learner was behind.
+    pub skipped: u64,
+}
+
+/// Per-epoch accumulators for the metrics row.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+pub(crate) struct EpochStats {
+    pub critic_loss: f64,
+    pub actor_loss: f64,
+    pub mean_q: f64,
+    pub positive_ratio: f64,
+    pub updates: u64,
+    pub t_rollout: f64,
+    pub t_trainer: f64,
+    pub t_store: f64,
+    pub t_update: f64,
+    pub t_hindsight: f64,
+    pub episodes: u64,
+    pub lag: u64,
+    pub lag_sum: u64,
+    /// I2C counts of the epoch's episodes.
+    pub i2c: InteractionCounts,
+}
+
+/// What a stop before the next cycle boundary checkpoints: the state at the last boundary
+/// (between boundaries only these change before the next wait).
+#[derive(Clone, Debug)]
+pub(crate) struct Boundary {
+    pub counters: Counters,
+    pub stats: EpochStats,
+}
+
+/// The learner process.
+pub struct Learner {
+    pub(crate) cfg: Config,
+    pub(crate) paths: RunPaths,
+    pub(crate) deadlines: Deadlines,
+    pub(crate) ddpg: Ddpg,
+    pub(crate) shards: Vec<ReplayShard>,
+    pub(crate) c: Counters,
+    pub(crate) stats: EpochStats,
+    pub(crate) boundary: Boundary,
+    pub(crate) book: GoalBook,
+    pub(crate) book_ids: BTreeMap<String, u32>,
+    pub(crate) scorer: Scorer,
+    pub(crate) status: TrainerStatus,
+    pub(crate) reward_version: Option<u64>,
+    pub(crate) recorder: Recorder,
+    /// Identifies this process in its orders (a restarted learner re-issues cycles the actors
+    /// already ran; they must run them again).
+    pub(crate) incarnation: u64,
+    /// When the current epoch started (timing columns only).
+    pub(crate) epoch_start: Instant,
+    /// Free-running: received episodes not yet stored, oldest first.
+    pub(crate) free_pending: VecDeque<Box<EpisodeMsg>>,
+    /// Checks every received episode (and counts the ones it drops).
+    pub(crate) check: EpisodeCheck,
+}
+
+impl Learner {
+    /// The learner of the run in `run_dir`, resumed from its checkpoint when it has one.
+    pub fn new(cfg: Config, run_dir: &Path) -> Result<Learner, RoleError> {
+        crate::tune_allocator();
+        let paths = RunPaths::new(run_dir);
+        let device = Device::flex();
+        let mut rng = Rng::derive(cfg.run.seed, 0x1EA);
+        let ddpg = Ddpg::new(&cfg.policy, device.clone(), &mut rng);
+        let workers = cfg.run.logical_workers;
+        let c = Counters {
+            epoch: 0,
+            cycle: 0,
+            policy_version: 0,
+            eval_id: 0,
+            updates: 0,
+            worker_rngs: (0..workers as u64)
+                .map(|w| Rng::derive(cfg.run.seed, 0x3000 + w))
+                .collect(),
+            rank0_rng: Rng::derive(cfg.run.seed, 0x2000),
+            skipped: 0,
+            rng,
+        };
+        let resumed = crate::checkpoint::load(&paths, &cfg, device.clone())?;
+        let cfg_per_cycle = cfg.run.episodes_per_cycle();
+        let epochs_done = resumed.as_ref().map_or(0, |r| r.counters.epoch);
+        let recorder = Recorder::open(&paths, &cfg, epochs_done)?;
+        let scorer = Scorer::new(&cfg.reward, device).map_err(RoleError::crash)?;
+        let mut l = Learner {
+            deadlines: Deadlines::of(&cfg),
+            shards: (0..workers)
+                .map(|_| ReplayShard::new(cfg.policy.buffer_episodes))
+                .collect(),
+            boundary: Boundary {
+                counters: c.clone(),
+                stats: EpochStats::default(),
+            },
+            c,
+            stats: EpochStats::default(),
+            cfg,
+            paths,
+            ddpg,
+            book: GoalBook::default(),
+            book_ids: BTreeMap::new(),
+            scorer,
+            status: TrainerStatus::default(),
+            reward_version: None,
+            recorder,
+            incarnation: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_nanos() as u64),
+            epoch_start: Instant::now(),
+            free_pending: VecDeque::new(),
+            check: EpisodeCheck::new(cfg_per_cycle),
+        };
+        if let Some(r) = resumed {
+            tracing::info!(
+                epoch = r.counters.epoch,
+                cycle = r.counters.cycle,
+                "resumed from checkpoint"
+            );
+            (l.ddpg, l.shards, l.c, l.stats) = (r.ddpg, r.shards, r.counters, r.stats);
+            l.mark_boundary();
+        }
+        Ok(l)
+    }
+
+    /// Run the schedule until the configured epoch count; a stop request checkpoints the last
+    /// cycle boundary and returns [`RoleError::Stopped`].
+    pub fn run(&mut self, run_id: &str) -> Result<(), RoleError> {
+        let ports = Ports::open(Ipc::open(run_id, "learner")?)?;
+        ports.announce();
+        // The reward-trainer publishes its model once it is subscribed to the episodes, so no
+        // order goes out before it can see the episodes.
+        let start = self.deadlines.start;
+        ports
+            .ipc
+            .wait_for(&ports.listener, "first reward model", start, |woken| {
+                ports.greet(woken);
+                self.refresh(&ports).map_err(WaitError::Other)?;
+                Ok(self.reward_version.map(|_| ()))
+            })
+            .map_err(|e| self.stopped_at_boundary(e))?;
+        self.publish_policy(&ports)?;
+        let result = match self.cfg.run.schedule {
+            Schedule::LockStep => self.run_lock_step(&ports),
+            Schedule::FreeRunning => self.run_free(&ports),
+        };
+        match result {
+            Ok(()) => self.finish(&ports),
+            Err(e) => Err(self.stopped_at_boundary(e)),
+        }
+    }
+
+    /// A stop request: checkpoint the last boundary (other outcomes pass through).
+    fn stopped_at_boundary(&mut self, e: impl Into<RoleError>) -> RoleError {
+        match e.into() {
+            RoleError::Stopped => match crate::checkpoint::save_boundary(self) {
+                Ok(()) => {
+                    tracing::info!(
+                        epoch = self.boundary.counters.epoch,
+                        cycle = self.boundary.counters.cycle,
+                        "stopped: checkpoint written"
+                    );
+                    RoleError::Stopped
+                }
+                Err(e) => e,
+            },
+            other => other,
+        }
+    }
+
+    /// Remember the current state as the last cycle boundary.
+    pub(crate) fn mark_boundary(&mut self) {
+        self.boundary = Boundary {
+            counters: self.c.clone(),
+            stats: self.stats.clone(),
+        };
+    }
+
+    /// At a cycle boundary: stop now if a stop was requested.
+    pub(crate) fn stop_if_requested(&mut self, ports: &Ports) -> Result<(), RoleError> {
+        self.mark_boundary();
+        if ports.ipc.alive() {
+            Ok(())
+        } else {
+            Err(RoleError::Stopped)
+        }
+    }
+
+    /// Tell the actors to exit after the last epoch.
+    fn finish(&self, ports: &Ports) -> Result<(), RoleError> {
+        ports.send_order(u64::MAX, &imagine_common::wire::Order::Stop)?;
+        tracing::info!(epochs = self.c.epoch, "training finished");
+        Ok(())
+    }
+
+    /// Read the reward-trainer's newest goal book, reward model and status.
+    pub(crate) fn refresh(&mut self, ports: &Ports) -> Result<(), String> {
+        let news = ports.trainer_news()?;
+        if let Some(book) = news.book {
+            self.book_ids = book.goals.iter().map(|g| (g.text.clone(), g.id)).collect();
+            self.book = book;
+        }
+        if let Some((v, params)) = news.model {
+            self.scorer
+                .load(&params)
+                .map_err(|e| format!("reward model version {v}: {e}"))?;
+            self.reward_version = Some(v);
+            tracing::info!(version = v, "reward model loaded");
+        }
+        if let Some(s) = news.status {
+            self.status = s;
+        }
+        Ok(())
+    }
+
+    /// Broadcast the current policy (version `c.policy_version`).
+    pub(crate) fn publish_policy(&self, ports: &Ports) -> Result<(), RoleError> {
+        let bytes = self.ddpg.actor_bytes().map_err(RoleError::crash)?;
+        ports
+            .policy
+            .send(&encode(BlobKind::Policy, self.c.policy_version, &bytes))?;
+        Ok(())
+    }
+
+    /// Whether the epoch of the cycles done is still to be closed (evaluated and recorded).
+    pub(crate) fn epoch_end_pending(&self) -> bool {
+        self.c.epoch < self.c.cycle / self.cfg.run.cycles_per_epoch
+    }
+}

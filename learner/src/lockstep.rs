@@ -1,0 +1,115 @@
+//! The lock-step schedule (the default, faithful one; spec §7.7): the learner decides every
+//! cycle's targets and seeds, so a run is reproducible from its seed and independent of the
+//! number of actor processes.
+
+use std::time::Instant;
+
+use imagine_common::exit::RoleError;
+use imagine_common::ipc::WaitError;
+use imagine_common::wire::{EpisodeMsg, Order, SlotOrder};
+use imagine_env::rng::Rng;
+
+use crate::learner::Learner;
+use crate::ports::Ports;
+
+impl Learner {
+    /// Epochs until `run.epochs`: cycle → store → train → publish; at the end of an epoch
+    /// evaluate → record → checkpoint.
+    pub(crate) fn run_lock_step(&mut self, ports: &Ports) -> Result<(), RoleError> {
+        if self.epoch_end_pending() {
+            self.end_epoch(ports)?;
+        }
+        while self.c.epoch < self.cfg.run.epochs {
+            let order = self.cycle_order();
+            let episodes = self.collect_cycle(ports, &order)?;
+            self.store_cycle(&episodes)?;
+            self.train_cycle();
+            self.c.policy_version += 1;
+            self.publish_policy(ports)?;
+            self.c.cycle += 1;
+            self.mark_boundary();
+            if self.c.cycle % self.cfg.run.cycles_per_epoch == 0 {
+                self.end_epoch(ports)?;
+            }
+            self.stop_if_requested(ports)?;
+        }
+        Ok(())
+    }
+
+    /// The order of the next cycle (spec §7.6): its targets (all imagined or all known, per
+    /// cycle; imagined only while imagination is active), each logical worker's exploit flag,
+    /// and each slot's seed (from the cycle and the slot only, so results do not depend on
+    /// which actor runs it).
+    fn cycle_order(&mut self) -> Order {
+        let per_worker = self.cfg.run.episodes_per_worker;
+        let active = self.cfg.imagination.active(self.c.epoch);
+        let targets = self
+            .target_pool(active)
+            .draw(self.cfg.run.episodes_per_cycle(), &mut self.c.rng);
+        let exploit: Vec<bool> = (0..self.cfg.run.logical_workers)
+            .map(|_| self.c.rng.bernoulli(self.cfg.policy.p_exploit))
+            .collect();
+        let slots = targets
+            .into_iter()
+            .enumerate()
+            .map(|(k, t)| SlotOrder {
+                slot: k as u32,
+                goal_id: t.id,
+                goal: t.text,
+                embedding: t.embedding,
+                exploit: exploit[k / per_worker],
+                seed: Rng::derive(self.cfg.run.seed, (self.c.cycle << 8) | k as u64).next_u64(),
+            })
+            .collect();
+        Order::Cycle {
+            incarnation: self.incarnation,
+            cycle: self.c.cycle,
+            epoch: self.c.epoch,
+            policy_version: self.c.policy_version,
+            actors: self.cfg.run.actors as u32,
+            slots,
+        }
+    }
+
+    /// Publish the order, then wait for every slot's episode and for the reward-trainer to
+    /// have ingested the cycle. Episodes arrive in any order; they are returned in slot order.
+    fn collect_cycle(
+        &mut self,
+        ports: &Ports,
+        order: &Order,
+    ) -> Result<Vec<Box<EpisodeMsg>>, RoleError> {
+        let t0 = Instant::now();
+        ports.send_order(self.c.cycle, order)?;
+        let per_cycle = self.cfg.run.episodes_per_cycle();
+        let cycle = self.c.cycle;
+        let mut got: Vec<Option<Box<EpisodeMsg>>> = (0..per_cycle).map(|_| None).collect();
+        let check = &self.check;
+        let what = format!("episodes of cycle {cycle}");
+        ports
+            .ipc
+            .wait_for(&ports.listener, &what, self.deadlines.cycle, |woken| {
+                ports.greet(woken);
+                ports.episodes.drain(|m| {
+                    // A duplicate from a restarted actor, or an episode of an older cycle, is
+                    // not this cycle's; a malformed one is counted and dropped by `check`.
+                    if m.cycle == cycle && check.accept_with(m, crate::replay::storable) {
+                        got[m.slot as usize] = Some(Box::new(*m));
+                    }
+                })?;
+                check.too_many()?;
+                Ok(got.iter().all(|e| e.is_some()).then_some(()))
+            })?;
+        self.stats.t_rollout += t0.elapsed().as_secs_f64();
+        let t1 = Instant::now();
+        let what = format!("the reward-trainer's report of cycle {cycle}");
+        ports
+            .ipc
+            .wait_for(&ports.listener, &what, self.deadlines.cycle, |woken| {
+                ports.greet(woken);
+                self.refresh(ports).map_err(WaitError::Other)?;
+                Ok(self.status.cycle.is_some_and(|c| c >= cycle).then_some(()))
+            })?;
+        self.stats.t_trainer += t1.elapsed().as_secs_f64();
+        Ok(got.into_iter().map(|e| e.expect("all slots")).collect())
+    }
+}

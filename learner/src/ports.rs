@@ -1,0 +1,120 @@
+//! The learner's iceoryx2 ports in one struct, and what it reads from them: the goal book, the
+//! reward model and the reward-trainer's status (parameter services with history 1, so the
+//! newest message is what counts).
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::ipc;
+use imagine_common::ipc::{
+    BlobPublisher, BlobService, BlobSubscriber, EpisodeSubscriber, Ipc, IpcError, Wake, Woken,
+    hello, wake,
+};
+use imagine_common::wire::{BlobKind, GoalBook, Order, TrainerStatus, decode, encode};
+
+/// Every port the learner uses (and its node, dropped last).
+pub struct Ports {
+    /// learner → actors: what to run next.
+    pub orders: BlobPublisher,
+    /// learner → actors: policy parameters.
+    pub policy: BlobPublisher,
+    /// actors → learner: episodes.
+    pub episodes: EpisodeSubscriber,
+    /// reward-trainer → learner: the goal book.
+    pub book: BlobSubscriber,
+    /// reward-trainer → learner: the reward model.
+    pub model: BlobSubscriber,
+    /// reward-trainer → learner: its status.
+    pub status: BlobSubscriber,
+    /// actors → learner: evaluation results.
+    pub results: BlobSubscriber,
+    /// Wakes the actors.
+    pub wake_actors: Notifier<ipc::Service>,
+    /// Wakes the reward-trainer.
+    pub wake_trainer: Notifier<ipc::Service>,
+    /// The learner's own wake-ups.
+    pub listener: Listener<ipc::Service>,
+    /// The learner's node of the run.
+    pub ipc: Ipc,
+}
+
+/// The newest message of each reward-trainer service, decoded (or why it did not decode).
+#[derive(Default)]
+pub struct TrainerNews {
+    /// A new goal book.
+    pub book: Option<GoalBook>,
+    /// A new reward model: (version, burnpack bytes).
+    pub model: Option<(u64, Vec<u8>)>,
+    /// A new status.
+    pub status: Option<TrainerStatus>,
+}
+
+impl Ports {
+    /// Open the learner's ports on its node.
+    pub fn open(ipc: Ipc) -> Result<Ports, IpcError> {
+        Ok(Ports {
+            orders: ipc.blob_publisher(BlobService::Orders)?,
+            policy: ipc.blob_publisher(BlobService::Policy)?,
+            episodes: ipc.episode_subscriber()?,
+            book: ipc.blob_subscriber(BlobService::GoalBook)?,
+            model: ipc.blob_subscriber(BlobService::RewardModel)?,
+            status: ipc.blob_subscriber(BlobService::TrainerStatus)?,
+            results: ipc.blob_subscriber(BlobService::EvalResults)?,
+            wake_actors: ipc.notifier(Wake::Actors)?,
+            wake_trainer: ipc.notifier(Wake::RewardTrainer)?,
+            listener: ipc.listener(Wake::Learner)?,
+            ipc,
+        })
+    }
+
+    /// A process joined (or any wake-up): deliver the orders' and the policy's history to new
+    /// subscribers, and wake the actors when one announced itself so it looks.
+    pub fn greet(&self, woken: Woken) {
+        self.orders.update_connections();
+        self.policy.update_connections();
+        if woken.hello {
+            wake(&self.wake_actors);
+        }
+    }
+
+    /// Announce the learner to the reward-trainer and the actors: they deliver their
+    /// publishers' history to it (the trainer's first model, book and status).
+    pub fn announce(&self) {
+        hello(&self.wake_trainer);
+        hello(&self.wake_actors);
+    }
+
+    /// Publish an order and wake the actors.
+    pub fn send_order(&self, version: u64, order: &Order) -> Result<(), IpcError> {
+        self.orders
+            .send(&encode(BlobKind::CycleOrder, version, order))?;
+        wake(&self.wake_actors);
+        if matches!(order, Order::Stop) {
+            // The reward-trainer reads the stop order too (it ends with the run).
+            wake(&self.wake_trainer);
+        }
+        Ok(())
+    }
+
+    /// The newest goal book, reward model and status the reward-trainer published since the
+    /// last call; a message that does not decode is an error naming the service.
+    pub fn trainer_news(&self) -> Result<TrainerNews, String> {
+        let mut news = TrainerNews::default();
+        let bad = |what: &str, e: &dyn std::fmt::Display| format!("bad {what} message: {e}");
+        if let Some(b) = self.book.latest().map_err(|e| e.to_string())? {
+            let (_, book): (u64, GoalBook) =
+                decode(BlobKind::GoalBook, &b).map_err(|e| bad("goal-book", &e))?;
+            book.validate().map_err(|e| bad("goal-book", &e))?;
+            news.book = Some(book);
+        }
+        if let Some(b) = self.model.latest().map_err(|e| e.to_string())? {
+            news.model =
+                Some(decode(BlobKind::RewardModel, &b).map_err(|e| bad("reward-model", &e))?);
+        }
+        if let Some(b) = self.status.latest().map_err(|e| e.to_string())? {
+            let (_, s): (u64, TrainerStatus) =
+                decode(BlobKind::Status, &b).map_err(|e| bad("trainer-status", &e))?;
+            news.status = Some(s);
+        }
+        Ok(news)
+    }
+}

@@ -1,0 +1,184 @@
+//! Storing a cycle's episodes (the replay shards and their modular buffer, spec §7.4) and the
+//! cycle's updates (hindsight relabelling, spec §7.5, then one DDPG step on the sum of the
+//! workers' losses, spec §7.3).
+
+use std::time::Instant;
+
+use imagine_common::exit::RoleError;
+use imagine_common::wire::{EMBED_DIM, EpisodeMsg, TargetGoal, TargetPool};
+use imagine_env::exploration::I2cMode;
+use imagine_env::grammar::{DescrId, Split, catalog};
+use imagine_env::playground::{ACTION_DIM, STATE_DIM};
+use imagine_env::social_partner::Descriptions;
+
+use crate::ddpg::Batch;
+use crate::hindsight::{
+    CycleEpisode, GoalMemory, cycle_reached_goals, materialise_training_batch, relabel,
+};
+use crate::learner::Learner;
+use crate::replay::BATCH_SIZE;
+
+/// Goals tested on s_T per cycle for the modular buffer (imagined per worker; known when the
+/// social partner is away): the code's 50.
+const ACCEPTANCE_GOALS: usize = 50;
+
+impl Learner {
+    /// Store one cycle's episodes (in slot order: episode k belongs to logical worker
+    /// k / episodes_per_worker) with their modular-buffer goals: the social partner's
+    /// descriptions, plus imagined goals the learned reward accepts on s_T.
+    pub(crate) fn store_cycle(&mut self, episodes: &[Box<EpisodeMsg>]) -> Result<(), RoleError> {
+        let t = Instant::now();
+        let per_worker = self.cfg.run.episodes_per_worker;
+        let sp_reached: Vec<Vec<u32>> = episodes
+            .iter()
+            .map(|m| {
+                m.description_ids()
+                    .filter(|&d| catalog().split(d) == Split::Train)
+                    .filter_map(|d| self.book_ids.get(catalog().text(d)).copied())
+                    .collect()
+            })
+            .collect();
+        let descriptions: Vec<Descriptions> = episodes
+            .iter()
+            .map(|m| Descriptions::from_ids(&m.description_ids().collect::<Vec<DescrId>>()))
+            .collect();
+        // The paper counts every episode; the code counted rank 0's (logical worker 0's)
+        // episodes only, deduplicated per cycle (`eval.i2c`).
+        let counted = match self.cfg.eval.i2c {
+            I2cMode::Paper => &descriptions[..],
+            I2cMode::CodeRank0 => &descriptions[..per_worker.min(descriptions.len())],
+        };
+        self.stats.i2c.add_cycle(counted, self.cfg.eval.i2c);
+        for m in episodes {
+            // Saturating: a resumed learner's counter can be behind its predecessor's actors.
+            let lag = self.c.policy_version.saturating_sub(m.policy_version);
+            self.stats.lag = self.stats.lag.max(lag);
+            self.stats.lag_sum += lag;
+        }
+        let reached = {
+            let memory = GoalMemory::from_book(&self.book);
+            let ce: Vec<CycleEpisode> = episodes
+                .iter()
+                .zip(&sp_reached)
+                .enumerate()
+                .map(|(k, (m, r))| CycleEpisode {
+                    worker: k / per_worker,
+                    msg: m,
+                    sp_reached: self.status.sp_present.then_some(r.as_slice()),
+                })
+                .collect();
+            cycle_reached_goals(
+                &ce,
+                &memory,
+                ACCEPTANCE_GOALS,
+                &mut self.c.rank0_rng,
+                &mut self.c.worker_rngs,
+                &mut self.scorer,
+            )
+        };
+        for (k, (m, r)) in episodes.iter().zip(&reached).enumerate() {
+            self.shards[k / per_worker]
+                .add_episode(m, r)
+                .map_err(|e| RoleError::crash(format!("replay: {e}")))?;
+        }
+        self.stats.episodes += episodes.len() as u64;
+        self.stats.t_store += t.elapsed().as_secs_f64();
+        Ok(())
+    }
+
+    /// The cycle's updates (from `policy.first_update_epoch` on) and the soft target update.
+    pub(crate) fn train_cycle(&mut self) {
+        if self.c.epoch < self.cfg.policy.first_update_epoch
+            || self.cfg.policy.updates_per_cycle == 0
+        {
+            return;
+        }
+        let t = Instant::now();
+        for _ in 0..self.cfg.policy.updates_per_cycle {
+            self.update_once();
+        }
+        self.ddpg.soft_update();
+        self.stats.t_update += t.elapsed().as_secs_f64();
+    }
+
+    /// One update: each worker samples its transitions from its own shard and relabels them
+    /// (hindsight), then one DDPG step on the sum of the workers' losses.
+    pub(crate) fn update_once(&mut self) {
+        let n = self.cfg.policy.batch_per_worker.min(BATCH_SIZE);
+        let memory = GoalMemory::from_book(&self.book);
+        let active = self.cfg.imagination.active(self.c.epoch);
+        let workers = self.shards.len();
+        let mut s = vec![0.0f32; workers * n * STATE_DIM];
+        let mut a = vec![0.0f32; workers * n * ACTION_DIM];
+        let mut s2 = vec![0.0f32; workers * n * STATE_DIM];
+        let mut g = vec![0.0f32; workers * n * EMBED_DIM];
+        let mut r = vec![0.0f32; workers * n];
+        let mut pos = 0.0;
+        let th = Instant::now();
+        for w in 0..workers {
+            let rng = &mut self.c.worker_rngs[w];
+            let refs = self.shards[w].sample(w as u16, n, rng);
+            let batch = relabel(
+                &self.shards,
+                &refs,
+                &memory,
+                active,
+                &self.cfg.hindsight,
+                &mut self.scorer,
+                rng,
+            );
+            pos += batch.positive_ratio();
+            materialise_training_batch(
+                &self.shards,
+                &batch,
+                &memory,
+                &mut s[w * n * STATE_DIM..],
+                &mut a[w * n * ACTION_DIM..],
+                &mut s2[w * n * STATE_DIM..],
+                &mut g[w * n * EMBED_DIM..],
+                &mut r[w * n..],
+            );
+        }
+        let batches: Vec<Batch> = (0..workers)
+            .map(|w| Batch {
+                states: &s[w * n * STATE_DIM..(w + 1) * n * STATE_DIM],
+                actions: &a[w * n * ACTION_DIM..(w + 1) * n * ACTION_DIM],
+                rewards: &r[w * n..(w + 1) * n],
+                next_states: &s2[w * n * STATE_DIM..(w + 1) * n * STATE_DIM],
+                goals: &g[w * n * EMBED_DIM..(w + 1) * n * EMBED_DIM],
+            })
+            .collect();
+        self.stats.t_hindsight += th.elapsed().as_secs_f64();
+        let u = self.ddpg.update(&batches);
+        let st = &mut self.stats;
+        st.critic_loss += u.critic_loss;
+        st.actor_loss += u.actor_loss;
+        st.mean_q += u.mean_q;
+        st.positive_ratio += pos / workers as f64;
+        st.updates += 1;
+        self.c.updates += 1;
+    }
+
+    /// The target distribution (spec §7.6) of the current goal book; imagined batches only
+    /// with `imagined_allowed`.
+    pub(crate) fn target_pool(&self, imagined_allowed: bool) -> TargetPool {
+        let goal = |g: &imagine_common::wire::GoalEntry| TargetGoal {
+            id: g.id as i32,
+            text: g.text.clone(),
+            embedding: g.embedding.clone(),
+        };
+        let (imagined, known): (Vec<_>, Vec<_>) = self.book.goals.iter().partition(|g| g.imagined);
+        TargetPool {
+            book_version: self.book.version,
+            known: known.into_iter().map(goal).collect(),
+            p_imagined: if imagined_allowed && !imagined.is_empty() {
+                self.cfg.imagination.p_imagined_targets
+            } else {
+                0.0
+            },
+            imagined: imagined.into_iter().map(goal).collect(),
+            p_exploit: self.cfg.policy.p_exploit,
+            episodes_per_worker: self.cfg.run.episodes_per_worker as u32,
+        }
+    }
+}
