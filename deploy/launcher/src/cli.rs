@@ -1,0 +1,209 @@
+//! The launcher's command line, as `docs/processes.md` ("The launcher's command line") fixes it.
+
+use std::path::PathBuf;
+
+use clap::Parser;
+
+/// The preset a fresh run uses when neither `--preset` nor `--config` is given.
+pub const DEFAULT_PRESET: &str = "smoke";
+
+/// `deploy/run_local.sh [options]`: one run of the actors, the learner and the reward-trainer.
+#[derive(Parser, Debug, Clone, PartialEq)]
+#[command(
+    name = "run_local.sh",
+    about = "Launch, supervise, stop and resume an IMAGINE run on this machine",
+    after_help = "Exit status: 0 every epoch done; 1 failed (a restart budget ran out, or \
+anything else); 2 refused (bad option or config, live run, changed config on --resume, a role \
+that exits 2 or 5); 3 stopped by SIGTERM/SIGINT (resume with --resume --run-id ID). \
+The contract is docs/processes.md."
+)]
+pub struct Args {
+    /// A preset, deploy/presets/NAME.toml (default: smoke; with --resume: the stored config).
+    #[arg(long, value_name = "NAME", conflicts_with = "config", value_parser = parse_preset)]
+    pub preset: Option<String>,
+    /// A config file (TOML), relative to the current directory.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Override run.actors.
+    #[arg(long, value_name = "N")]
+    pub actors: Option<u64>,
+    /// Override run.epochs.
+    #[arg(long, value_name = "E")]
+    pub epochs: Option<u64>,
+    /// Override run.seed.
+    #[arg(long, value_name = "S")]
+    pub seed: Option<u64>,
+    /// The run id (letters, digits, '-', '_'; default: <preset>-<date>-<time>).
+    #[arg(long, value_name = "ID", value_parser = parse_run_id)]
+    pub run_id: Option<String>,
+    /// Where run directories live (default: <repo>/runs).
+    #[arg(long, value_name = "DIR")]
+    pub runs_dir: Option<PathBuf>,
+    /// Continue the run in an existing run directory from its checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Use the free-running schedule.
+    #[arg(long)]
+    pub free_running: bool,
+    /// Not supported by this launcher yet: every role runs where its build puts it.
+    #[arg(long, value_name = "D")]
+    pub device: Option<String>,
+    /// At most this many restarts of each process kind in any sliding hour.
+    #[arg(long, value_name = "K", default_value_t = 5)]
+    pub max_restarts: u32,
+    /// Seconds the learner gets to checkpoint and exit after SIGTERM/SIGINT.
+    #[arg(long, value_name = "SECONDS", default_value_t = 120.0, value_parser = parse_seconds)]
+    pub stop_grace: f64,
+    /// Handled by run_local.sh (skip the build); accepted here so a direct call does not fail.
+    #[arg(long, hide = true)]
+    pub no_build: bool,
+    /// Where the role binaries and imagine-config are (default: next to this binary, or
+    /// $IMAGINE_BIN_DIR).
+    #[arg(long, hide = true, value_name = "DIR")]
+    pub bin_dir: Option<PathBuf>,
+}
+
+impl Args {
+    /// Parse the process's arguments; a bad one ends the process with one line and status 2.
+    pub fn from_env() -> Args {
+        match Args::try_parse() {
+            Ok(a) => a,
+            Err(e) if !e.use_stderr() => e.exit(), // --help, --version: status 0
+            Err(e) => {
+                let text = e.to_string();
+                let first = text.lines().next().unwrap_or("bad arguments");
+                eprintln!(
+                    "imagine-launch: {} (see --help)",
+                    first.trim_start_matches("error: ")
+                );
+                std::process::exit(2);
+            }
+        }
+    }
+
+    /// True when an option changes a value of the resolved config.
+    pub fn has_overrides(&self) -> bool {
+        self.actors.is_some() || self.epochs.is_some() || self.seed.is_some() || self.free_running
+    }
+
+    /// True when the config's source is named (`--preset` or `--config`).
+    pub fn names_config(&self) -> bool {
+        self.preset.is_some() || self.config.is_some()
+    }
+
+    /// `--device` is accepted by the command line so it can be given one meaning later; until
+    /// `imagine-config` has a device key, a launch with it is refused rather than ignored.
+    pub fn check_device(&self) -> Result<(), String> {
+        match &self.device {
+            None => Ok(()),
+            Some(d) => Err(format!(
+                "--device {d}: this launcher cannot place roles on a device yet (imagine-config \
+has no device setting); launch without --device"
+            )),
+        }
+    }
+}
+
+/// Run ids name directories and shared-memory prefixes: keep them to a safe alphabet.
+pub fn parse_run_id(s: &str) -> Result<String, String> {
+    let ok = !s.is_empty()
+        && s.len() <= 64
+        && s.chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if ok {
+        Ok(s.to_string())
+    } else {
+        Err(format!("{s:?}: use 1 to 64 letters, digits, '-' or '_'"))
+    }
+}
+
+/// A preset is a file name inside deploy/presets/, never a path.
+fn parse_preset(s: &str) -> Result<String, String> {
+    parse_run_id(s).map_err(|_| format!("{s:?}: a preset is a name in deploy/presets/, not a path"))
+}
+
+fn parse_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
+        _ => Err(format!("{s:?}: expected a number of seconds ≥ 0")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parse(args: &[&str]) -> Result<Args, clap::Error> {
+        Args::try_parse_from(std::iter::once("run_local.sh").chain(args.iter().copied()))
+    }
+
+    #[test]
+    fn defaults_are_the_contracts() {
+        let a = parse(&[]).unwrap();
+        assert_eq!(a.preset, None);
+        assert_eq!(a.config, None);
+        assert_eq!(a.max_restarts, 5);
+        assert_eq!(a.stop_grace, 120.0);
+        assert!(!a.resume && !a.free_running && !a.has_overrides() && !a.names_config());
+    }
+
+    #[test]
+    fn every_option_of_the_contract_parses() {
+        let a = parse(&[
+            "--preset",
+            "paper",
+            "--actors",
+            "6",
+            "--epochs",
+            "167",
+            "--seed",
+            "3",
+            "--run-id",
+            "p-3",
+            "--runs-dir",
+            "/data/runs",
+            "--resume",
+            "--free-running",
+            "--device",
+            "cuda",
+            "--no-build",
+            "--max-restarts",
+            "2",
+            "--stop-grace",
+            "0.5",
+        ])
+        .unwrap();
+        assert_eq!(a.preset.as_deref(), Some("paper"));
+        assert_eq!((a.actors, a.epochs, a.seed), (Some(6), Some(167), Some(3)));
+        assert_eq!(a.run_id.as_deref(), Some("p-3"));
+        assert_eq!(a.runs_dir, Some(PathBuf::from("/data/runs")));
+        assert!(a.resume && a.free_running && a.no_build && a.has_overrides());
+        assert_eq!((a.max_restarts, a.stop_grace), (2, 0.5));
+        assert!(a.check_device().unwrap_err().contains("--device cuda"));
+    }
+
+    #[test]
+    fn preset_and_config_exclude_each_other() {
+        let e = parse(&["--preset", "smoke", "--config", "x.toml"]).unwrap_err();
+        assert_eq!(e.kind(), clap::error::ErrorKind::ArgumentConflict);
+        assert!(parse(&["--config", "x.toml"]).unwrap().names_config());
+    }
+
+    #[test]
+    fn bad_values_are_refused() {
+        for bad in [
+            &["--run-id", "a/b"][..],
+            &["--run-id", ""],
+            &["--preset", "../x"],
+            &["--stop-grace", "-1"],
+            &["--stop-grace", "inf"],
+            &["--actors", "two"],
+            &["--max-restarts", "-1"],
+            &["--epoch", "3"],
+        ] {
+            assert!(parse(bad).is_err(), "{bad:?} accepted");
+        }
+        assert!(parse_run_id(&"x".repeat(64)).is_ok());
+        assert!(parse_run_id(&"x".repeat(65)).is_err());
+    }
+}

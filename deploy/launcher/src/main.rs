@@ -1,0 +1,389 @@
+//! `imagine-launch`: the launcher of an IMAGINE run, what `deploy/run_local.sh` execs. It owns
+//! the run directory (`run.lock`), resolves the config with `imagine-config`, clears what an
+//! earlier launch left, starts and supervises the actors, the learner and the reward-trainer,
+//! and stops them in order when asked. The contract it keeps is `docs/processes.md`.
+
+mod budget;
+mod cleanup;
+mod cli;
+mod config;
+mod lock;
+mod log;
+mod progress;
+mod roles;
+mod signals;
+mod supervise;
+
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+use std::sync::mpsc::Receiver;
+use std::time::Duration;
+
+use cleanup::IpcPaths;
+use cli::Args;
+use config::{Overrides, RunSettings, TempConfig};
+use lock::{LockError, RunLock};
+use log::{Log, shown};
+use supervise::{Outcome, Plan, Supervisor, TERM_GRACE};
+
+/// Why a launch ended before or around the supervision: refused (2) or failed (1).
+#[derive(Debug, thiserror::Error)]
+enum Fatal {
+    /// Bad option or config, live run, changed config on resume, unsafe IPC root.
+    #[error("{0}")]
+    Refused(String),
+    /// Anything else (a directory that cannot be made, a missing binary, …).
+    #[error("{0}")]
+    Failed(String),
+}
+
+impl Fatal {
+    fn code(&self) -> u8 {
+        match self {
+            Fatal::Refused(_) => 2,
+            Fatal::Failed(_) => 1,
+        }
+    }
+}
+
+fn main() -> ExitCode {
+    // First of all, so that from here on SIGTERM is a request to stop in order.
+    let signals = match signals::install() {
+        Ok(s) => s,
+        Err(e) => {
+            eprintln!("imagine-launch: cannot install the signal handlers: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    let args = Args::from_env();
+    let mut log = Log::new();
+    let code = match launch(&args, &signals, &mut log) {
+        Ok(code) => code,
+        Err(e) => {
+            log.last(&format!("imagine-launch: {e}"));
+            e.code()
+        }
+    };
+    ExitCode::from(code)
+}
+
+/// One launch, top to bottom; returns the exit status of a run that got to start.
+fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fatal> {
+    args.check_device().map_err(Fatal::Refused)?;
+    let env = Env::discover(args).map_err(Fatal::Failed)?;
+    let run = RunDir::open(args, &env)?;
+    let _lock = RunLock::acquire(&run.dir).map_err(|e| lock_refusal(&run, e))?;
+    if !args.resume {
+        run.refuse_if_used()?;
+    }
+    prepare_config(args, &env, &run, log)?;
+    log.attach(&run.dir.join("logs/launcher.log"))
+        .map_err(Fatal::Failed)?;
+    let config = run.dir.join("config.toml");
+    let text = std::fs::read_to_string(&config)
+        .map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&config))))?;
+    let settings = RunSettings::parse(&text, &shown(&config)).map_err(Fatal::Refused)?;
+    for d in ["logs", "metrics", "checkpoints"] {
+        let p = run.dir.join(d);
+        std::fs::create_dir_all(&p).map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&p))))?;
+    }
+    let ipc = IpcPaths::query(&env.tool("imagine-config"), &run.id).map_err(Fatal::Refused)?;
+    clean_before(&run, &ipc, log)?;
+    log.event(&format!(
+        "run {}: {} actors + learner + reward-trainer, {} epochs ({} done); logs in {}",
+        run.id,
+        settings.actors,
+        settings.epochs,
+        progress::epochs_done(&run.dir),
+        shown(&run.dir.join("logs"))
+    ));
+    let plan = Plan {
+        run_id: run.id.clone(),
+        run_dir: run.dir.clone(),
+        config,
+        bin_dir: env.bin_dir.clone(),
+        actors: settings.actors,
+        epochs: settings.epochs,
+        max_restarts: args.max_restarts,
+        stop_grace: Duration::from_secs_f64(args.stop_grace),
+    };
+    let outcome = Supervisor::new(&plan, log, signals).run();
+    clean_after(&run, &ipc, log);
+    log.last(&last_line(&outcome, &run, args, settings.epochs));
+    Ok(outcome.code())
+}
+
+/// Where things are: the role binaries, the repository (presets, default runs directory) and
+/// the directory the user launched from (relative paths are theirs).
+struct Env {
+    bin_dir: PathBuf,
+    repo: PathBuf,
+    cwd: PathBuf,
+}
+
+impl Env {
+    fn discover(args: &Args) -> Result<Env, String> {
+        let cwd = std::env::current_dir().map_err(|e| format!("current directory: {e}"))?;
+        let exe = std::env::current_exe().map_err(|e| format!("this binary's path: {e}"))?;
+        let exe_dir = exe.parent().unwrap_or(Path::new("/")).to_path_buf();
+        let bin_dir = args
+            .bin_dir
+            .clone()
+            .or_else(|| std::env::var_os("IMAGINE_BIN_DIR").map(PathBuf::from))
+            .map_or(exe_dir.clone(), |d| cwd.join(d));
+        // run_local.sh says where the repository is; a direct call from target/release/ finds
+        // it two levels up.
+        let repo = std::env::var_os("IMAGINE_REPO")
+            .map(|d| cwd.join(d))
+            .or_else(|| {
+                let up = exe_dir.ancestors().nth(2)?;
+                up.join("deploy/presets").is_dir().then(|| up.to_path_buf())
+            })
+            .unwrap_or_else(|| cwd.clone());
+        Ok(Env { bin_dir, repo, cwd })
+    }
+
+    fn tool(&self, name: &str) -> PathBuf {
+        self.bin_dir.join(name)
+    }
+}
+
+/// The run directory of this launch.
+struct RunDir {
+    id: String,
+    /// Absolute and canonical: the roles get it on their command line, and leftovers of an
+    /// earlier launch are recognised by it.
+    dir: PathBuf,
+}
+
+impl RunDir {
+    fn open(args: &Args, env: &Env) -> Result<RunDir, Fatal> {
+        let id = match (&args.run_id, args.resume) {
+            (Some(id), _) => id.clone(),
+            (None, true) => return Err(Fatal::Refused("--resume needs --run-id".into())),
+            (None, false) => default_run_id(args),
+        };
+        let runs = match &args.runs_dir {
+            Some(d) => env.cwd.join(d),
+            None => env.repo.join("runs"),
+        };
+        let dir = runs.join(&id);
+        if args.resume && !dir.is_dir() {
+            return Err(Fatal::Refused(format!(
+                "--resume: no run directory {}; start the run without --resume",
+                shown(&dir)
+            )));
+        }
+        std::fs::create_dir_all(&dir)
+            .map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&dir))))?;
+        let dir = dir
+            .canonicalize()
+            .map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&dir))))?;
+        Ok(RunDir { id, dir })
+    }
+
+    /// A fresh launch must not write into a run that exists (run.lock alone does not count:
+    /// it is left by every launch, even one that was refused).
+    fn refuse_if_used(&self) -> Result<(), Fatal> {
+        let used = std::fs::read_dir(&self.dir)
+            .map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&self.dir))))?
+            .flatten()
+            .any(|e| e.file_name() != lock::LOCK_FILE);
+        if used {
+            return Err(Fatal::Refused(format!(
+                "{} exists; continue it with --resume or pick another --run-id",
+                shown(&self.dir)
+            )));
+        }
+        Ok(())
+    }
+}
+
+fn default_run_id(args: &Args) -> String {
+    let stem = match (&args.preset, &args.config) {
+        (Some(p), _) => p.as_str(),
+        (None, Some(_)) => "custom",
+        (None, None) => cli::DEFAULT_PRESET,
+    };
+    // "2026-05-01T12:03:04+02:00" → "20260501-120304".
+    let t: String = log::timestamp()
+        .chars()
+        .take(19)
+        .filter(|c| c.is_ascii_digit() || *c == 'T')
+        .collect();
+    format!("{stem}-{}", t.replace('T', "-"))
+}
+
+fn lock_refusal(run: &RunDir, e: LockError) -> Fatal {
+    match e {
+        LockError::Held { pid, .. } => Fatal::Refused(format!(
+            "run {} is live: its launcher{} holds {}",
+            run.id,
+            pid.map(|p| format!(" (pid {p})")).unwrap_or_default(),
+            shown(&run.dir.join(lock::LOCK_FILE))
+        )),
+        e => Fatal::Failed(e.to_string()),
+    }
+}
+
+/// Write `<run>/config.toml` (fresh launch), or check that the config asked for equals the
+/// stored one (`--resume`).
+fn prepare_config(args: &Args, env: &Env, run: &RunDir, log: &mut Log) -> Result<(), Fatal> {
+    let stored = run.dir.join("config.toml");
+    let tool = env.tool("imagine-config");
+    let overrides = Overrides {
+        actors: args.actors,
+        epochs: args.epochs,
+        seed: args.seed,
+        free_running: args.free_running,
+    };
+    if !args.resume {
+        let file = match config_file(args, env)? {
+            Some(f) => f,
+            None => preset_file(env, cli::DEFAULT_PRESET)?,
+        };
+        return config::resolve(&tool, &file, &overrides, &stored).map_err(Fatal::Refused);
+    }
+    if !stored.is_file() {
+        return Err(Fatal::Refused(format!(
+            "--resume: {} has no config.toml; start the run without --resume",
+            shown(&run.dir)
+        )));
+    }
+    // The run is ours from here: its log tells why a resume was refused.
+    log.attach(&run.dir.join("logs/launcher.log"))
+        .map_err(Fatal::Failed)?;
+    if !args.names_config() && !args.has_overrides() {
+        log.event("resuming with the stored config");
+        return Ok(());
+    }
+    // Overrides without --preset/--config apply to the stored config: `--resume --epochs 8`
+    // asks to change run.epochs, which is refused like any other change.
+    let base = config_file(args, env)?.unwrap_or_else(|| stored.clone());
+    let fresh = TempConfig::new(&run.dir);
+    config::resolve(&tool, &base, &overrides, fresh.path()).map_err(Fatal::Refused)?;
+    let read = |p: &Path| {
+        std::fs::read_to_string(p).map_err(|e| Fatal::Failed(format!("{}: {e}", shown(p))))
+    };
+    let (old, new) = (read(&stored)?, read(fresh.path())?);
+    match config::first_change(&old, &new)
+        .map_err(|e| Fatal::Refused(format!("{}: {e}", shown(&stored))))?
+    {
+        Some(change) => Err(Fatal::Refused(change.refusal(&shown(&stored)))),
+        None => {
+            log.event("resuming: the config asked for equals the stored one");
+            Ok(())
+        }
+    }
+}
+
+/// The file `--preset` or `--config` names (checked to exist), or `None` without either.
+fn config_file(args: &Args, env: &Env) -> Result<Option<PathBuf>, Fatal> {
+    if let Some(p) = &args.preset {
+        return preset_file(env, p).map(Some);
+    }
+    let Some(c) = &args.config else {
+        return Ok(None);
+    };
+    // Relative to where the user launched from, which run_local.sh keeps.
+    let f = env.cwd.join(c);
+    if !f.is_file() {
+        return Err(Fatal::Refused(format!(
+            "config file {} not found",
+            c.display()
+        )));
+    }
+    Ok(Some(f))
+}
+
+fn preset_file(env: &Env, name: &str) -> Result<PathBuf, Fatal> {
+    let dir = env.repo.join("deploy/presets");
+    let f = dir.join(format!("{name}.toml"));
+    if f.is_file() {
+        return Ok(f);
+    }
+    let mut have: Vec<String> = std::fs::read_dir(&dir)
+        .map(|d| {
+            d.flatten()
+                .filter_map(|e| {
+                    let n = e.file_name().to_string_lossy().into_owned();
+                    n.strip_suffix(".toml").map(str::to_string)
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    have.sort();
+    Err(Fatal::Refused(format!(
+        "no preset '{name}' in {} (have: {})",
+        shown(&dir),
+        have.join(" ")
+    )))
+}
+
+/// Before the start: stop what an earlier launch of this run left, and remove its shared
+/// memory (it would block or confuse the new processes).
+fn clean_before(run: &RunDir, ipc: &IpcPaths, log: &mut Log) -> Result<(), Fatal> {
+    let stopped = cleanup::stop_leftovers(&run.dir, TERM_GRACE).map_err(Fatal::Failed)?;
+    if !stopped.is_empty() {
+        log.event(&format!(
+            "stopped {} leftover process(es) of an earlier launch of this run (pid {})",
+            stopped.len(),
+            join(&stopped)
+        ));
+    }
+    match ipc.remove() {
+        Ok(0) => Ok(()),
+        Ok(n) => {
+            log.event(&format!(
+                "removed {n} shared-memory entries of an earlier launch"
+            ));
+            Ok(())
+        }
+        Err(e) => Err(Fatal::Refused(e)),
+    }
+}
+
+/// After the end: the same clean-up; what fails is only reported (the run's outcome stands).
+fn clean_after(run: &RunDir, ipc: &IpcPaths, log: &mut Log) {
+    match cleanup::stop_leftovers(&run.dir, TERM_GRACE) {
+        Ok(p) if p.is_empty() => {}
+        Ok(p) => log.event(&format!("stopped left-over process(es) {}", join(&p))),
+        Err(e) => log.event(&e),
+    }
+    if let Err(e) = ipc.remove() {
+        log.event(&format!("shared memory not removed: {e}"));
+    }
+}
+
+/// What the launch prints last (docs/processes.md, "The launcher's exit status").
+fn last_line(outcome: &Outcome, run: &RunDir, args: &Args, epochs: u64) -> String {
+    let id = &run.id;
+    match outcome {
+        Outcome::Finished => format!(
+            "run {id} finished: metrics in {}",
+            shown(&run.dir.join("metrics/epochs.csv"))
+        ),
+        Outcome::Stopped => {
+            let done = progress::epochs_done(&run.dir);
+            let mut again = format!("deploy/run_local.sh --resume --run-id {id}");
+            if args.runs_dir.is_some()
+                && let Some(runs) = run.dir.parent()
+            {
+                again.push_str(&format!(" --runs-dir {}", runs.display()));
+            }
+            format!("stopped at epoch {done} of {epochs}; resume with {again}")
+        }
+        Outcome::Refused(line) => line.clone(),
+        Outcome::Failed(why) => format!(
+            "run {id} failed: {why}; logs in {}",
+            shown(&run.dir.join("logs"))
+        ),
+    }
+}
+
+fn join(pids: &[i32]) -> String {
+    pids.iter()
+        .map(i32::to_string)
+        .collect::<Vec<_>>()
+        .join(", ")
+}
