@@ -86,11 +86,6 @@ impl Args {
         self.actors.is_some() || self.epochs.is_some() || self.seed.is_some() || self.free_running
     }
 
-    /// True when the config's source is named (`--preset` or `--config`).
-    pub fn names_config(&self) -> bool {
-        self.preset.is_some() || self.config.is_some()
-    }
-
     /// `--device` is accepted by the command line so it can be given one meaning later; until
     /// `imagine-config` has a device key, a launch with it is refused rather than ignored.
     pub fn check_device(&self) -> Result<(), String> {
@@ -144,7 +139,7 @@ mod tests {
         assert_eq!(a.config, None);
         assert_eq!(a.max_restarts, 5);
         assert_eq!(a.stop_grace, 120.0);
-        assert!(!a.resume && !a.free_running && !a.has_overrides() && !a.names_config());
+        assert!(!a.resume && !a.free_running && !a.has_overrides());
     }
 
     #[test]
@@ -186,7 +181,8 @@ mod tests {
     fn preset_and_config_exclude_each_other() {
         let e = parse(&["--preset", "smoke", "--config", "x.toml"]).unwrap_err();
         assert_eq!(e.kind(), clap::error::ErrorKind::ArgumentConflict);
-        assert!(parse(&["--config", "x.toml"]).unwrap().names_config());
+        let a = parse(&["--config", "x.toml"]).unwrap();
+        assert_eq!(a.config, Some(PathBuf::from("x.toml")));
     }
 
     #[test]

@@ -55,14 +55,14 @@ impl Log {
     /// An event: timestamped, in launcher.log and on stderr.
     pub fn event(&mut self, msg: &str) {
         let line = format!("{} {msg}", timestamp());
-        self.to_file(&line);
-        self.to_stderr(&line);
+        self.write_file(&line);
+        self.write_stderr(&line);
     }
 
     /// The launch's last line: on stderr as it is, in launcher.log timestamped.
     pub fn last(&mut self, msg: &str) {
-        self.to_file(&format!("{} {msg}", timestamp()));
-        self.to_stderr(msg);
+        self.write_file(&format!("{} {msg}", timestamp()));
+        self.write_stderr(msg);
     }
 
     /// Redraw the status line (terminals only; never written to launcher.log).
@@ -73,14 +73,14 @@ impl Log {
         }
     }
 
-    fn to_file(&mut self, line: &str) {
+    fn write_file(&mut self, line: &str) {
         if let Some(f) = &mut self.file {
             // A log that cannot be written must not stop the supervision of a day-long run.
             let _ = writeln!(f, "{line}");
         }
     }
 
-    fn to_stderr(&mut self, line: &str) {
+    fn write_stderr(&mut self, line: &str) {
         let mut err = std::io::stderr().lock();
         if std::mem::take(&mut self.status_shown) {
             let _ = write!(err, "\r\x1b[K");

@@ -71,12 +71,14 @@ fn main() -> ExitCode {
 fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fatal> {
     args.check_device().map_err(Fatal::Refused)?;
     let env = Env::discover(args).map_err(Fatal::Failed)?;
+    // Checked before anything is made: a typo in a preset name leaves no run directory.
+    let source = config_source(args, &env)?;
     let run = RunDir::open(args, &env)?;
     let _lock = RunLock::acquire(&run.dir).map_err(|e| lock_refusal(&run, e))?;
     if !args.resume {
         run.refuse_if_used()?;
     }
-    prepare_config(args, &env, &run, log)?;
+    prepare_config(args, &env, &run, source.as_deref(), log)?;
     log.attach(&run.dir.join("logs/launcher.log"))
         .map_err(Fatal::Failed)?;
     let config = run.dir.join("config.toml");
@@ -226,9 +228,38 @@ fn lock_refusal(run: &RunDir, e: LockError) -> Fatal {
     }
 }
 
+/// The file the config comes from: `--preset`, `--config`, the default preset for a fresh
+/// launch, or `None` (the stored config) for `--resume` without either.
+fn config_source(args: &Args, env: &Env) -> Result<Option<PathBuf>, Fatal> {
+    if let Some(p) = &args.preset {
+        return preset_file(env, p).map(Some);
+    }
+    if let Some(c) = &args.config {
+        // Relative to where the user launched from, which run_local.sh keeps.
+        let f = env.cwd.join(c);
+        if !f.is_file() {
+            return Err(Fatal::Refused(format!(
+                "config file {} not found",
+                c.display()
+            )));
+        }
+        return Ok(Some(f));
+    }
+    if args.resume {
+        return Ok(None);
+    }
+    preset_file(env, cli::DEFAULT_PRESET).map(Some)
+}
+
 /// Write `<run>/config.toml` (fresh launch), or check that the config asked for equals the
 /// stored one (`--resume`).
-fn prepare_config(args: &Args, env: &Env, run: &RunDir, log: &mut Log) -> Result<(), Fatal> {
+fn prepare_config(
+    args: &Args,
+    env: &Env,
+    run: &RunDir,
+    source: Option<&Path>,
+    log: &mut Log,
+) -> Result<(), Fatal> {
     let stored = run.dir.join("config.toml");
     let tool = env.tool("imagine-config");
     let overrides = Overrides {
@@ -238,11 +269,8 @@ fn prepare_config(args: &Args, env: &Env, run: &RunDir, log: &mut Log) -> Result
         free_running: args.free_running,
     };
     if !args.resume {
-        let file = match config_file(args, env)? {
-            Some(f) => f,
-            None => preset_file(env, cli::DEFAULT_PRESET)?,
-        };
-        return config::resolve(&tool, &file, &overrides, &stored).map_err(Fatal::Refused);
+        let file = source.expect("a fresh launch always has a config source");
+        return config::resolve(&tool, file, &overrides, &stored).map_err(Fatal::Refused);
     }
     if !stored.is_file() {
         return Err(Fatal::Refused(format!(
@@ -253,15 +281,15 @@ fn prepare_config(args: &Args, env: &Env, run: &RunDir, log: &mut Log) -> Result
     // The run is ours from here: its log tells why a resume was refused.
     log.attach(&run.dir.join("logs/launcher.log"))
         .map_err(Fatal::Failed)?;
-    if !args.names_config() && !args.has_overrides() {
+    if source.is_none() && !args.has_overrides() {
         log.event("resuming with the stored config");
         return Ok(());
     }
     // Overrides without --preset/--config apply to the stored config: `--resume --epochs 8`
     // asks to change run.epochs, which is refused like any other change.
-    let base = config_file(args, env)?.unwrap_or_else(|| stored.clone());
+    let base = source.unwrap_or(&stored);
     let fresh = TempConfig::new(&run.dir);
-    config::resolve(&tool, &base, &overrides, fresh.path()).map_err(Fatal::Refused)?;
+    config::resolve(&tool, base, &overrides, fresh.path()).map_err(Fatal::Refused)?;
     let read = |p: &Path| {
         std::fs::read_to_string(p).map_err(|e| Fatal::Failed(format!("{}: {e}", shown(p))))
     };
@@ -275,25 +303,6 @@ fn prepare_config(args: &Args, env: &Env, run: &RunDir, log: &mut Log) -> Result
             Ok(())
         }
     }
-}
-
-/// The file `--preset` or `--config` names (checked to exist), or `None` without either.
-fn config_file(args: &Args, env: &Env) -> Result<Option<PathBuf>, Fatal> {
-    if let Some(p) = &args.preset {
-        return preset_file(env, p).map(Some);
-    }
-    let Some(c) = &args.config else {
-        return Ok(None);
-    };
-    // Relative to where the user launched from, which run_local.sh keeps.
-    let f = env.cwd.join(c);
-    if !f.is_file() {
-        return Err(Fatal::Refused(format!(
-            "config file {} not found",
-            c.display()
-        )));
-    }
-    Ok(Some(f))
 }
 
 fn preset_file(env: &Env, name: &str) -> Result<PathBuf, Fatal> {

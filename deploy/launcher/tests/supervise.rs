@@ -1,0 +1,692 @@
+//! The launcher against fake roles (`tests/fake/`): shell scripts that start, block, exit with
+//! a chosen status or ignore SIGTERM as a per-test plan says, and write what happened to an
+//! event file. Deterministic: every wait is for an event or a file, with a deadline.
+
+use std::os::unix::process::ExitStatusExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+const LAUNCHER: &str = env!("CARGO_BIN_EXE_imagine-launch");
+const DEADLINE: Duration = Duration::from_secs(30);
+
+/// A test's own bin directory (fake roles), repository (presets) and runs directory.
+struct Fake {
+    _tmp: tempfile::TempDir,
+    root: PathBuf,
+    bin: PathBuf,
+    runs: PathBuf,
+    id: String,
+}
+
+impl Fake {
+    fn new(tag: &str) -> Fake {
+        let tmp = tempfile::tempdir().unwrap();
+        let root = tmp.path().to_path_buf();
+        let bin = root.join("bin");
+        std::fs::create_dir_all(&bin).unwrap();
+        let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fake");
+        for name in ["imagine-learner", "imagine-reward-trainer", "imagine-actor"] {
+            std::fs::copy(src.join("role.sh"), bin.join(name)).unwrap();
+        }
+        std::fs::copy(src.join("imagine-config"), bin.join("imagine-config")).unwrap();
+        assert!(
+            Command::new("mkfifo")
+                .arg(bin.join("fifo"))
+                .status()
+                .unwrap()
+                .success()
+        );
+        std::fs::create_dir_all(root.join("repo/deploy/presets")).unwrap();
+        std::fs::write(
+            root.join("repo/deploy/presets/smoke.toml"),
+            "actors = 2\nepochs = 3\nseed = 1\n",
+        )
+        .unwrap();
+        std::fs::write(root.join("two.toml"), "actors = 2\nepochs = 3\nseed = 1\n").unwrap();
+        let runs = root.join("runs");
+        Fake {
+            _tmp: tmp,
+            root,
+            bin,
+            runs,
+            id: format!("sv-{tag}-{}", std::process::id()),
+        }
+    }
+
+    /// What the n-th start of `stem` does (see tests/fake/role.sh).
+    fn plan(&self, stem: &str, steps: &[&str]) {
+        std::fs::write(
+            self.bin.join(format!("plan-{stem}")),
+            steps.join("\n") + "\n",
+        )
+        .unwrap();
+    }
+
+    fn command(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(LAUNCHER);
+        c.env("IMAGINE_BIN_DIR", &self.bin)
+            .env("IMAGINE_REPO", self.root.join("repo"))
+            .current_dir(&self.root)
+            .arg("--runs-dir")
+            .arg(&self.runs)
+            .args(args)
+            .stdin(Stdio::null())
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped());
+        c
+    }
+
+    /// The usual launch: this test's run id and the two-actor config.
+    fn args<'a>(&'a self, extra: &[&'a str]) -> Vec<&'a str> {
+        let mut a = vec!["--run-id", self.id.as_str(), "--config", "two.toml"];
+        a.extend_from_slice(extra);
+        a
+    }
+
+    fn run(&self, args: &[&str]) -> Output {
+        self.command(args).output().unwrap()
+    }
+
+    fn spawn(&self, args: &[&str]) -> Child {
+        self.command(args).spawn().unwrap()
+    }
+
+    fn dir(&self) -> PathBuf {
+        self.runs.join(&self.id)
+    }
+
+    fn events(&self) -> String {
+        std::fs::read_to_string(self.bin.join("events")).unwrap_or_default()
+    }
+
+    fn launcher_log(&self) -> String {
+        std::fs::read_to_string(self.dir().join("logs/launcher.log")).unwrap_or_default()
+    }
+
+    fn starts(&self, stem: &str) -> u32 {
+        std::fs::read_to_string(self.bin.join(format!("count-{stem}")))
+            .map(|t| t.trim().parse().unwrap())
+            .unwrap_or(0)
+    }
+
+    /// Wait until the event file has a line ending in `what` for `stem`, `count` times.
+    fn wait_event(&self, stem: &str, what: &str, count: usize) {
+        let needle = format!(" {stem} {what}");
+        wait_for(&format!("{count} × {needle:?}"), || {
+            self.events()
+                .lines()
+                .filter(|l| l.contains(&needle))
+                .count()
+                >= count
+        });
+    }
+
+    /// The pid the fake `stem` reported at its `n`-th start.
+    fn pid(&self, stem: &str, n: u32) -> i32 {
+        let needle = format!(" {stem} start {n} ");
+        let ev = self.events();
+        let line = ev
+            .lines()
+            .find(|l| l.contains(&needle))
+            .unwrap_or_else(|| panic!("no {needle:?} in {ev}"));
+        line.split(' ').next().unwrap().parse().unwrap()
+    }
+}
+
+impl Drop for Fake {
+    // A failed test must not leave fake roles behind (the deaf ones outlive their launcher).
+    fn drop(&mut self) {
+        for line in self.events().lines() {
+            if let Some(pid) = line.split(' ').next().and_then(|p| p.parse::<i32>().ok()) {
+                unsafe {
+                    libc::kill(pid, libc::SIGKILL);
+                }
+            }
+        }
+    }
+}
+
+fn wait_for(what: &str, mut done: impl FnMut() -> bool) {
+    let end = Instant::now() + DEADLINE;
+    while !done() {
+        assert!(Instant::now() < end, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn last_line(o: &Output) -> String {
+    stderr(o).lines().last().unwrap_or_default().to_string()
+}
+
+fn alive(pid: i32) -> bool {
+    // Alive and not a zombie waiting for an absent parent.
+    std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|s| {
+        s.rsplit(')')
+            .next()
+            .is_some_and(|r| !r.trim_start().starts_with('Z'))
+    })
+}
+
+fn kill(child: &Child, sig: i32) {
+    unsafe {
+        libc::kill(child.id() as i32, sig);
+    }
+}
+
+/// All four fake roles of a two-actor run have set their traps.
+fn wait_ready(f: &Fake, n: usize) {
+    for stem in ["learner-0", "reward-trainer-0", "actor-0", "actor-1"] {
+        f.wait_event(stem, "ready", n);
+    }
+}
+
+#[test]
+fn a_role_that_refuses_stops_the_run_with_status_2_naming_it_and_its_error() {
+    let f = Fake::new("refused");
+    f.plan("learner-0", &["exit:2"]);
+    let out = f.run(&f.args(&[]));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let line = last_line(&out);
+    assert!(
+        line.starts_with(
+            "learner exited with status 2, refused: fake learner-0: failing with status 2 (see "
+        ),
+        "{line}"
+    );
+    assert!(line.ends_with("logs/learner-0.stderr)"), "{line}");
+    assert_eq!(f.starts("learner-0"), 1, "a refusal is not restarted");
+    let log = f.launcher_log();
+    for role in ["reward-trainer", "actor 0", "actor 1"] {
+        assert!(
+            log.contains(&format!("{role} stopped (")),
+            "{role} not stopped: {log}"
+        );
+    }
+}
+
+#[test]
+fn a_role_that_cannot_write_the_run_directory_stops_the_run_with_status_2() {
+    let f = Fake::new("disk");
+    f.plan("actor-1", &["exit:5"]);
+    let out = f.run(&f.args(&[]));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let line = last_line(&out);
+    assert!(
+        line.starts_with("actor 1 exited with status 5, disk: fake actor-1: failing with status 5"),
+        "{line}"
+    );
+    assert_eq!(f.starts("actor-1"), 1);
+}
+
+#[test]
+fn repeated_actor_crashes_exhaust_the_budget_with_a_growing_back_off() {
+    let f = Fake::new("budget");
+    f.plan("actor-0", &["exit:1"]);
+    let t = Instant::now();
+    let out = f.run(&f.args(&["--max-restarts", "2"]));
+    let took = t.elapsed();
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let log = f.launcher_log();
+    assert!(
+        log.contains("actor 0 exited (status 1); restart 1/2 in 1 s"),
+        "{log}"
+    );
+    assert!(
+        log.contains("actor 0 exited (status 1); restart 2/2 in 2 s"),
+        "{log}"
+    );
+    assert!(
+        last_line(&out).contains(
+            "actor 0 exited (status 1) after 2 restarts of the actors in the last hour: giving up"
+        ),
+        "{}",
+        last_line(&out)
+    );
+    assert!(last_line(&out).starts_with(&format!("run {} failed: ", f.id)));
+    assert_eq!(f.starts("actor-0"), 3, "the first start and two restarts");
+    // The back-offs (1 s, then 2 s) were waited for.
+    assert!(took >= Duration::from_secs(3), "{took:?}");
+    assert_eq!(f.starts("actor-1"), 1, "an actor restarts alone");
+}
+
+#[test]
+fn the_learner_and_the_reward_trainer_restart_together_within_their_budget() {
+    let f = Fake::new("pair");
+    f.plan("learner-0", &["exit:1"]);
+    let out = f.run(&f.args(&["--max-restarts", "1"]));
+    assert_eq!(out.status.code(), Some(1), "{}", stderr(&out));
+    let log = f.launcher_log();
+    assert!(
+        log.contains(
+            "learner exited (status 1); restart 1/1 of the learner and the reward-trainer from \
+their checkpoints in 1 s"
+        ),
+        "{log}"
+    );
+    assert!(
+        last_line(&out).contains(
+            "learner exited (status 1) after 1 restarts of the learner and the reward-trainer in \
+the last hour: giving up"
+        ),
+        "{}",
+        last_line(&out)
+    );
+    assert_eq!(f.starts("learner-0"), 2);
+    assert_eq!(
+        f.starts("reward-trainer-0"),
+        2,
+        "restarted with the learner"
+    );
+    assert_eq!(f.starts("actor-0"), 1, "actors are not restarted with them");
+    // Stopped for the joint restart, and at the end.
+    assert_eq!(log.matches("reward-trainer stopped (").count(), 2, "{log}");
+}
+
+#[test]
+fn a_stop_nobody_asked_for_or_an_early_status_0_is_a_crash() {
+    let f = Fake::new("stop3");
+    f.plan("learner-0", &["exit:3", "exit:0", "finish"]);
+    let out = f.run(&f.args(&[]));
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let log = f.launcher_log();
+    assert!(
+        log.contains(
+            "learner exited (status 3, stopped); restart 1/5 of the learner and the \
+reward-trainer from their checkpoints in 1 s"
+        ),
+        "{log}"
+    );
+    assert!(
+        log.contains(
+            "learner exited (status 0 after epoch 0 of 3, before the end); restart 2/5 of the \
+learner and the reward-trainer from their checkpoints in 2 s"
+        ),
+        "{log}"
+    );
+    assert!(
+        log.contains("learner finished (status 0): 3 of 3 epochs done"),
+        "{log}"
+    );
+    assert_eq!(f.starts("learner-0"), 3);
+    assert_eq!(f.starts("reward-trainer-0"), 3);
+    let line = last_line(&out);
+    assert!(
+        line.starts_with(&format!("run {} finished: metrics in ", f.id)),
+        "{line}"
+    );
+    // At the end the others got SIGTERM (the actors had long set their traps; the last
+    // reward-trainer may not have, so only its stop is checked).
+    let ev = f.events();
+    for stem in ["actor-0", "actor-1"] {
+        assert!(
+            ev.contains(&format!(" {stem} term learner-gone=yes")),
+            "{stem}: {ev}"
+        );
+    }
+    assert!(log.contains("reward-trainer stopped ("), "{log}");
+}
+
+#[test]
+fn sigterm_stops_the_learner_first_then_the_others_and_exits_3_naming_the_epoch() {
+    let f = Fake::new("term");
+    f.plan("learner-0", &["manifest:2"]);
+    let child = f.spawn(&f.args(&["--epochs", "5"]));
+    wait_ready(&f, 1);
+    kill(&child, libc::SIGTERM);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    let runs = f.runs.canonicalize().unwrap();
+    assert_eq!(
+        last_line(&out),
+        format!(
+            "stopped at epoch 2 of 5; resume with deploy/run_local.sh --resume --run-id {} \
+--runs-dir {}",
+            f.id,
+            runs.display()
+        )
+    );
+    let ev = f.events();
+    assert!(ev.contains(" learner-0 term learner-gone=no"), "{ev}");
+    for stem in ["actor-0", "actor-1", "reward-trainer-0"] {
+        assert!(
+            ev.contains(&format!(" {stem} term learner-gone=yes")),
+            "{stem} was stopped before the learner had exited: {ev}"
+        );
+    }
+    let log = f.launcher_log();
+    assert!(
+        log.contains(
+            "SIGTERM received: stopping the run; the learner checkpoints first (at most 120 s)"
+        ),
+        "{log}"
+    );
+    assert!(
+        log.contains("learner exited (status 3, stopped) after the stop request"),
+        "{log}"
+    );
+    assert!(
+        !log.contains("restart"),
+        "nothing is restarted while stopping: {log}"
+    );
+}
+
+#[test]
+fn sigint_without_a_manifest_counts_the_metrics_rows() {
+    let f = Fake::new("int");
+    f.plan("learner-0", &["rows:1"]);
+    let child = f.spawn(&f.args(&[]));
+    wait_ready(&f, 1);
+    kill(&child, libc::SIGINT);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(
+        last_line(&out).starts_with("stopped at epoch 1 of 3; resume with "),
+        "{}",
+        last_line(&out)
+    );
+}
+
+#[test]
+fn a_learner_that_ignores_sigterm_gets_the_grace_then_everything_is_stopped() {
+    let f = Fake::new("grace");
+    f.plan("learner-0", &["deaf"]);
+    let child = f.spawn(&f.args(&["--stop-grace", "1"]));
+    wait_ready(&f, 1);
+    let learner = f.pid("learner-0", 1);
+    let t = Instant::now();
+    kill(&child, libc::SIGTERM);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    assert!(
+        t.elapsed() >= Duration::from_secs(1),
+        "the grace was not given"
+    );
+    let log = f.launcher_log();
+    assert!(log.contains("the learner did not stop within 1 s"), "{log}");
+    assert!(log.contains("SIGKILL to learner (pid"), "{log}");
+    assert!(log.contains("learner stopped (killed by SIGKILL)"), "{log}");
+    assert!(f.events().contains(" actor-0 term learner-gone=no"));
+    assert!(!alive(learner));
+}
+
+#[test]
+fn a_second_sigint_stops_everything_at_once() {
+    let f = Fake::new("int2");
+    f.plan("learner-0", &["deaf"]);
+    f.plan("actor-0", &["deaf"]);
+    let child = f.spawn(&f.args(&["--stop-grace", "100"]));
+    wait_ready(&f, 1);
+    kill(&child, libc::SIGINT);
+    f.wait_event("learner-0", "term ignored", 1);
+    let t = Instant::now();
+    kill(&child, libc::SIGINT);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(3), "{}", stderr(&out));
+    // Neither the 100 s grace nor the 5 s between SIGTERM and SIGKILL was waited for.
+    assert!(t.elapsed() < Duration::from_secs(4), "{:?}", t.elapsed());
+    assert!(
+        f.launcher_log()
+            .contains("second SIGINT: stopping every process now")
+    );
+    for stem in ["learner-0", "actor-0"] {
+        assert!(!alive(f.pid(stem, 1)), "{stem} still alive");
+    }
+}
+
+#[test]
+fn a_killed_launcher_takes_its_roles_along_and_the_next_launch_cleans_up() {
+    let f = Fake::new("kill9");
+    // actor-0 ignores SIGTERM, so it outlives its launcher and the next launch must stop it.
+    f.plan("actor-0", &["deaf", "run"]);
+    f.plan("learner-0", &["run", "finish"]);
+    let child = f.spawn(&f.args(&[]));
+    wait_ready(&f, 1);
+    // Stale shared memory and an iceoryx2 root with a link to something precious inside.
+    let shm = PathBuf::from(format!("/dev/shm/imfake{}_stale_node", f.id));
+    std::fs::write(&shm, b"x").unwrap();
+    let root = f.bin.join("ipc").join(&f.id);
+    std::fs::create_dir_all(root.join("nodes")).unwrap();
+    let precious = f.root.join("precious");
+    std::fs::write(&precious, b"keep").unwrap();
+    std::os::unix::fs::symlink(&precious, root.join("nodes/link")).unwrap();
+
+    kill(&child, libc::SIGKILL);
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.signal(), Some(libc::SIGKILL));
+    // PR_SET_PDEATHSIG: each role got SIGTERM when the launcher died.
+    for stem in ["learner-0", "reward-trainer-0", "actor-1"] {
+        f.wait_event(stem, "exit 3", 1);
+        let pid = f.pid(stem, 1);
+        wait_for(&format!("{stem} to exit"), || !alive(pid));
+    }
+    f.wait_event("actor-0", "term ignored", 1);
+    let deaf = f.pid("actor-0", 1);
+    assert!(alive(deaf), "the deaf actor should still run");
+
+    let out = f.run(&f.args(&["--resume"]));
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let log = f.launcher_log();
+    assert!(
+        log.contains(&format!(
+            "stopped 1 leftover process(es) of an earlier launch of this run (pid {deaf})"
+        )),
+        "{log}"
+    );
+    assert!(
+        log.contains("shared-memory entries of an earlier launch"),
+        "{log}"
+    );
+    assert!(!alive(deaf));
+    assert!(!shm.exists(), "stale shared memory left");
+    assert!(!root.exists(), "stale iceoryx2 root left");
+    assert_eq!(std::fs::read(&precious).unwrap(), b"keep");
+}
+
+#[test]
+fn a_live_run_is_refused_at_once_naming_its_launcher() {
+    let f = Fake::new("live");
+    let first = f.spawn(&f.args(&[]));
+    wait_ready(&f, 1);
+    let t = Instant::now();
+    let out = f.run(&f.args(&["--resume"]));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        t.elapsed() < Duration::from_secs(5),
+        "not at once: {:?}",
+        t.elapsed()
+    );
+    let line = last_line(&out);
+    assert!(
+        line.contains(&format!(
+            "run {} is live: its launcher (pid {}) holds ",
+            f.id,
+            first.id()
+        )),
+        "{line}"
+    );
+    assert!(line.ends_with("/run.lock"), "{line}");
+    // The live run was not disturbed.
+    assert_eq!(f.starts("learner-0"), 1);
+    kill(&first, libc::SIGTERM);
+    assert_eq!(first.wait_with_output().unwrap().status.code(), Some(3));
+}
+
+#[test]
+fn resume_keeps_the_stored_config_and_refuses_a_changed_one() {
+    let f = Fake::new("resume");
+    f.plan("learner-0", &["finish"]);
+    let stored = f.dir().join("config.toml");
+    // Nothing to resume yet.
+    let out = f.run(&["--resume"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        last_line(&out).ends_with("--resume needs --run-id"),
+        "{}",
+        last_line(&out)
+    );
+    let out = f.run(&f.args(&["--resume"]));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        last_line(&out).contains("--resume: no run directory "),
+        "{}",
+        last_line(&out)
+    );
+    assert!(!f.dir().exists(), "a refused resume made the run directory");
+
+    let out = f.run(&f.args(&[]));
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let text = std::fs::read_to_string(&stored).unwrap();
+    assert!(text.contains("epochs = 3"), "{text}");
+
+    // A fresh launch must not write into it.
+    let out = f.run(&f.args(&[]));
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        last_line(&out).ends_with(&format!(
+            "runs/{} exists; continue it with --resume or pick another --run-id",
+            f.id
+        )),
+        "{}",
+        last_line(&out)
+    );
+    // A changed value is refused with the key, the stored and the new value.
+    let out = f.run(&f.args(&["--resume", "--epochs", "8"]));
+    assert_eq!(out.status.code(), Some(2));
+    assert_eq!(
+        last_line(&out),
+        format!(
+            "imagine-launch: --resume: run.epochs is 3 in runs/{}/config.toml, 8 now",
+            f.id
+        )
+    );
+    std::fs::write(
+        f.root.join("seed5.toml"),
+        "actors = 2\nepochs = 3\nseed = 5\n",
+    )
+    .unwrap();
+    let out = f.run(&["--run-id", &f.id, "--config", "seed5.toml", "--resume"]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        last_line(&out).contains("--resume: run.seed is 1 in "),
+        "{}",
+        last_line(&out)
+    );
+    assert!(
+        f.launcher_log().contains("run.seed is 1 in "),
+        "refusals are in the run's log"
+    );
+    assert_eq!(
+        std::fs::read_to_string(&stored).unwrap(),
+        text,
+        "config.toml changed"
+    );
+    assert!(
+        !std::fs::read_dir(f.dir()).unwrap().flatten().any(|e| e
+            .file_name()
+            .to_string_lossy()
+            .starts_with(".config-resume")),
+        "the temporary config was left"
+    );
+
+    // No config option: the stored one as it is. The same config again: accepted.
+    let out = f.run(&["--run-id", &f.id, "--resume"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(f.launcher_log().contains("resuming with the stored config"));
+    let out = f.run(&f.args(&["--resume"]));
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        f.launcher_log()
+            .contains("resuming: the config asked for equals the stored one")
+    );
+    assert_eq!(std::fs::read_to_string(&stored).unwrap(), text);
+    assert_eq!(f.starts("learner-0"), 3);
+}
+
+#[test]
+fn config_paths_are_the_callers_and_bad_input_is_one_line_with_status_2() {
+    let f = Fake::new("paths");
+    f.plan("learner-0", &["finish"]);
+    let elsewhere = f.root.join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    std::fs::write(elsewhere.join("mine.toml"), "actors = 1\nepochs = 7\n").unwrap();
+    let run = |cwd: &Path, args: &[&str]| {
+        let mut c = f.command(args);
+        c.current_dir(cwd);
+        c.output().unwrap()
+    };
+    let out = run(&elsewhere, &["--run-id", &f.id, "--config", "mine.toml"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let cfg = std::fs::read_to_string(f.dir().join("config.toml")).unwrap();
+    assert!(
+        cfg.contains("epochs = 7") && cfg.contains("actors = 1"),
+        "{cfg}"
+    );
+
+    // The default preset, and the default run id <preset>-<date>-<time>.
+    let out = run(&f.root, &[]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let ids: Vec<String> = std::fs::read_dir(&f.runs)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("smoke-"))
+        .collect();
+    assert_eq!(ids.len(), 1, "{ids:?}");
+    assert_eq!(ids[0].len(), "smoke-20260101-120000".len(), "{ids:?}");
+
+    for (args, says) in [
+        (
+            vec!["--config", "nope.toml"],
+            "imagine-launch: config file nope.toml not found",
+        ),
+        (
+            vec!["--preset", "nope"],
+            "imagine-launch: no preset 'nope' in ",
+        ),
+        (
+            vec!["--device", "cuda"],
+            "imagine-launch: --device cuda: this launcher cannot place",
+        ),
+        (
+            vec!["--epoch", "3"],
+            "imagine-launch: unexpected argument '--epoch'",
+        ),
+    ] {
+        let out = run(&f.root, &args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        assert!(
+            last_line(&out).starts_with(says),
+            "{args:?}: {}",
+            last_line(&out)
+        );
+        assert_eq!(
+            stderr(&out).lines().count(),
+            1,
+            "{args:?}: {}",
+            stderr(&out)
+        );
+    }
+    std::fs::write(f.root.join("bad.toml"), "bad = 1\n").unwrap();
+    let out = run(
+        &f.root,
+        &["--run-id", "sv-bad-config", "--config", "bad.toml"],
+    );
+    assert_eq!(out.status.code(), Some(2));
+    assert!(
+        last_line(&out).contains("bad.toml (line 1): unknown field `bad`"),
+        "{}",
+        last_line(&out)
+    );
+    // A refused fresh launch leaves nothing a later one would take for a used run.
+    let left: Vec<_> = std::fs::read_dir(f.runs.join("sv-bad-config"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert_eq!(left, ["run.lock"]);
+}
