@@ -104,10 +104,21 @@ impl Fake {
         std::fs::read_to_string(self.dir().join("logs/launcher.log")).unwrap_or_default()
     }
 
-    fn starts(&self, stem: &str) -> u32 {
-        std::fs::read_to_string(self.bin.join(format!("count-{stem}")))
-            .map(|t| t.trim().parse().unwrap())
-            .unwrap_or(0)
+    /// How many times the fake `stem` was started.
+    fn starts(&self, stem: &str) -> usize {
+        let needle = format!(" {stem} start ");
+        self.events()
+            .lines()
+            .filter(|l| l.contains(&needle))
+            .count()
+    }
+
+    /// How many times the launcher started `role` ("learner", "actor 0", …): unlike
+    /// [`Fake::starts`] this counts a process stopped before its script got going.
+    fn launched(&self, role: &str) -> usize {
+        self.launcher_log()
+            .matches(&format!("started {role} (pid "))
+            .count()
     }
 
     /// Wait until the event file has a line ending in `what` for `stem`, `count` times.
@@ -251,7 +262,7 @@ fn repeated_actor_crashes_exhaust_the_budget_with_a_growing_back_off() {
     assert_eq!(f.starts("actor-0"), 3, "the first start and two restarts");
     // The back-offs (1 s, then 2 s) were waited for.
     assert!(took >= Duration::from_secs(3), "{took:?}");
-    assert_eq!(f.starts("actor-1"), 1, "an actor restarts alone");
+    assert_eq!(f.launched("actor 1"), 1, "an actor restarts alone");
 }
 
 #[test]
@@ -278,11 +289,15 @@ the last hour: giving up"
     );
     assert_eq!(f.starts("learner-0"), 2);
     assert_eq!(
-        f.starts("reward-trainer-0"),
+        f.launched("reward-trainer"),
         2,
         "restarted with the learner"
     );
-    assert_eq!(f.starts("actor-0"), 1, "actors are not restarted with them");
+    assert_eq!(
+        f.launched("actor 0"),
+        1,
+        "actors are not restarted with them"
+    );
     // Stopped for the joint restart, and at the end.
     assert_eq!(log.matches("reward-trainer stopped (").count(), 2, "{log}");
 }
@@ -313,7 +328,7 @@ learner and the reward-trainer from their checkpoints in 2 s"
         "{log}"
     );
     assert_eq!(f.starts("learner-0"), 3);
-    assert_eq!(f.starts("reward-trainer-0"), 3);
+    assert_eq!(f.launched("reward-trainer"), 3);
     let line = last_line(&out);
     assert!(
         line.starts_with(&format!("run {} finished: metrics in ", f.id)),

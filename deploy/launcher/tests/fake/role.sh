@@ -30,10 +30,14 @@ case $name in
 esac
 log() { echo "$$ $stem $*" >>"$bin/events"; }
 
-n=0
-[ -f "$bin/count-$stem" ] && read -r n <"$bin/count-$stem"
-n=$((n + 1))
-echo "$n" >"$bin/count-$stem"
+# This is start n: one more than the starts of this stem already in the event file (appends
+# of a line are atomic, so a start killed half-way cannot leave a broken count behind).
+n=1
+if [ -f "$bin/events" ]; then
+  while read -r line; do
+    [[ $line == *" $stem start "* ]] && n=$((n + 1))
+  done <"$bin/events"
+fi
 action=run
 if [ -f "$bin/plan-$stem" ]; then
   i=0
