@@ -2,8 +2,9 @@
 //! `deploy/run_local.sh`, and inspect what it left behind.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command, Stdio};
 use std::sync::Once;
+use std::time::{Duration, Instant};
 
 /// The repository root.
 pub fn repo_root() -> PathBuf {
@@ -50,6 +51,51 @@ pub fn launch(run_id: &str, args: &[&str]) -> RunOutcome {
         dir,
         stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
     }
+}
+
+/// Run `deploy/run_local.sh --no-build --run-id RUN_ID ARGS` on the run directory as it is
+/// (not removed first): for `--resume` and for launches that must be refused.
+pub fn relaunch(run_id: &str, args: &[&str]) -> RunOutcome {
+    build_binaries();
+    let out = Command::new(repo_root().join("deploy/run_local.sh"))
+        .args(["--no-build", "--run-id", run_id])
+        .args(args)
+        .output()
+        .expect("run_local.sh starts");
+    RunOutcome {
+        status: out.status,
+        dir: repo_root().join("runs").join(run_id),
+        stderr: String::from_utf8_lossy(&out.stderr).into_owned(),
+    }
+}
+
+/// Start a fresh run (its directory removed first) in the background, stderr piped.
+pub fn launch_background(run_id: &str, args: &[&str]) -> Child {
+    build_binaries();
+    let _ = std::fs::remove_dir_all(repo_root().join("runs").join(run_id));
+    Command::new(repo_root().join("deploy/run_local.sh"))
+        .args(["--no-build", "--run-id", run_id])
+        .args(args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run_local.sh starts")
+}
+
+/// Wait until `done` holds (checked every 50 ms); fails the test after `timeout`.
+pub fn wait_for(what: &str, timeout: Duration, mut done: impl FnMut() -> bool) {
+    let start = Instant::now();
+    while !done() {
+        assert!(start.elapsed() < timeout, "timed out waiting for {what}");
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Data rows of `metrics/epochs.csv` written so far (0 before the file exists).
+pub fn epochs_written(dir: &Path) -> usize {
+    std::fs::read_to_string(dir.join("metrics/epochs.csv"))
+        .map(|t| t.lines().count().saturating_sub(1))
+        .unwrap_or(0)
 }
 
 /// Files in /dev/shm that belong to `run_id`.

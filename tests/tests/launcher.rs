@@ -1,0 +1,118 @@
+//! End to end, the launcher with the real roles: a run stopped by SIGTERM, and a run whose
+//! launcher was killed with SIGKILL, both continue with `--resume` to exactly the metrics of an
+//! uninterrupted run; a live run cannot be launched twice; `--resume` refuses a changed config.
+
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::Duration;
+
+use imagine_e2e::{
+    assert_nothing_left, epochs_written, launch_background, metrics_without_timing,
+    processes_of, relaunch, repo_root, wait_for,
+};
+
+const ARGS: [&str; 6] = ["--preset", "smoke", "--actors", "2", "--epochs", "6"];
+
+/// The metrics of an uninterrupted 6-epoch smoke run (computed once per test process).
+fn reference() -> &'static Vec<Vec<String>> {
+    static REF: OnceLock<Vec<Vec<String>>> = OnceLock::new();
+    REF.get_or_init(|| {
+        let run = format!("e2e-launch-ref-{}", std::process::id());
+        let out = launch_background(&run, &ARGS).wait_with_output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let dir = repo_root().join("runs").join(&run);
+        let m = metrics_without_timing(&dir);
+        assert_eq!(m.len(), 7);
+        let _ = std::fs::remove_dir_all(&dir);
+        m
+    })
+}
+
+fn signal(pid: u32, sig: &str) {
+    let st = Command::new("kill")
+        .args([sig, &pid.to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+}
+
+#[test]
+fn a_run_stopped_by_sigterm_resumes_to_the_metrics_of_an_uninterrupted_run() {
+    let run = format!("e2e-launch-term-{}", std::process::id());
+    let dir = repo_root().join("runs").join(&run);
+    let child = launch_background(&run, &ARGS);
+    wait_for("2 epochs", Duration::from_secs(180), || {
+        epochs_written(&dir) >= 2
+    });
+
+    // While it runs, a second launch of the same run is refused at once, naming its launcher.
+    let twice = relaunch(&run, &["--resume"]);
+    assert_eq!(twice.status.code(), Some(2), "{}", twice.stderr);
+    assert!(
+        twice
+            .stderr
+            .contains(&format!("run {run} is live: its launcher (pid {}) holds ", child.id())),
+        "{}",
+        twice.stderr
+    );
+
+    signal(child.id(), "-TERM");
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    let last = stderr.lines().last().unwrap();
+    let epoch: u64 = last
+        .strip_prefix("stopped at epoch ")
+        .and_then(|r| r.split(' ').next())
+        .and_then(|e| e.parse().ok())
+        .unwrap_or_else(|| panic!("{last}"));
+    assert!((2..6).contains(&epoch), "{last}");
+    assert!(
+        last.ends_with(&format!(
+            " of 6; resume with deploy/run_local.sh --resume --run-id {run}"
+        )),
+        "{last}"
+    );
+    assert_nothing_left(&run);
+    let log = std::fs::read_to_string(dir.join("logs/launcher.log")).unwrap();
+    assert!(log.contains("SIGTERM received: stopping the run"), "{log}");
+
+    // A changed value is refused; a fresh launch of the same id too.
+    let changed = relaunch(&run, &["--resume", "--epochs", "8"]);
+    assert_eq!(changed.status.code(), Some(2), "{}", changed.stderr);
+    assert!(
+        changed
+            .stderr
+            .contains(&format!("--resume: run.epochs is 6 in runs/{run}/config.toml, 8 now")),
+        "{}",
+        changed.stderr
+    );
+    let fresh = relaunch(&run, &ARGS);
+    assert_eq!(fresh.status.code(), Some(2), "{}", fresh.stderr);
+    assert!(fresh.stderr.contains("exists; continue it with --resume"), "{}", fresh.stderr);
+
+    let resumed = relaunch(&run, &["--resume"]);
+    assert!(resumed.status.success(), "{}", resumed.stderr);
+    assert_eq!(&metrics_without_timing(&dir), reference(), "stopped and resumed");
+    assert_nothing_left(&run);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_killed_launcher_takes_its_roles_along_and_resume_finishes_the_run() {
+    let run = format!("e2e-launch-kill9-{}", std::process::id());
+    let dir = repo_root().join("runs").join(&run);
+    let child = launch_background(&run, &ARGS);
+    wait_for("1 epoch", Duration::from_secs(180), || epochs_written(&dir) >= 1);
+    signal(child.id(), "-KILL");
+    let _ = child.wait_with_output();
+    // PR_SET_PDEATHSIG: every role got SIGTERM when its launcher died.
+    wait_for("the roles to exit", Duration::from_secs(60), || {
+        processes_of(&run).is_empty()
+    });
+    let resumed = relaunch(&run, &["--resume"]);
+    assert!(resumed.status.success(), "{}", resumed.stderr);
+    assert_eq!(&metrics_without_timing(&dir), reference(), "killed and resumed");
+    assert_nothing_left(&run);
+    let _ = std::fs::remove_dir_all(&dir);
+}
