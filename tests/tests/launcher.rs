@@ -7,8 +7,8 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 use imagine_e2e::{
-    assert_nothing_left, epochs_written, launch_background, metrics_without_timing,
-    processes_of, relaunch, repo_root, wait_for,
+    assert_nothing_left, epochs_written, launch_background, metrics_without_timing, processes_of,
+    relaunch, repo_root, wait_for,
 };
 
 const ARGS: [&str; 6] = ["--preset", "smoke", "--actors", "2", "--epochs", "6"];
@@ -19,7 +19,11 @@ fn reference() -> &'static Vec<Vec<String>> {
     REF.get_or_init(|| {
         let run = format!("e2e-launch-ref-{}", std::process::id());
         let out = launch_background(&run, &ARGS).wait_with_output().unwrap();
-        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let dir = repo_root().join("runs").join(&run);
         let m = metrics_without_timing(&dir);
         assert_eq!(m.len(), 7);
@@ -49,9 +53,10 @@ fn a_run_stopped_by_sigterm_resumes_to_the_metrics_of_an_uninterrupted_run() {
     let twice = relaunch(&run, &["--resume"]);
     assert_eq!(twice.status.code(), Some(2), "{}", twice.stderr);
     assert!(
-        twice
-            .stderr
-            .contains(&format!("run {run} is live: its launcher (pid {}) holds ", child.id())),
+        twice.stderr.contains(&format!(
+            "run {run} is live: its launcher (pid {}) holds ",
+            child.id()
+        )),
         "{}",
         twice.stderr
     );
@@ -81,19 +86,27 @@ fn a_run_stopped_by_sigterm_resumes_to_the_metrics_of_an_uninterrupted_run() {
     let changed = relaunch(&run, &["--resume", "--epochs", "8"]);
     assert_eq!(changed.status.code(), Some(2), "{}", changed.stderr);
     assert!(
-        changed
-            .stderr
-            .contains(&format!("--resume: run.epochs is 6 in runs/{run}/config.toml, 8 now")),
+        changed.stderr.contains(&format!(
+            "--resume: run.epochs is 6 in runs/{run}/config.toml, 8 now"
+        )),
         "{}",
         changed.stderr
     );
     let fresh = relaunch(&run, &ARGS);
     assert_eq!(fresh.status.code(), Some(2), "{}", fresh.stderr);
-    assert!(fresh.stderr.contains("exists; continue it with --resume"), "{}", fresh.stderr);
+    assert!(
+        fresh.stderr.contains("exists; continue it with --resume"),
+        "{}",
+        fresh.stderr
+    );
 
     let resumed = relaunch(&run, &["--resume"]);
     assert!(resumed.status.success(), "{}", resumed.stderr);
-    assert_eq!(&metrics_without_timing(&dir), reference(), "stopped and resumed");
+    assert_eq!(
+        &metrics_without_timing(&dir),
+        reference(),
+        "stopped and resumed"
+    );
     assert_nothing_left(&run);
     let _ = std::fs::remove_dir_all(&dir);
 }
@@ -103,7 +116,9 @@ fn a_killed_launcher_takes_its_roles_along_and_resume_finishes_the_run() {
     let run = format!("e2e-launch-kill9-{}", std::process::id());
     let dir = repo_root().join("runs").join(&run);
     let child = launch_background(&run, &ARGS);
-    wait_for("1 epoch", Duration::from_secs(180), || epochs_written(&dir) >= 1);
+    wait_for("1 epoch", Duration::from_secs(180), || {
+        epochs_written(&dir) >= 1
+    });
     signal(child.id(), "-KILL");
     let _ = child.wait_with_output();
     // PR_SET_PDEATHSIG: every role got SIGTERM when its launcher died.
@@ -112,7 +127,11 @@ fn a_killed_launcher_takes_its_roles_along_and_resume_finishes_the_run() {
     });
     let resumed = relaunch(&run, &["--resume"]);
     assert!(resumed.status.success(), "{}", resumed.stderr);
-    assert_eq!(&metrics_without_timing(&dir), reference(), "killed and resumed");
+    assert_eq!(
+        &metrics_without_timing(&dir),
+        reference(),
+        "killed and resumed"
+    );
     assert_nothing_left(&run);
     let _ = std::fs::remove_dir_all(&dir);
 }

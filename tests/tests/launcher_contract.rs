@@ -22,15 +22,23 @@ const ARGS: [&str; 6] = ["--preset", "smoke", "--actors", "2", "--epochs", "6"];
 fn sigterm_makes_the_learner_checkpoint_and_exit_3_and_the_manifest_names_the_epoch() {
     let pid = std::process::id();
     let reference = format!("e2e-contract-ref-{pid}");
-    let out = launch_background(&reference, &ARGS).wait_with_output().unwrap();
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = launch_background(&reference, &ARGS)
+        .wait_with_output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let rdir = repo_root().join("runs").join(&reference);
     let expected = metrics_without_timing(&rdir);
 
     let run = format!("e2e-contract-term-{pid}");
     let dir = repo_root().join("runs").join(&run);
     let child = launch_background(&run, &ARGS);
-    wait_for("2 epochs", Duration::from_secs(180), || epochs_written(&dir) >= 2);
+    wait_for("2 epochs", Duration::from_secs(180), || {
+        epochs_written(&dir) >= 2
+    });
     let st = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])
         .status()
@@ -51,7 +59,10 @@ fn sigterm_makes_the_learner_checkpoint_and_exit_3_and_the_manifest_names_the_ep
     .expect("manifest.json is JSON");
     let epoch = manifest["epoch"].as_u64().expect("manifest epoch");
     let learner = manifest["learner"].as_str().expect("manifest learner");
-    assert!(dir.join("checkpoints").join(learner).exists(), "{learner} missing");
+    assert!(
+        dir.join("checkpoints").join(learner).exists(),
+        "{learner} missing"
+    );
     let last = stderr.lines().last().unwrap();
     assert!(
         last.starts_with(&format!("stopped at epoch {epoch} of 6; resume with ")),
