@@ -85,13 +85,13 @@ fn a_run_stopped_by_sigterm_resumes_to_the_metrics_of_an_uninterrupted_run() {
     // A changed value is refused; a fresh launch of the same id too.
     let changed = relaunch(&run, &["--resume", "--epochs", "8"]);
     assert_eq!(changed.status.code(), Some(2), "{}", changed.stderr);
-    assert!(
-        changed.stderr.contains(&format!(
-            "--resume: run.epochs is 6 in runs/{run}/config.toml, 8 now"
-        )),
-        "{}",
-        changed.stderr
+    // The path is shown relative to the current directory when inside it (here it is not).
+    let shown = dir.canonicalize().unwrap();
+    let want = format!(
+        "--resume: run.epochs is 6 in {}/config.toml, 8 now",
+        shown.display()
     );
+    assert!(changed.stderr.contains(&want), "{}", changed.stderr);
     let fresh = relaunch(&run, &ARGS);
     assert_eq!(fresh.status.code(), Some(2), "{}", fresh.stderr);
     assert!(
