@@ -11,9 +11,9 @@ use imagine_e2e::{
     relaunch, repo_root, wait_for,
 };
 
-const ARGS: [&str; 6] = ["--preset", "smoke", "--actors", "2", "--epochs", "6"];
+const ARGS: [&str; 6] = ["--preset", "smoke", "--actors", "2", "--epochs", "12"];
 
-/// The metrics of an uninterrupted 6-epoch smoke run (computed once per test process).
+/// The metrics of an uninterrupted 12-epoch smoke run (computed once per test process).
 fn reference() -> &'static Vec<Vec<String>> {
     static REF: OnceLock<Vec<Vec<String>>> = OnceLock::new();
     REF.get_or_init(|| {
@@ -26,7 +26,7 @@ fn reference() -> &'static Vec<Vec<String>> {
         );
         let dir = repo_root().join("runs").join(&run);
         let m = metrics_without_timing(&dir);
-        assert_eq!(m.len(), 7);
+        assert_eq!(m.len(), 13);
         let _ = std::fs::remove_dir_all(&dir);
         m
     })
@@ -71,10 +71,10 @@ fn a_run_stopped_by_sigterm_resumes_to_the_metrics_of_an_uninterrupted_run() {
         .and_then(|r| r.split(' ').next())
         .and_then(|e| e.parse().ok())
         .unwrap_or_else(|| panic!("{last}"));
-    assert!((2..6).contains(&epoch), "{last}");
+    assert!((2..12).contains(&epoch), "{last}");
     assert!(
         last.ends_with(&format!(
-            " of 6; resume with deploy/run_local.sh --resume --run-id {run}"
+            " of 12; resume with deploy/run_local.sh --resume --run-id {run}"
         )),
         "{last}"
     );
@@ -88,7 +88,7 @@ fn a_run_stopped_by_sigterm_resumes_to_the_metrics_of_an_uninterrupted_run() {
     // The path is shown relative to the current directory when inside it (here it is not).
     let shown = dir.canonicalize().unwrap();
     let want = format!(
-        "--resume: run.epochs is 6 in {}/config.toml, 8 now",
+        "--resume: run.epochs is 12 in {}/config.toml, 8 now",
         shown.display()
     );
     assert!(changed.stderr.contains(&want), "{}", changed.stderr);

@@ -16,7 +16,7 @@ use imagine_e2e::{
     repo_root, wait_for,
 };
 
-const ARGS: [&str; 6] = ["--preset", "smoke", "--actors", "2", "--epochs", "6"];
+const ARGS: [&str; 6] = ["--preset", "smoke", "--actors", "2", "--epochs", "12"];
 
 #[test]
 fn sigterm_makes_the_learner_checkpoint_and_exit_3_and_the_manifest_names_the_epoch() {
@@ -65,7 +65,7 @@ fn sigterm_makes_the_learner_checkpoint_and_exit_3_and_the_manifest_names_the_ep
     );
     let last = stderr.lines().last().unwrap();
     assert!(
-        last.starts_with(&format!("stopped at epoch {epoch} of 6; resume with ")),
+        last.starts_with(&format!("stopped at epoch {epoch} of 12; resume with ")),
         "{last}"
     );
 
