@@ -11,6 +11,7 @@ pub const DEFAULT_PRESET: &str = "smoke";
 #[derive(Parser, Debug, Clone, PartialEq)]
 #[command(
     name = "run_local.sh",
+    bin_name = "deploy/run_local.sh",
     about = "Launch, supervise, stop and resume an IMAGINE run on this machine",
     after_help = "Exit status: 0 every epoch done; 1 failed (a restart budget ran out, or \
 anything else); 2 refused (bad option or config, live run, changed config on --resume, a role \
