@@ -118,10 +118,13 @@ fn parse_preset(s: &str) -> Result<String, String> {
     parse_run_id(s).map_err(|_| format!("{s:?}: a preset is a name in deploy/presets/, not a path"))
 }
 
+/// The longest `--stop-grace`: a day (longer is surely a typo, and must not overflow a clock).
+const MAX_GRACE: f64 = 86_400.0;
+
 fn parse_seconds(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
-        Ok(x) if x.is_finite() && x >= 0.0 => Ok(x),
-        _ => Err(format!("{s:?}: expected a number of seconds ≥ 0")),
+        Ok(x) if (0.0..=MAX_GRACE).contains(&x) => Ok(x),
+        _ => Err(format!("{s:?}: expected seconds from 0 to {MAX_GRACE}")),
     }
 }
 
@@ -194,6 +197,8 @@ mod tests {
             &["--preset", "../x"],
             &["--stop-grace", "-1"],
             &["--stop-grace", "inf"],
+            &["--stop-grace", "nan"],
+            &["--stop-grace", "1e30"],
             &["--actors", "two"],
             &["--max-restarts", "-1"],
             &["--epoch", "3"],

@@ -380,7 +380,7 @@ reward-trainer from their checkpoints in {} s",
         let bin = p.bin_dir.join(role.binary());
         let stderr = self.stderr_path(role);
         let fail = |what: &Path, e: std::io::Error| {
-            Outcome::Failed(format!("cannot start the {role}: {}: {e}", what.display()))
+            Outcome::Failed(format!("cannot start {role}: {}: {e}", what.display()))
         };
         let file = OpenOptions::new()
             .create(true)
