@@ -1,0 +1,220 @@
+#!/usr/bin/env bash
+# A real single-node Slurm (munged, slurmctld, slurmd from Debian's slurm-wlm and munge) runs
+# deploy/sweep's job arrays:
+#   (a) deploy/sweeps/ci-smoke.toml (2 conditions × 2 seeds of the smoke preset): 4 runs done,
+#       complete metrics, `deploy/sweep status` all done, one report with both groups;
+#   (b) a longer run requeued mid-run (`scontrol requeue`, after its first checkpoint): it
+#       resumes from its checkpoint and ends with the metrics of an uninterrupted run of the
+#       same seed (timing and memory columns aside).
+# Called by .ci/run after the cargo tests. Fails (never skips) when Slurm is missing. Runs
+# itself in a new PID namespace, so finished job steps are reaped and nothing outlives it.
+#   tests/slurm/run.sh            KEEP=1 keeps the temporary directory
+set -euo pipefail
+
+if [ "${IMAGINE_SLURM_TEST_NS:-}" != 1 ]; then
+  command -v unshare >/dev/null || { echo "tests/slurm/run.sh: FAIL: unshare (util-linux) is missing" >&2; exit 1; }
+  exec env IMAGINE_SLURM_TEST_NS=1 unshare --fork --pid --mount-proc "$0" "$@"
+fi
+
+start=$(date +%s)
+repo=$(cd "$(dirname "$0")/../.." && pwd)
+cd "$repo"
+fail() { echo "tests/slurm/run.sh: FAIL: $*" >&2; exit 1; }
+say() { echo "tests/slurm/run.sh: $*" >&2; }
+
+for b in munged slurmctld slurmd sbatch squeue scontrol sinfo; do
+  command -v "$b" >/dev/null ||
+    fail "$b not found: Slurm is not installed (apt-get install -y slurm-wlm munge; .ci/run does this)"
+done
+
+T=$(mktemp -d /tmp/imagine-slurm.XXXXXX)
+daemons=()
+stop_daemons() {
+  local p i
+  # Reverse order: slurmd, slurmctld, then munged (the others authenticate through it).
+  for ((i = ${#daemons[@]} - 1; i >= 0; i--)); do
+    p=${daemons[$i]}
+    kill -TERM "$p" 2>/dev/null || continue
+    for _ in $(seq 1 100); do kill -0 "$p" 2>/dev/null || break; sleep 0.1; done
+    kill -KILL "$p" 2>/dev/null || true
+    wait "$p" 2>/dev/null || true
+  done
+  daemons=()
+}
+finish() {
+  local rc=$?
+  stop_daemons
+  if [ "$rc" != 0 ]; then
+    for f in "$T"/slurmctld.log "$T"/slurmd.log; do
+      [ -f "$f" ] && { echo "--- last lines of $f" >&2; tail -n 20 "$f" >&2; }
+    done
+    for f in "$T"/runs/*/slurm/logs/*.out; do
+      [ -f "$f" ] && { echo "--- $f" >&2; tail -n 20 "$f" >&2; }
+    done
+  fi
+  if [ "${KEEP:-0}" = 1 ] || [ "$rc" != 0 ]; then
+    echo "tests/slurm/run.sh: files kept in $T" >&2
+  else
+    rm -rf "$T"
+  fi
+  echo "tests/slurm/run.sh: $([ "$rc" = 0 ] && echo PASS || echo FAIL) in $(($(date +%s) - start)) s wall time" >&2
+  exit "$rc"
+}
+trap finish EXIT
+trap 'exit 130' INT TERM
+
+# Poll COMMAND until it succeeds or SECONDS pass: `until_ok SECONDS WHAT COMMAND…`.
+until_ok() {
+  local limit=$1 what=$2 t0
+  shift 2
+  t0=$(date +%s)
+  until "$@" >/dev/null 2>&1; do
+    [ $(($(date +%s) - t0)) -lt "$limit" ] || fail "timed out after ${limit}s waiting for $what"
+    sleep 0.2
+  done
+}
+
+# ---- the cluster --------------------------------------------------------------------------
+say "building the workspace binaries"
+timeout 3600 cargo build --release --workspace --bins -q || fail "cargo build failed"
+
+H=$(hostname -s)
+mkdir -p "$T/munge" "$T/state" "$T/spool"
+chmod 700 "$T/munge"
+dd if=/dev/urandom of="$T/munge/munge.key" bs=1 count=1024 status=none
+chmod 400 "$T/munge/munge.key"
+munged --foreground --force -S "$T/munge/munge.sock" --key-file="$T/munge/munge.key" \
+  --pid-file="$T/munge/munged.pid" --log-file="$T/munge/munged.log" \
+  --seed-file="$T/munge/munged.seed" &
+daemons+=($!)
+until_ok 30 "munged" sh -c "munge -n -S '$T/munge/munge.sock' | unmunge -S '$T/munge/munge.sock'"
+
+cat >"$T/slurm.conf" <<EOF
+ClusterName=imagine
+SlurmctldHost=$H
+SlurmUser=root
+SlurmdUser=root
+AuthType=auth/munge
+CredType=cred/munge
+AuthInfo=socket=$T/munge/munge.sock
+StateSaveLocation=$T/state
+SlurmdSpoolDir=$T/spool
+SlurmctldPidFile=$T/slurmctld.pid
+SlurmdPidFile=$T/slurmd.pid
+SlurmctldLogFile=$T/slurmctld.log
+SlurmdLogFile=$T/slurmd.log
+SlurmctldPort=6817
+SlurmdPort=6818
+ProctrackType=proctrack/linuxproc
+TaskPlugin=task/none
+JobAcctGatherType=jobacct_gather/none
+AccountingStorageType=accounting_storage/none
+MpiDefault=none
+SelectType=select/cons_tres
+SelectTypeParameters=CR_Core
+ReturnToService=2
+NodeName=$H CPUs=$(nproc) State=UNKNOWN
+PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
+EOF
+export SLURM_CONF="$T/slurm.conf"
+slurmctld -D -i -f "$SLURM_CONF" &
+daemons+=($!)
+until_ok 60 "slurmctld" scontrol ping
+slurmd -D -f "$SLURM_CONF" &
+daemons+=($!)
+node_idle() { sinfo -h -n "$H" -o %T | grep -qx idle; }
+until_ok 60 "node $H to be idle" node_idle
+say "slurm up: $(sinfo -h -o '%P %D %T %c')"
+
+# Wait until job $1 has no task left in the queue (at most $2 seconds).
+job_gone() { [ -z "$(squeue -h -j "$1" -o %i 2>/dev/null)" ]; }
+# epochs.csv rows of run directory $1 (header excluded).
+rows() { if [ -f "$1/metrics/epochs.csv" ]; then echo $(($(wc -l <"$1/metrics/epochs.csv") - 1)); else echo 0; fi; }
+epochs_of() { sed -n 's/^epochs = //p' "$1/config.toml" | head -1; }
+# epochs.csv without timing and memory columns (they differ between identical runs).
+no_timing() {
+  awk -F, 'NR == 1 { for (i = 1; i <= NF; i++) keep[i] = !($i ~ /^seconds/ || $i ~ /per_s$/ || $i ~ /_seconds$/ || $i ~ /_mib$/) }
+           { s = ""; for (i = 1; i <= NF; i++) if (keep[i]) s = s (s == "" ? "" : ",") $i; print s }' "$1/metrics/epochs.csv"
+}
+job_of() { tail -n 1 "$1/slurm/jobs.txt" | cut -f1; }
+runs=$T/runs
+
+# ---- (a) the CI smoke sweep -----------------------------------------------------------------
+say "(a) submitting deploy/sweeps/ci-smoke.toml"
+timeout 120 deploy/sweep submit deploy/sweeps/ci-smoke.toml --runs-dir "$runs" --no-build ||
+  fail "deploy/sweep submit failed"
+job=$(job_of "$runs/ci-smoke")
+[ -n "$job" ] || fail "no job id recorded in $runs/ci-smoke/slurm/jobs.txt"
+grep -q -- '--array=0-3$' "$runs/ci-smoke/slurm/sweep.sbatch" || fail "the job array is not 0-3"
+until_ok 600 "job $job (ci-smoke) to leave the queue" job_gone "$job"
+n=0
+for id in ci-smoke-imagination-s0 ci-smoke-no-imagination-s0 ci-smoke-imagination-s1 ci-smoke-no-imagination-s1; do
+  d="$runs/$id"
+  [ -f "$d/config.toml" ] || fail "$id: no config.toml"
+  e=$(epochs_of "$d")
+  r=$(rows "$d")
+  [ "$r" = "$e" ] || fail "$id: $r epoch rows, configured $e"
+  grep -q "exited code=0" "$runs/ci-smoke/state/$id" || fail "$id: launcher did not exit 0: $(cat "$runs/ci-smoke/state/$id")"
+  n=$((n + 1))
+done
+[ "$n" = 4 ] || fail "expected 4 runs, checked $n"
+grep -q '^onset = "never"' "$runs/ci-smoke-no-imagination-s0/config.toml" || fail "the override did not reach the run's config"
+status=$(timeout 60 deploy/sweep status deploy/sweeps/ci-smoke.toml --runs-dir "$runs") || fail "deploy/sweep status failed"
+echo "$status"
+[ "$(echo "$status" | awk '$2 == "done"' | wc -l)" = 4 ] || fail "status does not show 4 done runs"
+echo "$status" | grep -q "^4 runs: 4 done" || fail "status summary is not '4 runs: 4 done'"
+timeout 120 deploy/sweep report deploy/sweeps/ci-smoke.toml --runs-dir "$runs" || fail "deploy/sweep report failed"
+rep="$runs/ci-smoke/report/report.md"
+[ -f "$rep" ] || fail "no report at $rep"
+grep -q "imagination" "$rep" && grep -q "no-imagination" "$rep" || fail "the report does not have both groups"
+grep -qi "welch" "$rep" || fail "the report has no Welch's t-test"
+say "(a) passed: 4 runs done, status and report checked"
+
+# ---- (b) a task requeued mid-run resumes from its checkpoint --------------------------------
+cat >"$T/ci-requeue.toml" <<'EOF'
+name = "ci-requeue"
+seeds = [0]
+[resources]
+cores = 1
+time_limit = "00:15:00"
+[slurm]
+grace_seconds = 30
+[[condition]]
+name = "requeued"
+preset = "smoke"
+overrides.run.epochs = 16
+[[condition]]
+name = "reference"
+preset = "smoke"
+overrides.run.epochs = 16
+EOF
+say "(b) submitting a 16-epoch run and its uninterrupted reference"
+timeout 120 deploy/sweep submit "$T/ci-requeue.toml" --runs-dir "$runs" --no-build || fail "submit (b) failed"
+job=$(job_of "$runs/ci-requeue")
+run=$runs/ci-requeue-requeued-s0
+ref=$runs/ci-requeue-reference-s0
+task=$(awk -F'\t' '$2 == "ci-requeue-requeued-s0" { print $1 }' "$runs/ci-requeue/slurm/tasks.tsv")
+[ -n "$task" ] || fail "no task for ci-requeue-requeued-s0 in tasks.tsv"
+first_checkpoint() { [ -f "$run/checkpoints/learner.epoch" ] || [ -f "$run/checkpoints/manifest.json" ]; }
+until_ok 300 "the first checkpoint of $run" first_checkpoint
+at=$(rows "$run")
+total=$(epochs_of "$run")
+[ "$at" -lt "$total" ] || fail "the run finished ($at of $total epochs) before it could be requeued: make it longer"
+scontrol requeue "${job}_${task}" || fail "scontrol requeue ${job}_${task} failed"
+say "(b) requeued task ${job}_${task} after $at of $total epochs"
+until_ok 900 "job $job (ci-requeue) to leave the queue" job_gone "$job"
+log="$runs/ci-requeue/slurm/logs/${job}_${task}.out"
+[ "$(grep -c ': run ci-requeue-requeued-s0 ' "$log")" -ge 2 ] || fail "task ${job}_${task} did not start twice (see $log)"
+grep ': run ci-requeue-requeued-s0 ' "$log" | tail -n 1 | grep -q -- '--resume' || fail "the requeued task did not pass --resume"
+grep -q "resumed from checkpoint" "$run/logs/learner-0.log" ||
+  fail "the requeued run's learner log does not say 'resumed from checkpoint' (see $run/logs/)"
+[ "$(rows "$run")" = 16 ] || fail "the requeued run has $(rows "$run") epoch rows, expected 16"
+[ "$(rows "$ref")" = 16 ] || fail "the reference run has $(rows "$ref") epoch rows, expected 16"
+if ! diff <(no_timing "$ref") <(no_timing "$run") >"$T/metrics.diff"; then
+  head -n 20 "$T/metrics.diff" >&2
+  fail "the requeued run's metrics differ from the uninterrupted run's (diff above: < reference, > requeued)"
+fi
+status=$(timeout 60 deploy/sweep status "$T/ci-requeue.toml" --runs-dir "$runs") || fail "status (b) failed"
+echo "$status"
+echo "$status" | grep -q "^2 runs: 2 done" || fail "status (b) does not show 2 done runs"
+say "(b) passed: requeued after $at epochs, resumed from its checkpoint, same metrics as the reference"
