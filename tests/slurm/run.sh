@@ -45,7 +45,7 @@ finish() {
   local rc=$?
   stop_daemons
   if [ "$rc" != 0 ]; then
-    for f in "$T"/slurmctld.log "$T"/slurmd.log; do
+    for f in "$T"/slurmctld.log "$T"/slurmd.log "$T"/munged.out; do
       [ -f "$f" ] && { echo "--- last lines of $f" >&2; tail -n 20 "$f" >&2; }
     done
     for f in "$T"/runs/*/slurm/logs/*.out; do
@@ -85,7 +85,7 @@ dd if=/dev/urandom of="$T/munge/munge.key" bs=1 count=1024 status=none
 chmod 400 "$T/munge/munge.key"
 munged --foreground --force -S "$T/munge/munge.sock" --key-file="$T/munge/munge.key" \
   --pid-file="$T/munge/munged.pid" --log-file="$T/munge/munged.log" \
-  --seed-file="$T/munge/munged.seed" &
+  --seed-file="$T/munge/munged.seed" >>"$T/munged.out" 2>&1 &
 daemons+=($!)
 until_ok 30 "munged" sh -c "munge -n -S '$T/munge/munge.sock' | unmunge -S '$T/munge/munge.sock'"
 
@@ -117,10 +117,10 @@ NodeName=$H CPUs=$(nproc) State=UNKNOWN
 PartitionName=debug Nodes=ALL Default=YES MaxTime=INFINITE State=UP
 EOF
 export SLURM_CONF="$T/slurm.conf"
-slurmctld -D -i -f "$SLURM_CONF" &
+slurmctld -D -i -f "$SLURM_CONF" >>"$T/slurmctld.out" 2>&1 &
 daemons+=($!)
 until_ok 60 "slurmctld" scontrol ping
-slurmd -D -f "$SLURM_CONF" &
+slurmd -D -f "$SLURM_CONF" >>"$T/slurmd.out" 2>&1 &
 daemons+=($!)
 node_idle() { sinfo -h -n "$H" -o %T | grep -qx idle; }
 until_ok 60 "node $H to be idle" node_idle
@@ -166,8 +166,10 @@ echo "$status" | grep -q "^4 runs: 4 done" || fail "status summary is not '4 run
 timeout 120 deploy/sweep report deploy/sweeps/ci-smoke.toml --runs-dir "$runs" || fail "deploy/sweep report failed"
 rep="$runs/ci-smoke/report/report.md"
 [ -f "$rep" ] || fail "no report at $rep"
-grep -q "imagination" "$rep" && grep -q "no-imagination" "$rep" || fail "the report does not have both groups"
-grep -qi "welch" "$rep" || fail "the report has no Welch's t-test"
+grep -q '^- \*\*imagination\*\*: 2 run(s)' "$rep" && grep -q '^- \*\*no-imagination\*\*: 2 run(s)' "$rep" ||
+  fail "the report does not have both groups of 2 runs ($rep)"
+grep -q "^## Welch's t-tests" "$rep" && grep -q '^| final SR_test | imagination | no-imagination |' "$rep" ||
+  fail "the report has no Welch's t-test between the two groups ($rep)"
 say "(a) passed: 4 runs done, status and report checked"
 
 # ---- (b) a task requeued mid-run resumes from its checkpoint --------------------------------
@@ -202,12 +204,18 @@ total=$(epochs_of "$run")
 [ "$at" -lt "$total" ] || fail "the run finished ($at of $total epochs) before it could be requeued: make it longer"
 scontrol requeue "${job}_${task}" || fail "scontrol requeue ${job}_${task} failed"
 say "(b) requeued task ${job}_${task} after $at of $total epochs"
+# Slurm holds a requeued job for about two minutes (its begin time); release it now so the
+# test does not wait for that.
+task_pending() { squeue -h -j "${job}_${task}" -o %T | grep -qx PENDING; }
+until_ok 60 "the requeued task to be pending" task_pending
+scontrol update JobId="${job}_${task}" StartTime=now || fail "could not move the requeued task's start time"
 until_ok 900 "job $job (ci-requeue) to leave the queue" job_gone "$job"
 log="$runs/ci-requeue/slurm/logs/${job}_${task}.out"
 [ "$(grep -c ': run ci-requeue-requeued-s0 ' "$log")" -ge 2 ] || fail "task ${job}_${task} did not start twice (see $log)"
 grep ': run ci-requeue-requeued-s0 ' "$log" | tail -n 1 | grep -q -- '--resume' || fail "the requeued task did not pass --resume"
-grep -q "resumed from checkpoint" "$run/logs/learner-0.log" ||
+resumed=$(grep "resumed from checkpoint" "$run/logs/learner-0.log") ||
   fail "the requeued run's learner log does not say 'resumed from checkpoint' (see $run/logs/)"
+say "(b) learner: ${resumed#*Z }"
 [ "$(rows "$run")" = 16 ] || fail "the requeued run has $(rows "$run") epoch rows, expected 16"
 [ "$(rows "$ref")" = 16 ] || fail "the reference run has $(rows "$ref") epoch rows, expected 16"
 if ! diff <(no_timing "$ref") <(no_timing "$run") >"$T/metrics.diff"; then

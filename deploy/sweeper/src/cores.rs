@@ -82,9 +82,8 @@ impl Mask {
     /// one system call, so it may run between fork and exec.
     pub fn apply(&self) -> std::io::Result<()> {
         // SAFETY: the set lives in self for the duration of the call.
-        let rc = unsafe {
-            libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.0)
-        };
+        let rc =
+            unsafe { libc::sched_setaffinity(0, std::mem::size_of::<libc::cpu_set_t>(), &self.0) };
         if rc == 0 {
             Ok(())
         } else {
@@ -116,10 +115,7 @@ mod tests {
         assert_eq!(slots(4, 2, Some(9)), 2);
         assert_eq!(slots(4, 2, Some(0)), 1);
         // The sets follow the mask this process has, gaps included.
-        assert_eq!(
-            partition(&[1, 3, 5, 7], 2, 2),
-            vec![vec![1, 3], vec![5, 7]]
-        );
+        assert_eq!(partition(&[1, 3, 5, 7], 2, 2), vec![vec![1, 3], vec![5, 7]]);
     }
 
     #[test]

@@ -170,7 +170,7 @@ pub fn run(
             let slot = free.pop().expect("not empty");
             started += 1;
             let cond = &condition_files[run.condition];
-            match start(sweep, layout, &run, cond, &sets[slot], &opts.repo) {
+            match start(layout, &run, cond, &sets[slot], &opts.repo) {
                 Ok(child) => {
                     eprintln!(
                         "start   {} ({started}/{total}) on cores {}",
@@ -222,12 +222,11 @@ pub fn run(
     }
 
     if SIGNALS.load(Ordering::SeqCst) > 0 {
+        let left = queue.len() + live.len() + unfinished.len();
         stop_all(layout, sweep, &mut live, opts)?;
         eprintln!(
-            "sweep {} stopped: {} runs not finished yet; continue with:\n  {}",
-            sweep.name,
-            queue.len() + live.len() + unfinished.len(),
-            opts.continue_cmd
+            "sweep {} stopped: {left} runs not finished yet; continue with:\n  {}",
+            sweep.name, opts.continue_cmd
         );
         return Ok(Outcome::Stopped);
     }
@@ -241,8 +240,7 @@ pub fn run(
 
 /// A shell's view of how a child ended: its code, or 128 + the signal that killed it.
 fn exit_code(st: std::process::ExitStatus) -> i32 {
-    st.code()
-        .unwrap_or_else(|| 128 + st.signal().unwrap_or(0))
+    st.code().unwrap_or_else(|| 128 + st.signal().unwrap_or(0))
 }
 
 fn record_exit(layout: &Layout, run: &RunSpec, code: i32) -> Result<(), Error> {
@@ -278,7 +276,6 @@ pub fn launcher_args(layout: &Layout, run: &RunSpec, condition_file: &Path) -> V
 }
 
 fn start(
-    _sweep: &Sweep,
     layout: &Layout,
     run: &RunSpec,
     condition_file: &Path,
@@ -321,9 +318,12 @@ fn start(
             mask.apply()
         });
     }
-    let child = cmd
-        .spawn()
-        .map_err(|e| Error::Failed(format!("{}: {e}", repo.join("deploy/run_local.sh").display())))?;
+    let child = cmd.spawn().map_err(|e| {
+        Error::Failed(format!(
+            "{}: {e}",
+            repo.join("deploy/run_local.sh").display()
+        ))
+    })?;
     status::write_record(
         &layout.state_file(&run.id),
         &Record::Running {

@@ -103,7 +103,12 @@ fn find_repo(given: Option<PathBuf>) -> anyhow::Result<PathBuf> {
     exe.ancestors()
         .find(|p| is_repo(p))
         .map(Path::to_path_buf)
-        .ok_or_else(|| anyhow::anyhow!("cannot find the repository from {}; pass --repo", exe.display()))
+        .ok_or_else(|| {
+            anyhow::anyhow!(
+                "cannot find the repository from {}; pass --repo",
+                exe.display()
+            )
+        })
 }
 
 fn resolve(opts: &SweepOpts, repo: &Path) -> Result<Sweep, Error> {

@@ -67,7 +67,10 @@ pub fn unknown_override_keys(overrides: &Table, schema: &Table) -> Vec<(String, 
                 let keys: Vec<&str> = known.keys().map(String::as_str).collect();
                 out.push((
                     format!("{section}.{key}"),
-                    format!("unknown key (the {section} section has: {})", keys.join(", ")),
+                    format!(
+                        "unknown key (the {section} section has: {})",
+                        keys.join(", ")
+                    ),
                 ));
             }
         }
@@ -78,11 +81,7 @@ pub fn unknown_override_keys(overrides: &Table, schema: &Table) -> Vec<(String, 
 /// The first key (dotted) whose value differs between two configs, with both values
 /// (`None` where one side lacks the key).
 pub fn first_difference(a: &Table, b: &Table) -> Option<(String, Option<Value>, Option<Value>)> {
-    fn walk(
-        prefix: &str,
-        a: &Table,
-        b: &Table,
-    ) -> Option<(String, Option<Value>, Option<Value>)> {
+    fn walk(prefix: &str, a: &Table, b: &Table) -> Option<(String, Option<Value>, Option<Value>)> {
         let mut keys: Vec<&String> = a.keys().chain(b.keys()).collect();
         keys.sort();
         keys.dedup();
@@ -122,18 +121,24 @@ mod tests {
         let m = merge_overrides(&preset, &over);
         assert_eq!(
             m,
-            t("[run]\nepochs = 20\nactors = 2\n[eval]\ntest_every = 2\n[policy]\nbatch_per_worker = 16\n")
+            t(
+                "[run]\nepochs = 20\nactors = 2\n[eval]\ntest_every = 2\n[policy]\nbatch_per_worker = 16\n"
+            )
         );
     }
 
     #[test]
     fn a_table_value_is_replaced_wholesale() {
-        let preset = t("[social_partner]\navailability = { kind = \"first_episodes\", episodes = 10020 }\nfeedback = \"exhaustive\"\n");
+        let preset = t(
+            "[social_partner]\navailability = { kind = \"first_episodes\", episodes = 10020 }\nfeedback = \"exhaustive\"\n",
+        );
         let over = t("[social_partner]\navailability = { kind = \"probability\", p = 0.5 }\n");
         let m = merge_overrides(&preset, &over);
         assert_eq!(
             m,
-            t("[social_partner]\navailability = { kind = \"probability\", p = 0.5 }\nfeedback = \"exhaustive\"\n")
+            t(
+                "[social_partner]\navailability = { kind = \"probability\", p = 0.5 }\nfeedback = \"exhaustive\"\n"
+            )
         );
         let preset = t("[imagination]\nonset = { from_epoch = 0 }\n");
         let m = merge_overrides(&preset, &t("[imagination]\nonset = \"never\"\n"));
@@ -171,12 +176,13 @@ mod tests {
         let b = t("[run]\nepochs = 8\nseed = 0\n[eval]\nx = 1\n");
         assert_eq!(
             first_difference(&a, &b),
-            Some(("run.epochs".into(), Some(Value::Integer(6)), Some(Value::Integer(8))))
+            Some((
+                "run.epochs".into(),
+                Some(Value::Integer(6)),
+                Some(Value::Integer(8))
+            ))
         );
         let c = t("[run]\nepochs = 6\nseed = 0\n");
-        assert_eq!(
-            first_difference(&a, &c).map(|d| d.0),
-            Some("eval".into())
-        );
+        assert_eq!(first_difference(&a, &c).map(|d| d.0), Some("eval".into()));
     }
 }

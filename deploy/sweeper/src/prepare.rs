@@ -48,13 +48,13 @@ pub fn imagine_config(repo: &Path) -> Result<PathBuf, Error> {
 
 fn read_table(path: &Path) -> Result<toml::Table, Error> {
     let text = std::fs::read_to_string(path).at(path)?;
-    toml::from_str(&text).map_err(|e| {
-        Error::Input(crate::spec::locate(&text, &path.display().to_string(), &e))
-    })
+    toml::from_str(&text)
+        .map_err(|e| Error::Input(crate::spec::locate(&text, &path.display().to_string(), &e)))
 }
 
-/// Run `imagine-config` on `file`; its one-line complaint on failure.
-fn resolve(bin: &Path, file: Option<&Path>, out: &Path) -> Result<(), String> {
+/// Run `imagine-config` on `file`; on failure its complaint, with the dotted key it is about
+/// when it names one (by key, or by a line of `file`).
+fn resolve(bin: &Path, file: Option<&Path>, out: &Path) -> Result<(), (Option<String>, String)> {
     let mut cmd = Command::new(bin);
     if let Some(f) = file {
         cmd.arg("--file").arg(f);
@@ -63,24 +63,60 @@ fn resolve(bin: &Path, file: Option<&Path>, out: &Path) -> Result<(), String> {
         .arg("--out")
         .arg(out)
         .output()
-        .map_err(|e| format!("{}: {e}", bin.display()))?;
+        .map_err(|e| (None, format!("{}: {e}", bin.display())))?;
     if o.status.success() {
         return Ok(());
     }
     let err = String::from_utf8_lossy(&o.stderr);
-    let line = err.lines().find(|l| !l.trim().is_empty()).unwrap_or("failed");
+    let line = err
+        .lines()
+        .find(|l| !l.trim().is_empty())
+        .unwrap_or("failed");
     let line = line.strip_prefix("imagine-config: ").unwrap_or(line);
-    // The merged file is ours, not the user's: name the condition instead of its path.
-    let line = match file {
-        Some(f) => line.replace(&format!("{}: ", f.display()), ""),
-        None => line.to_string(),
+    let Some(f) = file else {
+        return Err((None, line.to_string()));
     };
-    Err(line)
+    // The merged file is ours, not the user's: turn "FILE (line N): msg" into the key on
+    // line N, and "FILE: key: msg" / "key: msg" into the key.
+    let fname = f.display().to_string();
+    let rest = line.strip_prefix(&fname).unwrap_or(line);
+    if let Some(after) = rest.strip_prefix(" (line ")
+        && let Some((n, msg)) = after.split_once("): ")
+        && let Ok(n) = n.parse::<usize>()
+    {
+        let text = std::fs::read_to_string(f).unwrap_or_default();
+        let offset: usize = text.split_inclusive('\n').take(n - 1).map(str::len).sum();
+        let indent = text[offset..].len() - text[offset..].trim_start().len();
+        let key = crate::spec::key_path_at(&text, offset + indent);
+        return Err((key, msg.to_string()));
+    }
+    let rest = rest.strip_prefix(": ").unwrap_or(rest);
+    match rest.split_once(": ") {
+        Some((key, msg)) if !key.contains(' ') && key.contains('.') => {
+            Err((Some(key.to_string()), msg.to_string()))
+        }
+        _ => Err((None, rest.to_string())),
+    }
+}
+
+/// The `SECTION.KEY` of `overrides` that `key` (a dotted path, maybe deeper) falls under.
+fn override_key(overrides: &toml::Table, key: &str) -> Option<String> {
+    let mut parts = key.splitn(3, '.');
+    let (section, name) = (parts.next()?, parts.next()?);
+    overrides
+        .get(section)?
+        .as_table()?
+        .contains_key(name)
+        .then(|| format!("{section}.{name}"))
 }
 
 /// Check the sweep directory is ours, write `sweep.toml`, and write (or check) every
 /// condition's resolved config. Returns the condition files, in condition order.
-pub fn write_conditions(sweep: &Sweep, layout: &Layout, repo: &Path) -> Result<Vec<PathBuf>, Error> {
+pub fn write_conditions(
+    sweep: &Sweep,
+    layout: &Layout,
+    repo: &Path,
+) -> Result<Vec<PathBuf>, Error> {
     if layout.dir.join("config.toml").exists() {
         return Err(Error::Input(format!(
             "{}: sweep name \"{}\": {} is a run directory, not a sweep's; pick another name",
@@ -93,7 +129,7 @@ pub fn write_conditions(sweep: &Sweep, layout: &Layout, repo: &Path) -> Result<V
     let cdir = layout.conditions_dir();
     std::fs::create_dir_all(&cdir).at(&cdir)?;
     let schema_path = cdir.join(format!(".defaults.{}.toml", std::process::id()));
-    resolve(&bin, None, &schema_path).map_err(Error::Failed)?;
+    resolve(&bin, None, &schema_path).map_err(|(_, why)| Error::Failed(why))?;
     let schema = read_table(&schema_path);
     let _ = std::fs::remove_file(&schema_path);
     let schema = schema?;
@@ -105,13 +141,18 @@ pub fn write_conditions(sweep: &Sweep, layout: &Layout, repo: &Path) -> Result<V
                 sweep.origin, c.name, c.preset
             ))
         };
-        if let Some((key, why)) = unknown_override_keys(&c.overrides, &schema).into_iter().next() {
+        if let Some((key, why)) = unknown_override_keys(&c.overrides, &schema)
+            .into_iter()
+            .next()
+        {
             return Err(Error::Input(format!(
                 "{}: condition[{i}].overrides.{key}: {why}",
                 sweep.origin
             )));
         }
-        let preset_path = repo.join("deploy/presets").join(format!("{}.toml", c.preset));
+        let preset_path = repo
+            .join("deploy/presets")
+            .join(format!("{}.toml", c.preset));
         let preset = read_table(&preset_path)?;
         let merged = merge_overrides(&preset, &c.overrides);
         let merged_path = cdir.join(format!(".{}.merged.{}.toml", c.name, std::process::id()));
@@ -120,9 +161,18 @@ pub fn write_conditions(sweep: &Sweep, layout: &Layout, repo: &Path) -> Result<V
         std::fs::write(&merged_path, text).at(&merged_path)?;
         let r = resolve(&bin, Some(&merged_path), &resolved_path);
         let _ = std::fs::remove_file(&merged_path);
-        if let Err(why) = r {
+        if let Err((key, why)) = r {
             let _ = std::fs::remove_file(&resolved_path);
-            return Err(at(why));
+            return Err(match key {
+                Some(k) => match override_key(&c.overrides, &k) {
+                    Some(_) => Error::Input(format!(
+                        "{}: condition[{i}].overrides.{k}: {why}",
+                        sweep.origin
+                    )),
+                    None => at(format!("{k}: {why}")),
+                },
+                None => at(why),
+            });
         }
         let resolved_text = std::fs::read_to_string(&resolved_path).at(&resolved_path)?;
         let _ = std::fs::remove_file(&resolved_path);

@@ -257,8 +257,16 @@ pub enum Submitted {
 }
 
 /// Write the batch script for the sweep's unfinished runs and (unless `dry_run`) submit it.
-pub fn submit(sweep: &Sweep, layout: &Layout, repo: &Path, dry_run: bool) -> Result<Submitted, Error> {
-    for (what, p) in [("repository", repo), ("runs_dir", layout.runs_dir.as_path())] {
+pub fn submit(
+    sweep: &Sweep,
+    layout: &Layout,
+    repo: &Path,
+    dry_run: bool,
+) -> Result<Submitted, Error> {
+    for (what, p) in [
+        ("repository", repo),
+        ("runs_dir", layout.runs_dir.as_path()),
+    ] {
         if p.display().to_string().contains(char::is_whitespace) {
             return Err(Error::Input(format!(
                 "{}: the {what} path {} has whitespace, which #SBATCH lines cannot hold",
@@ -324,7 +332,9 @@ pub fn submit(sweep: &Sweep, layout: &Layout, repo: &Path, dry_run: bool) -> Res
         return Err(Error::Failed(format!(
             "sbatch refused {}: {}",
             script_path.display(),
-            String::from_utf8_lossy(&out.stderr).trim().replace('\n', "; ")
+            String::from_utf8_lossy(&out.stderr)
+                .trim()
+                .replace('\n', "; ")
         )));
     }
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -431,12 +441,18 @@ mod tests {
             .position(|l| !l.starts_with('#') && !l.trim().is_empty())
             .unwrap();
         let lines: Vec<&str> = script.lines().collect();
-        let last_directive = lines.iter().rposition(|l| l.starts_with("#SBATCH")).unwrap();
+        let last_directive = lines
+            .iter()
+            .rposition(|l| l.starts_with("#SBATCH"))
+            .unwrap();
         assert!(last_directive < first_cmd);
         assert!(script.starts_with("#!/bin/bash\n"));
         assert!(script.contains("  0) run_id=fig3-early-s0; condition=early; seed=0 ;;\n"));
         assert!(script.contains("  3) run_id=fig3-never-s1; condition=never; seed=1 ;;\n"));
-        assert!(!script.contains("  2) "), "task 2 is done: not in the array");
+        assert!(
+            !script.contains("  2) "),
+            "task 2 is done: not in the array"
+        );
         assert!(script.contains("\"$repo/deploy/run_local.sh\" \"${args[@]}\" &"));
         assert!(script.contains("args+=(--resume)"));
         assert!(script.contains("trap 'forward TERM' TERM"));
@@ -463,7 +479,10 @@ mod tests {
         assert!(d.contains(&"--array=0-3"));
         assert!(d.contains(&"--signal=B:TERM@180"));
         for absent in ["--time", "--gres", "--partition", "--account"] {
-            assert!(!d.iter().any(|x| x.starts_with(absent)), "{absent} in {d:?}");
+            assert!(
+                !d.iter().any(|x| x.starts_with(absent)),
+                "{absent} in {d:?}"
+            );
         }
     }
 

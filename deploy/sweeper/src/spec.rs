@@ -187,7 +187,8 @@ impl Sweep {
                         path.display()
                     )));
                 }
-                let text = std::fs::read_to_string(path).at(path)?;
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| Error::Input(format!("{}: {e}", path.display())))?;
                 let origin = path.display().to_string();
                 let file = parse_file(&text, &origin)?;
                 (origin, file)
@@ -234,7 +235,10 @@ impl Sweep {
                 n.clone()
             }
             (None, None) if args.file.is_some() => {
-                return Err(bad("name", "missing (the sweep's name, e.g. name = \"fig3\")".into()));
+                return Err(bad(
+                    "name",
+                    "missing (the sweep's name, e.g. name = \"fig3\")".into(),
+                ));
             }
             (None, None) => return Err(cli("--name", "missing (the sweep's name)".into())),
         };
@@ -280,10 +284,7 @@ impl Sweep {
             };
             check_name(&c.name).map_err(|why| err("name", why))?;
             if !seen.insert(c.name.clone()) {
-                return Err(err(
-                    "name",
-                    format!("\"{}\" names two conditions", c.name),
-                ));
+                return Err(err("name", format!("\"{}\" names two conditions", c.name)));
             }
             if !presets.iter().any(|p| p == &c.preset) {
                 return Err(err(
@@ -305,7 +306,9 @@ impl Sweep {
         }
 
         let cores = match (args.cores, file.resources.cores) {
-            (Some(0), _) => return Err(cli("--cores", "0 is not a core count (at least 1)".into())),
+            (Some(0), _) => {
+                return Err(cli("--cores", "0 is not a core count (at least 1)".into()));
+            }
             (Some(n), _) => n,
             (None, Some(n)) if n < 1 => {
                 return Err(bad(
@@ -372,9 +375,10 @@ impl Sweep {
                     format!("{n} is not a task count (at least 1)"),
                 ));
             }
-            Some(n) => Some(u32::try_from(n).map_err(|_| {
-                bad("slurm.max_parallel", format!("{n} is too large"))
-            })?),
+            Some(n) => Some(
+                u32::try_from(n)
+                    .map_err(|_| bad("slurm.max_parallel", format!("{n} is too large")))?,
+            ),
             None => None,
         };
         for (k, opt) in [
@@ -394,7 +398,10 @@ impl Sweep {
         let runs_dir = match (&args.runs_dir, &file.runs_dir) {
             (Some(d), _) => cwd.join(d),
             (None, Some(d)) if d.is_empty() => {
-                return Err(bad("runs_dir", "empty (a directory, default \"runs\")".into()));
+                return Err(bad(
+                    "runs_dir",
+                    "empty (a directory, default \"runs\")".into(),
+                ));
             }
             (None, Some(d)) => repo.join(d),
             (None, None) => repo.join(DEFAULT_RUNS_DIR),
@@ -559,14 +566,18 @@ pub fn parse_seed_list(s: &str) -> Result<Vec<u64>, String> {
         let part = part.trim();
         let num = |t: &str| {
             t.trim().parse::<u64>().map_err(|_| {
-                format!("\"{part}\" in \"{s}\" is not a seed or a range (e.g. \"0-9\" or \"0,3,7\")")
+                format!(
+                    "\"{part}\" in \"{s}\" is not a seed or a range (e.g. \"0-9\" or \"0,3,7\")"
+                )
             })
         };
         match part.split_once('-') {
             Some((a, b)) => {
                 let (a, b) = (num(a)?, num(b)?);
                 if a > b {
-                    return Err(format!("range \"{part}\" is empty (its start is after its end)"));
+                    return Err(format!(
+                        "range \"{part}\" is empty (its start is after its end)"
+                    ));
                 }
                 if b - a >= 100_000 {
                     return Err(format!("range \"{part}\" has more than 100000 seeds"));
@@ -599,9 +610,7 @@ fn describe(v: &toml::Value) -> String {
 /// Seconds in a Slurm time (`MM`, `MM:SS`, `HH:MM:SS`, `D-HH`, `D-HH:MM`, `D-HH:MM:SS`).
 pub fn slurm_time_seconds(t: &str) -> Result<u64, String> {
     let bad = || {
-        format!(
-            "\"{t}\" is not a Slurm time (MM, MM:SS, HH:MM:SS, D-HH, D-HH:MM or D-HH:MM:SS)"
-        )
+        format!("\"{t}\" is not a Slurm time (MM, MM:SS, HH:MM:SS, D-HH, D-HH:MM or D-HH:MM:SS)")
     };
     let num = |s: &str| -> Result<u64, String> {
         if s.is_empty() || !s.bytes().all(|b| b.is_ascii_digit()) {
@@ -638,9 +647,18 @@ const GENERATED_OPTIONS: &[(&str, &str)] = &[
     ("--signal", "set by slurm.grace_seconds"),
     ("--requeue", "always set"),
     ("--no-requeue", "the sweep's tasks must be requeueable"),
-    ("--output", "the sweeper puts task logs under <runs_dir>/<sweep>/slurm/"),
-    ("--error", "the sweeper puts task logs under <runs_dir>/<sweep>/slurm/"),
-    ("--open-mode", "always append, so a requeued task keeps its earlier log"),
+    (
+        "--output",
+        "the sweeper puts task logs under <runs_dir>/<sweep>/slurm/",
+    ),
+    (
+        "--error",
+        "the sweeper puts task logs under <runs_dir>/<sweep>/slurm/",
+    ),
+    (
+        "--open-mode",
+        "always append, so a requeued task keeps its earlier log",
+    ),
     ("--job-name", "imagine-<sweep>"),
     ("--partition", "set by slurm.partition"),
     ("--account", "set by slurm.account"),
@@ -719,7 +737,9 @@ mod tests {
         let r = Sweep::resolve(&args, &presets(), Path::new("/repo"), Path::new("/cwd"));
         let _ = std::fs::remove_dir_all(&dir);
         r.map_err(|e| match e {
-            Error::Input(m) => Error::Input(m.replacen(&format!("{}", dir.join("s.toml").display()), "s.toml", 1)),
+            Error::Input(m) => {
+                Error::Input(m.replacen(&format!("{}", dir.join("s.toml").display()), "s.toml", 1))
+            }
             other => other,
         })
     }
@@ -799,10 +819,13 @@ overrides.social_partner.availability = { kind = "probability", p = 0.5 }
         assert_eq!(s.resources.cores, DEFAULT_CORES);
         assert_eq!(s.resources.gpus, 0);
         assert_eq!(s.resources.time_limit, None);
-        assert_eq!(s.slurm, SlurmOptions {
-            grace_seconds: DEFAULT_GRACE_SECONDS,
-            ..Default::default()
-        });
+        assert_eq!(
+            s.slurm,
+            SlurmOptions {
+                grace_seconds: DEFAULT_GRACE_SECONDS,
+                ..Default::default()
+            }
+        );
     }
 
     #[test]
@@ -829,25 +852,47 @@ overrides.social_partner.availability = { kind = "probability", p = 0.5 }
         assert!(e.starts_with("s.toml: nmae: unknown field `nmae`"), "{e}");
         assert!(e.ends_with("(line 1)"), "{e}");
         let e = err("name = \"x\"\nseeds = \"0-1\"\n[resources]\ncpus = 2\n");
-        assert!(e.starts_with("s.toml: resources.cpus: unknown field `cpus`"), "{e}");
+        assert!(
+            e.starts_with("s.toml: resources.cpus: unknown field `cpus`"),
+            "{e}"
+        );
         assert!(e.contains("(line 4)"), "{e}");
         let e = err(
             "name = \"x\"\nseeds = \"0-1\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n[[condition]]\nname = \"b\"\npresett = \"paper\"\n",
         );
-        assert!(e.starts_with("s.toml: condition[1].presett: unknown field"), "{e}");
+        assert!(
+            e.starts_with("s.toml: condition[1].presett: unknown field"),
+            "{e}"
+        );
         let e = err("name = \"x\"\nseeds = \"0-1\"\n[slurm]\npartiton = \"a\"\n");
-        assert!(e.starts_with("s.toml: slurm.partiton: unknown field `partiton`"), "{e}");
+        assert!(
+            e.starts_with("s.toml: slurm.partiton: unknown field `partiton`"),
+            "{e}"
+        );
         assert!(!e.contains('\n'), "one line: {e}");
     }
 
     #[test]
     fn mistyped_values_are_named() {
         let e = err("name = \"x\"\nseeds = \"0-1\"\n[resources]\ncores = \"two\"\n");
-        assert!(e.starts_with("s.toml: resources.cores: invalid type"), "{e}");
-        let e = err("name = \"x\"\nseeds = \"0-1\"\n[resources]\ncores = 0\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
-        assert_eq!(e, "s.toml: resources.cores: 0 is not a core count (at least 1)");
-        let e = err("name = \"x\"\nseeds = \"0-1\"\n[resources]\ngpu = \"yes\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
-        assert!(e.starts_with("s.toml: resources.gpu: expected true, false or a GPU count"), "{e}");
+        assert!(
+            e.starts_with("s.toml: resources.cores: invalid type"),
+            "{e}"
+        );
+        let e = err(
+            "name = \"x\"\nseeds = \"0-1\"\n[resources]\ncores = 0\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n",
+        );
+        assert_eq!(
+            e,
+            "s.toml: resources.cores: 0 is not a core count (at least 1)"
+        );
+        let e = err(
+            "name = \"x\"\nseeds = \"0-1\"\n[resources]\ngpu = \"yes\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n",
+        );
+        assert!(
+            e.starts_with("s.toml: resources.gpu: expected true, false or a GPU count"),
+            "{e}"
+        );
         let e = err("name = \"x\"\nseeds = \"0-1\n");
         assert!(e.starts_with("s.toml"), "{e}");
         assert!(!e.contains('\n'), "one line: {e}");
@@ -855,22 +900,32 @@ overrides.social_partner.availability = { kind = "probability", p = 0.5 }
 
     #[test]
     fn presets_and_names_are_checked() {
-        let e = err("name = \"x\"\nseeds = \"0-1\"\n[[condition]]\nname = \"a\"\npreset = \"papr\"\n");
+        let e =
+            err("name = \"x\"\nseeds = \"0-1\"\n[[condition]]\nname = \"a\"\npreset = \"papr\"\n");
         assert_eq!(
             e,
             "s.toml: condition[0].preset: unknown preset \"papr\" (known: no-imagination, paper, smoke)"
         );
-        let e = err("name = \"x y\"\nseeds = \"0-1\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
+        let e = err(
+            "name = \"x y\"\nseeds = \"0-1\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n",
+        );
         assert!(e.starts_with("s.toml: name: \"x y\" has ' '"), "{e}");
-        let e = err("name = \"x\"\nseeds = \"0-1\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n[[condition]]\nname = \"a\"\npreset = \"smoke\"\n");
+        let e = err(
+            "name = \"x\"\nseeds = \"0-1\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n[[condition]]\nname = \"a\"\npreset = \"smoke\"\n",
+        );
         assert_eq!(e, "s.toml: condition[1].name: \"a\" names two conditions");
         let e = err("name = \"x\"\nseeds = \"0-1\"\n");
-        assert!(e.starts_with("s.toml: condition: no [[condition]] entry"), "{e}");
+        assert!(
+            e.starts_with("s.toml: condition: no [[condition]] entry"),
+            "{e}"
+        );
         let e = err("seeds = \"0-1\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
         assert!(e.starts_with("s.toml: name: missing"), "{e}");
         let e = err("name = \"x\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
         assert!(e.starts_with("s.toml: seeds: missing"), "{e}");
-        let e = err("name = \"x\"\nseeds = \"0-1\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\noverrides.epochs = 3\n");
+        let e = err(
+            "name = \"x\"\nseeds = \"0-1\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\noverrides.epochs = 3\n",
+        );
         assert!(
             e.starts_with("s.toml: condition[0].overrides.epochs: expected a config section"),
             "{e}"
@@ -881,14 +936,26 @@ overrides.social_partner.availability = { kind = "probability", p = 0.5 }
     fn seed_ranges() {
         assert_eq!(parse_seed_list("0-9").unwrap(), (0..10).collect::<Vec<_>>());
         assert_eq!(parse_seed_list("0,3,7").unwrap(), vec![0, 3, 7]);
-        assert_eq!(parse_seed_list("0-2, 10-11").unwrap(), vec![0, 1, 2, 10, 11]);
+        assert_eq!(
+            parse_seed_list("0-2, 10-11").unwrap(),
+            vec![0, 1, 2, 10, 11]
+        );
         assert_eq!(parse_seed_list("5").unwrap(), vec![5]);
         assert!(parse_seed_list("5-3").unwrap_err().contains("is empty"));
-        assert!(parse_seed_list("0-2,2").unwrap_err().contains("seed 2 is given twice"));
-        assert!(parse_seed_list("a-b").unwrap_err().contains("is not a seed or a range"));
+        assert!(
+            parse_seed_list("0-2,2")
+                .unwrap_err()
+                .contains("seed 2 is given twice")
+        );
+        assert!(
+            parse_seed_list("a-b")
+                .unwrap_err()
+                .contains("is not a seed or a range")
+        );
         assert!(parse_seed_list("-1").unwrap_err().contains("is not a seed"));
         assert!(parse_seed_list("").unwrap_err().contains("empty"));
-        let e = err("name = \"x\"\nseeds = [0, -1]\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
+        let e =
+            err("name = \"x\"\nseeds = [0, -1]\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
         assert!(e.starts_with("s.toml: seeds: [1]: expected a seed"), "{e}");
         let e = err("name = \"x\"\nseeds = 1.5\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
         assert!(e.starts_with("s.toml: seeds: expected a list"), "{e}");
@@ -905,21 +972,38 @@ overrides.social_partner.availability = { kind = "probability", p = 0.5 }
         for bad in ["", "1:2:3:4", "x", "1h", "-5", "0", "1-"] {
             assert!(slurm_time_seconds(bad).is_err(), "{bad}");
         }
-        let e = err("name = \"x\"\nseeds = \"0\"\n[resources]\ntime_limit = \"1h\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
-        assert!(e.starts_with("s.toml: resources.time_limit: \"1h\" is not a Slurm time"), "{e}");
-        let e = err("name = \"x\"\nseeds = \"0\"\n[resources]\ntime_limit = \"2\"\n[slurm]\ngrace_seconds = 120\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
-        assert!(e.starts_with("s.toml: slurm.grace_seconds: 120 s of warning does not fit"), "{e}");
+        let e = err(
+            "name = \"x\"\nseeds = \"0\"\n[resources]\ntime_limit = \"1h\"\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n",
+        );
+        assert!(
+            e.starts_with("s.toml: resources.time_limit: \"1h\" is not a Slurm time"),
+            "{e}"
+        );
+        let e = err(
+            "name = \"x\"\nseeds = \"0\"\n[resources]\ntime_limit = \"2\"\n[slurm]\ngrace_seconds = 120\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n",
+        );
+        assert!(
+            e.starts_with("s.toml: slurm.grace_seconds: 120 s of warning does not fit"),
+            "{e}"
+        );
     }
 
     #[test]
     fn extra_sbatch_options_are_checked() {
-        let e = err("name = \"x\"\nseeds = \"0\"\n[slurm]\nextra = [\"--qos=a\", \"--time=1:00:00\"]\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
+        let e = err(
+            "name = \"x\"\nseeds = \"0\"\n[slurm]\nextra = [\"--qos=a\", \"--time=1:00:00\"]\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n",
+        );
         assert_eq!(
             e,
             "s.toml: slurm.extra[1]: \"--time=1:00:00\": --time is set by resources.time_limit"
         );
-        let e = err("name = \"x\"\nseeds = \"0\"\n[slurm]\nextra = [\"qos=a\"]\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n");
-        assert!(e.starts_with("s.toml: slurm.extra[0]: \"qos=a\" is not an sbatch option"), "{e}");
+        let e = err(
+            "name = \"x\"\nseeds = \"0\"\n[slurm]\nextra = [\"qos=a\"]\n[[condition]]\nname = \"a\"\npreset = \"paper\"\n",
+        );
+        assert!(
+            e.starts_with("s.toml: slurm.extra[0]: \"qos=a\" is not an sbatch option"),
+            "{e}"
+        );
     }
 
     #[test]
@@ -943,19 +1027,28 @@ overrides.social_partner.availability = { kind = "probability", p = 0.5 }
 
         let mut bad = args.clone();
         bad.presets = Some("paper,nope".into());
-        let e = Sweep::resolve(&bad, &presets(), Path::new("/repo"), Path::new("/cwd")).unwrap_err();
+        let e =
+            Sweep::resolve(&bad, &presets(), Path::new("/repo"), Path::new("/cwd")).unwrap_err();
         assert_eq!(
             e.to_string(),
             "command line: --presets: unknown preset \"nope\" (known: no-imagination, paper, smoke)"
         );
         let mut bad = args.clone();
         bad.name = None;
-        let e = Sweep::resolve(&bad, &presets(), Path::new("/repo"), Path::new("/cwd")).unwrap_err();
-        assert!(e.to_string().starts_with("command line: --name: missing"), "{e}");
+        let e =
+            Sweep::resolve(&bad, &presets(), Path::new("/repo"), Path::new("/cwd")).unwrap_err();
+        assert!(
+            e.to_string().starts_with("command line: --name: missing"),
+            "{e}"
+        );
         let mut bad = args;
         bad.seeds = Some("3-1".into());
-        let e = Sweep::resolve(&bad, &presets(), Path::new("/repo"), Path::new("/cwd")).unwrap_err();
-        assert!(e.to_string().starts_with("command line: --seeds: range"), "{e}");
+        let e =
+            Sweep::resolve(&bad, &presets(), Path::new("/repo"), Path::new("/cwd")).unwrap_err();
+        assert!(
+            e.to_string().starts_with("command line: --seeds: range"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -47,11 +47,17 @@ impl Record {
                 since,
                 job,
             } => {
-                let job = job.as_ref().map(|j| format!(" job={j}")).unwrap_or_default();
+                let job = job
+                    .as_ref()
+                    .map(|j| format!(" job={j}"))
+                    .unwrap_or_default();
                 format!("running pid={pid} host={host} since={since}{job}")
             }
             Record::Exited { code, at, job } => {
-                let job = job.as_ref().map(|j| format!(" job={j}")).unwrap_or_default();
+                let job = job
+                    .as_ref()
+                    .map(|j| format!(" job={j}"))
+                    .unwrap_or_default();
                 format!("exited code={code} at={at}{job}")
             }
         }
@@ -354,7 +360,11 @@ pub fn run_status(
         }
     };
     if let Some(e) = metrics_err {
-        note = if note.is_empty() { e } else { format!("{note}; {e}") };
+        note = if note.is_empty() {
+            e
+        } else {
+            format!("{note}; {e}")
+        };
     }
     RunStatus {
         id: run.id.clone(),
@@ -440,7 +450,13 @@ pub fn render(rows: &[RunStatus], queue: &QueueView) -> String {
         table.push(line);
     }
     let widths: Vec<usize> = (0..table[0].len())
-        .map(|c| table.iter().map(|l| l[c].chars().count()).max().unwrap_or(0))
+        .map(|c| {
+            table
+                .iter()
+                .map(|l| l[c].chars().count())
+                .max()
+                .unwrap_or(0)
+        })
         .collect();
     let mut out = String::new();
     for l in &table {
@@ -537,10 +553,8 @@ mod tests {
     }
 
     fn fixture(tag: &str) -> Fixture {
-        let dir = std::env::temp_dir().join(format!(
-            "imagine-sweep-status-{tag}-{}",
-            std::process::id()
-        ));
+        let dir =
+            std::env::temp_dir().join(format!("imagine-sweep-status-{tag}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
         let sweep = Sweep {
@@ -577,11 +591,7 @@ mod tests {
         // Columns in an order unlike the real file's: they are read by name.
         let mut csv = String::from("sr_train,wall_seconds,epoch,sr_test,epoch_seconds\n");
         for e in 0..rows {
-            csv.push_str(&format!(
-                "{},{},{e},,10\n",
-                e as f64 / 10.0,
-                10 * (e + 1)
-            ));
+            csv.push_str(&format!("{},{},{e},,10\n", e as f64 / 10.0, 10 * (e + 1)));
         }
         csv.push_str(extra);
         std::fs::write(d.join("metrics/epochs.csv"), csv).unwrap();
@@ -658,10 +668,20 @@ mod tests {
         record(&f, &id(7), &exited(143));
         // The last row is being written: fewer cells than the header.
         run_dir(&f, &id(8), 10, 4, "0.9,50,4");
+        // `sleep; true`, so the shell does not exec sleep and keeps the run id in its
+        // command line; wait until it has exec'd.
         let mut live = std::process::Command::new("sh")
-            .args(["-c", "sleep 30", &id(8)])
+            .args(["-c", "sleep 30; true", &id(8)])
             .spawn()
             .unwrap();
+        let t = std::time::Instant::now();
+        while !launcher_alive(live.id(), &id(8)) {
+            assert!(
+                t.elapsed().as_secs() < 10,
+                "the stand-in launcher did not start"
+            );
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
         record(
             &f,
             &id(8),
@@ -777,12 +797,22 @@ mod tests {
         assert_eq!(rows[4].note, "slurm PENDING");
         let table = render(&rows, &view);
         let header: Vec<&str> = table.lines().next().unwrap().split_whitespace().collect();
-        assert_eq!(header, ["run", "state", "epoch", "sr_train", "eta", "slurm", "note"]);
+        assert_eq!(
+            header,
+            ["run", "state", "epoch", "sr_train", "eta", "slurm", "note"]
+        );
         // Without a readable queue a remote "running" record is shown as unverified.
-        let rows = sweep_status(&f.layout, &f.sweep, &QueueView::Unavailable("no squeue".into()));
+        let rows = sweep_status(
+            &f.layout,
+            &f.sweep,
+            &QueueView::Unavailable("no squeue".into()),
+        );
         assert_eq!(rows[3].state, State::Running);
         assert!(rows[3].note.contains("not verified"), "{}", rows[3].note);
-        assert!(render(&rows, &QueueView::Unavailable("no squeue".into())).contains("slurm queue not read: no squeue"));
+        assert!(
+            render(&rows, &QueueView::Unavailable("no squeue".into()))
+                .contains("slurm queue not read: no squeue")
+        );
     }
 
     #[test]
@@ -792,7 +822,9 @@ mod tests {
         run_dir(&f, &id, 3, 1, "0.1,20,x1,,10\n");
         let rows = sweep_status(&f.layout, &f.sweep, &QueueView::NotSubmitted);
         assert!(
-            rows[0].note.contains("column \"epoch\": \"x1\" is not an epoch"),
+            rows[0]
+                .note
+                .contains("column \"epoch\": \"x1\" is not an epoch"),
             "{}",
             rows[0].note
         );
