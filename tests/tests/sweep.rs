@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
-use imagine_e2e::{assert_nothing_left, build_binaries, metrics, repo_root};
+use imagine_e2e::{
+    assert_nothing_left, build_binaries, metrics, metrics_without_timing, repo_root,
+};
 
 fn sweep_cmd(args: &[&str]) -> Command {
     let mut c = Command::new(repo_root().join("deploy/sweep"));
@@ -224,5 +226,29 @@ fn a_stopped_local_sweep_resumes_its_run_from_the_checkpoint() {
         "{launcher}"
     );
     assert_nothing_left(&id);
+
+    // The same condition and seed, never stopped, gives the same metrics.
+    let ref_name = format!("{name}-ref");
+    let ref_file = runs.join("ref.toml");
+    let text = std::fs::read_to_string(&file).unwrap();
+    std::fs::write(
+        &ref_file,
+        text.replace(
+            &format!("name = \"{name}\""),
+            &format!("name = \"{ref_name}\""),
+        ),
+    )
+    .unwrap();
+    let o = run_to_end(
+        &["run", &ref_file.display().to_string(), "--no-build"],
+        Duration::from_secs(600),
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let ref_dir = runs.join(format!("{ref_name}-long-s0"));
+    assert_eq!(
+        metrics_without_timing(&dir),
+        metrics_without_timing(&ref_dir),
+        "a stopped and resumed run ends with the metrics of an uninterrupted one"
+    );
     let _ = std::fs::remove_dir_all(&runs);
 }
