@@ -5,7 +5,10 @@
 #       complete metrics, `deploy/sweep status` all done, one report with both groups;
 #   (b) a longer run requeued mid-run (`scontrol requeue`, after its first checkpoint): it
 #       resumes from its checkpoint and ends with the metrics of an uninterrupted run of the
-#       same seed (timing and memory columns aside).
+#       same seed (timing and memory columns aside);
+#   (c) a run longer than its 1-minute time limit: Slurm's warning SIGTERM (--signal=B:TERM@30)
+#       reaches the launcher through the batch shell, the run stops resumable (not done), and
+#       `deploy/sweep submit` again continues it until it is done.
 # Called by .ci/run after the cargo tests. Fails (never skips) when Slurm is missing. Runs
 # itself in a new PID namespace, so finished job steps are reaped and nothing outlives it.
 #   tests/slurm/run.sh            KEEP=1 keeps the temporary directory
@@ -146,6 +149,11 @@ timeout 120 deploy/sweep submit deploy/sweeps/ci-smoke.toml --runs-dir "$runs" -
 job=$(job_of "$runs/ci-smoke")
 [ -n "$job" ] || fail "no job id recorded in $runs/ci-smoke/slurm/jobs.txt"
 grep -q -- '--array=0-3$' "$runs/ci-smoke/slurm/sweep.sbatch" || fail "the job array is not 0-3"
+# A second submission while the first one's tasks are queued would run each run twice.
+if out=$(timeout 60 deploy/sweep submit deploy/sweeps/ci-smoke.toml --runs-dir "$runs" --no-build 2>&1); then
+  fail "a second submit while job $job is queued was accepted"
+fi
+echo "$out" | grep -q "still has .* tasks in the queue (job $job)" || fail "the second submit's refusal: $out"
 until_ok 600 "job $job (ci-smoke) to leave the queue" job_gone "$job"
 n=0
 for id in ci-smoke-imagination-s0 ci-smoke-no-imagination-s0 ci-smoke-imagination-s1 ci-smoke-no-imagination-s1; do
@@ -201,6 +209,10 @@ first_checkpoint() { [ -f "$run/checkpoints/learner.epoch" ] || [ -f "$run/check
 until_ok 300 "the first checkpoint of $run" first_checkpoint
 at=$(rows "$run")
 total=$(epochs_of "$run")
+status=$(timeout 60 deploy/sweep status "$T/ci-requeue.toml" --runs-dir "$runs") || fail "status (b) failed"
+echo "$status" | grep -E "^ci-requeue-requeued-s0 +running .* RUNNING" >/dev/null ||
+  fail "status does not show the run running with its squeue state RUNNING:
+$status"
 [ "$at" -lt "$total" ] || fail "the run finished ($at of $total epochs) before it could be requeued: make it longer"
 scontrol requeue "${job}_${task}" || fail "scontrol requeue ${job}_${task} failed"
 say "(b) requeued task ${job}_${task} after $at of $total epochs"
@@ -208,6 +220,10 @@ say "(b) requeued task ${job}_${task} after $at of $total epochs"
 # test does not wait for that.
 task_pending() { squeue -h -j "${job}_${task}" -o %T | grep -qx PENDING; }
 until_ok 60 "the requeued task to be pending" task_pending
+status=$(timeout 60 deploy/sweep status "$T/ci-requeue.toml" --runs-dir "$runs") || fail "status (b) failed"
+echo "$status" | grep -E "^ci-requeue-requeued-s0 +queued .* PENDING +slurm PENDING; resumes from its checkpoint" >/dev/null ||
+  fail "status does not show the requeued run queued (PENDING):
+$status"
 scontrol update JobId="${job}_${task}" StartTime=now || fail "could not move the requeued task's start time"
 until_ok 900 "job $job (ci-requeue) to leave the queue" job_gone "$job"
 log="$runs/ci-requeue/slurm/logs/${job}_${task}.out"
@@ -226,3 +242,48 @@ status=$(timeout 60 deploy/sweep status "$T/ci-requeue.toml" --runs-dir "$runs")
 echo "$status"
 echo "$status" | grep -q "^2 runs: 2 done" || fail "status (b) does not show 2 done runs"
 say "(b) passed: requeued after $at epochs, resumed from its checkpoint, same metrics as the reference"
+
+# ---- (c) a time limit: the warning SIGTERM is forwarded and submit again continues -------
+cat >"$T/ci-timelimit.toml" <<'EOF'
+name = "ci-timelimit"
+seeds = [0]
+[resources]
+cores = 1
+time_limit = "1"
+[slurm]
+grace_seconds = 30
+[[condition]]
+name = "long"
+preset = "smoke"
+overrides.run.epochs = 100
+EOF
+run=$runs/ci-timelimit-long-s0
+say "(c) submitting a 100-epoch run with a 1-minute time limit (SIGTERM 30 s before it)"
+timeout 120 deploy/sweep submit "$T/ci-timelimit.toml" --runs-dir "$runs" --no-build || fail "submit (c) failed"
+job=$(job_of "$runs/ci-timelimit")
+until_ok 240 "job $job (ci-timelimit) to leave the queue" job_gone "$job"
+log="$runs/ci-timelimit/slurm/logs/${job}_0.out"
+grep -q "SIGTERM: stopping the launcher" "$log" || fail "the batch shell got no SIGTERM before the time limit (see $log)"
+first=$(rows "$run")
+[ "$first" -lt 100 ] || fail "the run finished ($first of 100 epochs) within its time limit: make it longer"
+code=$(sed -n 's/^exited code=\([0-9]*\).*/\1/p' "$runs/ci-timelimit/state/ci-timelimit-long-s0")
+case "$code" in 3 | 130 | 143) ;; *) fail "after the time limit's SIGTERM the launcher exited '${code}' (expected 3, or 130/143 from a signal)" ;; esac
+status=$(timeout 60 deploy/sweep status "$T/ci-timelimit.toml" --runs-dir "$runs") || fail "status (c) failed"
+echo "$status"
+echo "$status" | grep -E "^ci-timelimit-long-s0 +stopped " >/dev/null || fail "a run stopped by its time limit is not shown as stopped"
+say "(c) stopped by the time limit after $first of 100 epochs (launcher exit $code); submitting again until done"
+for round in 2 3 4 5 6 7 8 9 10; do
+  timeout 120 deploy/sweep submit "$T/ci-timelimit.toml" --runs-dir "$runs" --no-build || fail "submit (c) round $round failed"
+  job=$(job_of "$runs/ci-timelimit")
+  until_ok 240 "job $job (ci-timelimit, round $round) to leave the queue" job_gone "$job"
+  grep ': run ci-timelimit-long-s0 ' "$runs/ci-timelimit/slurm/logs/${job}_0.out" | tail -n 1 | grep -q -- '--resume' ||
+    fail "round $round did not pass --resume"
+  say "(c) round $round: $(rows "$run") of 100 epochs"
+  [ "$(rows "$run")" = 100 ] && break
+done
+[ "$(rows "$run")" = 100 ] || fail "the run is not done after $round submissions ($(rows "$run") of 100 epochs)"
+grep -q "resumed from checkpoint" "$run/logs/learner-0.log" || fail "(c): no 'resumed from checkpoint' in the learner log"
+timeout 60 deploy/sweep status "$T/ci-timelimit.toml" --runs-dir "$runs" | grep -q "^1 runs: 1 done" || fail "status (c) is not done"
+out=$(timeout 60 deploy/sweep submit "$T/ci-timelimit.toml" --runs-dir "$runs" --no-build 2>&1) || fail "submit of a done sweep failed: $out"
+echo "$out" | grep -q "nothing to submit" || fail "a done sweep was submitted again: $out"
+say "(c) passed: stopped at the time limit, continued in $round submissions"

@@ -292,7 +292,7 @@ fn start(
     writeln!(
         log,
         "==== {} deploy/sweep: deploy/run_local.sh {} (cores {})",
-        status::now(),
+        status::utc(status::now()),
         args.join(" "),
         cores::cpu_list(cpus)
     )

@@ -107,6 +107,27 @@ pub fn now() -> u64 {
         .map_or(0, |d| d.as_secs())
 }
 
+/// `2026-12-15T09:38:11Z` for a Unix time (UTC; for log lines).
+pub fn utc(secs: u64) -> String {
+    // Days to a civil date (H. Hinnant's algorithm), to need no date crate.
+    let (days, rem) = ((secs / 86400) as i64, secs % 86400);
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02}T{:02}:{:02}:{:02}Z",
+        rem / 3600,
+        (rem % 3600) / 60,
+        rem % 60
+    )
+}
+
 /// This machine's short host name (what the batch script records with `hostname -s`).
 pub fn hostname() -> String {
     let mut buf = [0u8; 256];
@@ -183,7 +204,14 @@ pub fn read_progress(run_dir: &Path) -> Result<Option<Progress>, String> {
         }
     }
     p.epochs_done = epochs.len() as u64;
-    p.mean_epoch_seconds = (n > 0).then(|| sum / n as f64);
+    p.mean_epoch_seconds = if n > 0 {
+        Some(sum / n as f64)
+    } else {
+        // A file without epoch_seconds: the learner's wall time per epoch.
+        p.wall_seconds
+            .filter(|_| p.epochs_done > 0)
+            .map(|w| w / p.epochs_done as f64)
+    };
     Ok(Some(p))
 }
 
@@ -829,6 +857,29 @@ mod tests {
             rows[0].note
         );
         assert_ne!(rows[0].state, State::Done);
+    }
+
+    #[test]
+    fn utc_times() {
+        assert_eq!(utc(0), "1970-01-01T00:00:00Z");
+        assert_eq!(utc(951_782_400), "2000-02-29T00:00:00Z");
+        assert_eq!(utc(1_797_326_252), "2026-12-15T09:17:32Z");
+    }
+
+    #[test]
+    fn without_epoch_seconds_the_wall_time_gives_the_epoch_time() {
+        let f = fixture("wall");
+        let d = f.layout.run_dir("w");
+        std::fs::create_dir_all(d.join("metrics")).unwrap();
+        std::fs::write(
+            d.join("metrics/epochs.csv"),
+            "epoch,sr_train,wall_seconds\n0,0.1,30\n1,0.2,60\n2,0.3,90\n",
+        )
+        .unwrap();
+        let p = read_progress(&d).unwrap().unwrap();
+        assert_eq!(p.epochs_done, 3);
+        assert_eq!(p.mean_epoch_seconds, Some(30.0));
+        assert_eq!(p.wall_seconds, Some(90.0));
     }
 
     #[test]
