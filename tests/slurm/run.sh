@@ -90,7 +90,7 @@ munged --foreground --force -S "$T/munge/munge.sock" --key-file="$T/munge/munge.
   --pid-file="$T/munge/munged.pid" --log-file="$T/munge/munged.log" \
   --seed-file="$T/munge/munged.seed" >>"$T/munged.out" 2>&1 &
 daemons+=($!)
-until_ok 30 "munged" sh -c "munge -n -S '$T/munge/munge.sock' | unmunge -S '$T/munge/munge.sock'"
+until_ok 30 "munged" timeout 10 sh -c "munge -n -S '$T/munge/munge.sock' | unmunge -S '$T/munge/munge.sock'"
 
 cat >"$T/slurm.conf" <<EOF
 ClusterName=imagine
@@ -122,15 +122,21 @@ EOF
 export SLURM_CONF="$T/slurm.conf"
 slurmctld -D -i -f "$SLURM_CONF" >>"$T/slurmctld.out" 2>&1 &
 daemons+=($!)
-until_ok 60 "slurmctld" scontrol ping
+until_ok 60 "slurmctld" timeout 10 scontrol ping
 slurmd -D -f "$SLURM_CONF" >>"$T/slurmd.out" 2>&1 &
 daemons+=($!)
-node_idle() { sinfo -h -n "$H" -o %T | grep -qx idle; }
+node_idle() { timeout 10 sinfo -h -n "$H" -o %T | grep -qx idle; }
 until_ok 60 "node $H to be idle" node_idle
-say "slurm up: $(sinfo -h -o '%P %D %T %c')"
+say "slurm up: $(timeout 10 sinfo -h -o '%P %D %T %c')"
 
-# Wait until job $1 has no task left in the queue (at most $2 seconds).
-job_gone() { [ -z "$(squeue -h -j "$1" -o %i 2>/dev/null)" ]; }
+# Job $1 has no task left in the queue. A failing squeue is not "gone", except for a job
+# Slurm has already forgotten.
+job_gone() {
+  local out
+  out=$(timeout 20 squeue -h -j "$1" -o %i 2>&1) && [ -z "$out" ] && return 0
+  case "$out" in *"Invalid job id"*) return 0 ;; esac
+  return 1
+}
 # epochs.csv rows of run directory $1 (header excluded).
 rows() { if [ -f "$1/metrics/epochs.csv" ]; then echo $(($(wc -l <"$1/metrics/epochs.csv") - 1)); else echo 0; fi; }
 epochs_of() { sed -n 's/^epochs = //p' "$1/config.toml" | head -1; }
@@ -214,17 +220,17 @@ echo "$status" | grep -E "^ci-requeue-requeued-s0 +running .* RUNNING" >/dev/nul
   fail "status does not show the run running with its squeue state RUNNING:
 $status"
 [ "$at" -lt "$total" ] || fail "the run finished ($at of $total epochs) before it could be requeued: make it longer"
-scontrol requeue "${job}_${task}" || fail "scontrol requeue ${job}_${task} failed"
+timeout 30 scontrol requeue "${job}_${task}" || fail "scontrol requeue ${job}_${task} failed"
 say "(b) requeued task ${job}_${task} after $at of $total epochs"
 # Slurm holds a requeued job for about two minutes (its begin time); release it now so the
 # test does not wait for that.
-task_pending() { squeue -h -j "${job}_${task}" -o %T | grep -qx PENDING; }
+task_pending() { timeout 20 squeue -h -j "${job}_${task}" -o %T | grep -qx PENDING; }
 until_ok 60 "the requeued task to be pending" task_pending
 status=$(timeout 60 deploy/sweep status "$T/ci-requeue.toml" --runs-dir "$runs") || fail "status (b) failed"
 echo "$status" | grep -E "^ci-requeue-requeued-s0 +queued .* PENDING +slurm PENDING; resumes from its checkpoint" >/dev/null ||
   fail "status does not show the requeued run queued (PENDING):
 $status"
-scontrol update JobId="${job}_${task}" StartTime=now || fail "could not move the requeued task's start time"
+timeout 30 scontrol update JobId="${job}_${task}" StartTime=now || fail "could not move the requeued task's start time"
 until_ok 900 "job $job (ci-requeue) to leave the queue" job_gone "$job"
 log="$runs/ci-requeue/slurm/logs/${job}_${task}.out"
 [ "$(grep -c ': run ci-requeue-requeued-s0 ' "$log")" -ge 2 ] || fail "task ${job}_${task} did not start twice (see $log)"

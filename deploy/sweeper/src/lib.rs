@@ -9,6 +9,8 @@
 //! other run. The crate depends on no other project crate: it reads TOML and CSV files and
 //! starts processes.
 
+#![warn(missing_docs)]
+
 pub mod cores;
 pub mod error;
 pub mod layout;

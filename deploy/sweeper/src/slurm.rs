@@ -6,13 +6,71 @@
 //! or on preemption; a requeued task finds its run directory and resumes with `--resume`.
 
 use std::collections::HashMap;
+use std::io::Read;
 use std::path::Path;
-use std::process::Command;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
 
 use crate::error::{Error, IoContext, write_atomic};
 use crate::layout::Layout;
 use crate::spec::{RunSpec, Sweep};
 use crate::status::{self, QueueView, State};
+
+/// How long a Slurm command may take: they talk to slurmctld, which may be down or slow.
+pub const SLURM_COMMAND_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// Run `cmd` to its end, or kill it after `limit`; its output either way.
+pub fn output_bounded(mut cmd: Command, limit: Duration) -> Result<Output, String> {
+    let name = cmd.get_program().to_string_lossy().into_owned();
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("{name}: {e}"))?;
+    // Read both pipes while waiting, so a long output cannot fill a pipe and stall the child.
+    let read = |p: Option<Box<dyn Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut buf = Vec::new();
+            if let Some(mut p) = p {
+                let _ = p.read_to_end(&mut buf);
+            }
+            buf
+        })
+    };
+    let out = read(
+        child
+            .stdout
+            .take()
+            .map(|p| Box::new(p) as Box<dyn Read + Send>),
+    );
+    let err = read(
+        child
+            .stderr
+            .take()
+            .map(|p| Box::new(p) as Box<dyn Read + Send>),
+    );
+    let start = Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait().map_err(|e| format!("{name}: {e}"))? {
+            break st;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(format!(
+                "{name} did not answer within {} s",
+                limit.as_secs()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    Ok(Output {
+        status,
+        stdout: out.join().unwrap_or_default(),
+        stderr: err.join().unwrap_or_default(),
+    })
+}
 
 /// `[0, 1, 2, 5, 7, 8]` → `0-2,5,7-8` (the `--array` syntax).
 pub fn array_ranges(indices: &[usize]) -> String {
@@ -183,10 +241,9 @@ pub fn squeue(jobs: &[String]) -> Result<Vec<(String, Option<usize>, String)>, S
     if jobs.is_empty() {
         return Ok(Vec::new());
     }
-    let out = Command::new("squeue")
-        .args(["-h", "-r", "-j", &jobs.join(","), "-o", "%i|%T"])
-        .output()
-        .map_err(|e| format!("squeue: {e}"))?;
+    let mut cmd = Command::new("squeue");
+    cmd.args(["-h", "-r", "-j", &jobs.join(","), "-o", "%i|%T"]);
+    let out = output_bounded(cmd, SLURM_COMMAND_TIMEOUT)?;
     let stdout = String::from_utf8_lossy(&out.stdout);
     if !out.status.success() {
         let err = String::from_utf8_lossy(&out.stderr);
@@ -322,12 +379,10 @@ pub fn submit(
         );
         return Ok(Submitted::DryRun { tasks: todo.len() });
     }
-    let out = Command::new("sbatch")
-        .arg("--parsable")
-        .arg(&script_path)
-        .current_dir(&sdir)
-        .output()
-        .map_err(|e| Error::Failed(format!("sbatch: {e} (is Slurm installed here?)")))?;
+    let mut cmd = Command::new("sbatch");
+    cmd.arg("--parsable").arg(&script_path).current_dir(&sdir);
+    let out = output_bounded(cmd, SLURM_COMMAND_TIMEOUT)
+        .map_err(|e| Error::Failed(format!("{e} (is Slurm installed and slurmctld reachable?)")))?;
     if !out.status.success() {
         return Err(Error::Failed(format!(
             "sbatch refused {}: {}",
@@ -484,6 +539,25 @@ mod tests {
                 "{absent} in {d:?}"
             );
         }
+    }
+
+    #[test]
+    fn slurm_commands_are_bounded() {
+        let mut c = Command::new("sh");
+        c.args(["-c", "echo out; echo err >&2; exit 4"]);
+        let o = output_bounded(c, Duration::from_secs(10)).unwrap();
+        assert_eq!(o.status.code(), Some(4));
+        assert_eq!(o.stdout, b"out\n");
+        assert_eq!(o.stderr, b"err\n");
+        let mut c = Command::new("sleep");
+        c.arg("30");
+        let t = Instant::now();
+        let e = output_bounded(c, Duration::from_millis(200)).unwrap_err();
+        assert_eq!(e, "sleep did not answer within 0 s");
+        assert!(t.elapsed() < Duration::from_secs(5));
+        assert!(
+            output_bounded(Command::new("no-such-command-here"), Duration::from_secs(1)).is_err()
+        );
     }
 
     #[test]
