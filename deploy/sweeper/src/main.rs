@@ -16,6 +16,7 @@ use imagine_sweep::{Error, prepare, report, slurm, status};
 #[derive(Parser)]
 #[command(
     name = "deploy/sweep",
+    bin_name = "deploy/sweep",
     about = "Many seeds and conditions of IMAGINE runs: here (run) or on Slurm (submit), then status and one report",
     after_help = "Examples:\n  deploy/sweep run deploy/sweeps/fig3.toml\n  deploy/sweep run --presets paper,no-imagination --seeds 0-4 --name quick --cores 2\n  deploy/sweep submit deploy/sweeps/fig3.toml\n  deploy/sweep status deploy/sweeps/fig3.toml\n  deploy/sweep report deploy/sweeps/fig3.toml\n\nExit status: 0 done, 1 a run failed, 2 bad input (nothing started), 3 stopped (run again to continue)."
 )]
