@@ -1,0 +1,579 @@
+//! Slurm mode: one job array, one task per unfinished run, and the queue's view of it.
+//!
+//! The batch script carries its own task → run table (Slurm keeps a copy of the script, and a
+//! requeued task runs that copy again), starts the launcher in the background, and forwards
+//! the SIGTERM that Slurm sends the batch shell before a time limit (`--signal=B:TERM@grace`)
+//! or on preemption; a requeued task finds its run directory and resumes with `--resume`.
+
+use std::collections::HashMap;
+use std::io::Read;
+use std::path::Path;
+use std::process::{Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use crate::error::{Error, IoContext, write_atomic};
+use crate::layout::Layout;
+use crate::spec::{RunSpec, Sweep};
+use crate::status::{self, QueueView, State};
+
+/// How long a Slurm command may take: they talk to slurmctld, which may be down or slow.
+pub const SLURM_COMMAND_TIMEOUT: Duration = Duration::from_secs(60);
+
+/// Run `cmd` to its end, or kill it after `limit`; its output either way.
+pub fn output_bounded(mut cmd: Command, limit: Duration) -> Result<Output, String> {
+    let name = cmd.get_program().to_string_lossy().into_owned();
+    let mut child = cmd
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .map_err(|e| format!("{name}: {e}"))?;
+    // Read both pipes while waiting, so a long output cannot fill a pipe and stall the child.
+    let read = |p: Option<Box<dyn Read + Send>>| {
+        std::thread::spawn(move || {
+            let mut buf = Vec::new();
+            if let Some(mut p) = p {
+                let _ = p.read_to_end(&mut buf);
+            }
+            buf
+        })
+    };
+    let out = read(
+        child
+            .stdout
+            .take()
+            .map(|p| Box::new(p) as Box<dyn Read + Send>),
+    );
+    let err = read(
+        child
+            .stderr
+            .take()
+            .map(|p| Box::new(p) as Box<dyn Read + Send>),
+    );
+    let start = Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait().map_err(|e| format!("{name}: {e}"))? {
+            break st;
+        }
+        if start.elapsed() > limit {
+            let _ = child.kill();
+            let _ = child.wait();
+            return Err(format!(
+                "{name} did not answer within {} s",
+                limit.as_secs()
+            ));
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    Ok(Output {
+        status,
+        stdout: out.join().unwrap_or_default(),
+        stderr: err.join().unwrap_or_default(),
+    })
+}
+
+/// `[0, 1, 2, 5, 7, 8]` → `0-2,5,7-8` (the `--array` syntax).
+pub fn array_ranges(indices: &[usize]) -> String {
+    let mut sorted = indices.to_vec();
+    sorted.sort_unstable();
+    sorted.dedup();
+    let mut out = Vec::new();
+    let mut i = 0;
+    while i < sorted.len() {
+        let start = sorted[i];
+        while i + 1 < sorted.len() && sorted[i + 1] == sorted[i] + 1 {
+            i += 1;
+        }
+        let end = sorted[i];
+        out.push(if start == end {
+            start.to_string()
+        } else {
+            format!("{start}-{end}")
+        });
+        i += 1;
+    }
+    out.join(",")
+}
+
+/// `'…'` for the shell.
+pub fn shell_quote(s: &str) -> String {
+    if !s.is_empty()
+        && s.bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b"/._-+=:,@%".contains(&b))
+    {
+        return s.to_string();
+    }
+    format!("'{}'", s.replace('\'', r"'\''"))
+}
+
+/// The batch script for the runs at `indices` of `sweep.runs()` (the array's task ids are
+/// those indices, so a task id names the same run in every submission of the sweep).
+pub fn batch_script(sweep: &Sweep, layout: &Layout, repo: &Path, indices: &[usize]) -> String {
+    let runs = sweep.runs();
+    let r = &sweep.resources;
+    let s = &sweep.slurm;
+    let mut d: Vec<String> = vec![
+        format!("--job-name=imagine-{}", sweep.name),
+        format!(
+            "--array={}{}",
+            array_ranges(indices),
+            s.max_parallel.map(|n| format!("%{n}")).unwrap_or_default()
+        ),
+        format!("--cpus-per-task={}", r.cores),
+    ];
+    if let Some(t) = &r.time_limit {
+        d.push(format!("--time={t}"));
+    }
+    if r.gpus > 0 {
+        d.push(format!("--gres=gpu:{}", r.gpus));
+    }
+    d.push(format!("--signal=B:TERM@{}", s.grace_seconds));
+    d.push("--requeue".into());
+    d.push("--open-mode=append".into());
+    d.push(format!(
+        "--output={}/%A_%a.out",
+        layout.slurm_log_dir().display()
+    ));
+    if let Some(p) = &s.partition {
+        d.push(format!("--partition={p}"));
+    }
+    if let Some(a) = &s.account {
+        d.push(format!("--account={a}"));
+    }
+    d.extend(s.extra.iter().cloned());
+
+    let mut out = String::new();
+    out.push_str("#!/bin/bash\n");
+    out.push_str(&format!(
+        "# Generated by `deploy/sweep submit` for sweep {} ({}): one array task per run.\n\
+         # Regenerated at every submit; Slurm keeps its own copy for requeued tasks.\n",
+        sweep.name, sweep.origin
+    ));
+    for x in &d {
+        out.push_str(&format!("#SBATCH {x}\n"));
+    }
+    out.push_str(&format!(
+        r#"set -uo pipefail
+repo={repo}
+runs_dir={runs_dir}
+sweep_dir={sweep_dir}
+task="${{SLURM_ARRAY_TASK_ID:?this script runs as a task of a Slurm job array}}"
+case "$task" in
+"#,
+        repo = shell_quote(&repo.display().to_string()),
+        runs_dir = shell_quote(&layout.runs_dir.display().to_string()),
+        sweep_dir = shell_quote(&layout.dir.display().to_string()),
+    ));
+    for &i in indices {
+        let run = &runs[i];
+        out.push_str(&format!(
+            "  {i}) run_id={}; condition={}; seed={} ;;\n",
+            shell_quote(&run.id),
+            shell_quote(&sweep.conditions[run.condition].name),
+            run.seed
+        ));
+    }
+    out.push_str(
+        r#"  *) echo "task $task is not a task of this sweep" >&2; exit 2 ;;
+esac
+config="$sweep_dir/conditions/$condition.toml"
+run_dir="$runs_dir/$run_id"
+state="$sweep_dir/state/$run_id"
+job="${SLURM_ARRAY_JOB_ID:-${SLURM_JOB_ID:-?}}_$task"
+host=$(hostname -s)
+record() { mkdir -p "$sweep_dir/state" && printf '%s\n' "$1" >"$state.tmp.$$" && mv -f "$state.tmp.$$" "$state"; }
+args=(--no-build --config "$config" --seed "$seed" --run-id "$run_id" --runs-dir "$runs_dir")
+# A requeued or resubmitted task continues its run from the last checkpoint.
+[ -f "$run_dir/config.toml" ] && args+=(--resume)
+echo "$(date -Is) task $job: run $run_id (condition $condition, seed $seed) on $host, restart ${SLURM_RESTART_COUNT:-0}: deploy/run_local.sh ${args[*]}"
+"$repo/deploy/run_local.sh" "${args[@]}" &
+pid=$!
+record "running pid=$pid host=$host since=$(date +%s) job=$job"
+# Slurm signals the batch shell (time limit, preemption, scancel): pass it on to the launcher,
+# which stops its run at a checkpoint, and wait for it to finish doing so.
+forward() { echo "$(date -Is) task $job: SIG$1: stopping the launcher"; kill -"$1" "$pid" 2>/dev/null; }
+trap 'forward TERM' TERM
+trap 'forward INT' INT
+while :; do
+  wait "$pid"; rc=$?
+  [ "$rc" -le 128 ] && break
+  # 128+N: a trapped signal interrupted wait; the launcher may still be stopping.
+  kill -0 "$pid" 2>/dev/null && continue
+  # It exited while the trap ran: bash still holds its status (127 if already reported).
+  wait "$pid" 2>/dev/null; r=$?
+  [ "$r" -ne 127 ] && rc=$r
+  break
+done
+record "exited code=$rc at=$(date +%s) job=$job"
+echo "$(date -Is) task $job: launcher exited $rc"
+exit "$rc"
+"#,
+    );
+    out
+}
+
+/// `index<TAB>run id<TAB>condition<TAB>seed` lines for `runs`.
+pub fn tasks_table(sweep: &Sweep, runs: &[RunSpec]) -> String {
+    let mut out = String::from("# task\trun\tcondition\tseed\n");
+    for (i, r) in runs.iter().enumerate() {
+        out.push_str(&format!(
+            "{i}\t{}\t{}\t{}\n",
+            r.id, sweep.conditions[r.condition].name, r.seed
+        ));
+    }
+    out
+}
+
+/// The job ids of the sweep's submissions.
+pub fn job_ids(layout: &Layout) -> Vec<String> {
+    std::fs::read_to_string(layout.jobs_file())
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|j| !j.starts_with('#'))
+        .map(String::from)
+        .collect()
+}
+
+/// `squeue -h -r -j JOBS -o %i|%T`: `(job id, task id, state)` of every task still in the
+/// queue. A job Slurm has forgotten (finished long ago) is simply absent.
+pub fn squeue(jobs: &[String]) -> Result<Vec<(String, Option<usize>, String)>, String> {
+    if jobs.is_empty() {
+        return Ok(Vec::new());
+    }
+    let mut cmd = Command::new("squeue");
+    cmd.args(["-h", "-r", "-j", &jobs.join(","), "-o", "%i|%T"]);
+    let out = output_bounded(cmd, SLURM_COMMAND_TIMEOUT)?;
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    if !out.status.success() {
+        let err = String::from_utf8_lossy(&out.stderr);
+        // squeue refuses a list of job ids it no longer knows at all: nothing is queued.
+        if err.contains("Invalid job id") {
+            return Ok(Vec::new());
+        }
+        return Err(format!(
+            "squeue: {}",
+            err.lines().next().unwrap_or("failed").trim()
+        ));
+    }
+    Ok(stdout
+        .lines()
+        .filter_map(|l| {
+            let (id, state) = l.trim().split_once('|')?;
+            let (job, task) = match id.split_once('_') {
+                Some((j, t)) => (j.to_string(), t.parse().ok()),
+                None => (id.to_string(), None),
+            };
+            Some((job, task, state.trim().to_string()))
+        })
+        .collect())
+}
+
+/// What the queue says of each run of the sweep.
+pub fn queue_view(layout: &Layout) -> QueueView {
+    let jobs = job_ids(layout);
+    if jobs.is_empty() {
+        return QueueView::NotSubmitted;
+    }
+    let tasks = match squeue(&jobs) {
+        Ok(t) => t,
+        Err(e) => return QueueView::Unavailable(e),
+    };
+    let mut map = HashMap::new();
+    for (job, task, state) in tasks {
+        let Some(task) = task else { continue };
+        let table = std::fs::read_to_string(layout.slurm_dir().join(format!("tasks-{job}.tsv")))
+            .unwrap_or_default();
+        if let Some(run) = table.lines().find_map(|l| {
+            let mut f = l.split('\t');
+            (f.next()?.parse::<usize>().ok()? == task).then(|| f.next().map(String::from))?
+        }) {
+            map.insert(run, state);
+        }
+    }
+    QueueView::Queue(map)
+}
+
+/// What `submit` did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Submitted {
+    /// Every run is done: nothing was submitted.
+    Nothing,
+    /// The script was written but not submitted (`--dry-run`).
+    DryRun {
+        /// Tasks it would run.
+        tasks: usize,
+    },
+    /// `sbatch` accepted the job.
+    Job {
+        /// The job id.
+        id: String,
+        /// Tasks in its array.
+        tasks: usize,
+    },
+}
+
+/// Write the batch script for the sweep's unfinished runs and (unless `dry_run`) submit it.
+pub fn submit(
+    sweep: &Sweep,
+    layout: &Layout,
+    repo: &Path,
+    dry_run: bool,
+) -> Result<Submitted, Error> {
+    for (what, p) in [
+        ("repository", repo),
+        ("runs_dir", layout.runs_dir.as_path()),
+    ] {
+        if p.display().to_string().contains(char::is_whitespace) {
+            return Err(Error::Input(format!(
+                "{}: the {what} path {} has whitespace, which #SBATCH lines cannot hold",
+                sweep.origin,
+                p.display()
+            )));
+        }
+    }
+    let jobs = job_ids(layout);
+    if !jobs.is_empty() && !dry_run {
+        let queued = squeue(&jobs).map_err(|e| {
+            Error::Failed(format!(
+                "cannot check the queue for this sweep's earlier jobs ({}): {e}",
+                jobs.join(", ")
+            ))
+        })?;
+        if let Some((job, _, _)) = queued.first() {
+            return Err(Error::Input(format!(
+                "sweep {} still has {} tasks in the queue (job {job}); wait for them, or `scancel {job}` and submit again",
+                sweep.name,
+                queued.len()
+            )));
+        }
+    }
+    let runs = sweep.runs();
+    let host = status::hostname();
+    let none = QueueView::Queue(HashMap::new());
+    let todo: Vec<usize> = runs
+        .iter()
+        .enumerate()
+        .filter(|(_, r)| status::run_status(layout, sweep, r, &none, &host).state != State::Done)
+        .map(|(i, _)| i)
+        .collect();
+    if todo.is_empty() {
+        eprintln!("sweep {}: every run is done; nothing to submit", sweep.name);
+        return Ok(Submitted::Nothing);
+    }
+    let sdir = layout.slurm_dir();
+    let logs = layout.slurm_log_dir();
+    std::fs::create_dir_all(&logs).at(&logs)?;
+    std::fs::create_dir_all(layout.state_dir()).at(layout.state_dir())?;
+    let script = batch_script(sweep, layout, repo, &todo);
+    let script_path = layout.sbatch_script();
+    write_atomic(&script_path, script.as_bytes())?;
+    let table = tasks_table(sweep, &runs);
+    write_atomic(&layout.tasks_file(), table.as_bytes())?;
+    if dry_run {
+        eprintln!(
+            "wrote {} ({} tasks); submit it with `sbatch {}`",
+            script_path.display(),
+            todo.len(),
+            script_path.display()
+        );
+        return Ok(Submitted::DryRun { tasks: todo.len() });
+    }
+    let mut cmd = Command::new("sbatch");
+    cmd.arg("--parsable").arg(&script_path).current_dir(&sdir);
+    let out = output_bounded(cmd, SLURM_COMMAND_TIMEOUT)
+        .map_err(|e| Error::Failed(format!("{e} (is Slurm installed and slurmctld reachable?)")))?;
+    if !out.status.success() {
+        return Err(Error::Failed(format!(
+            "sbatch refused {}: {}",
+            script_path.display(),
+            String::from_utf8_lossy(&out.stderr)
+                .trim()
+                .replace('\n', "; ")
+        )));
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let id = stdout
+        .trim()
+        .split(';')
+        .next()
+        .filter(|s| !s.is_empty() && s.bytes().all(|b| b.is_ascii_digit()))
+        .ok_or_else(|| Error::Failed(format!("sbatch printed no job id: {stdout:?}")))?
+        .to_string();
+    write_atomic(&sdir.join(format!("tasks-{id}.tsv")), table.as_bytes())?;
+    let mut jobs_text = std::fs::read_to_string(layout.jobs_file()).unwrap_or_default();
+    jobs_text.push_str(&format!(
+        "{id}\t{}\t{}\n",
+        status::now(),
+        array_ranges(&todo)
+    ));
+    write_atomic(&layout.jobs_file(), jobs_text.as_bytes())?;
+    eprintln!(
+        "submitted job {id}: {} tasks ({}); task logs in {}",
+        todo.len(),
+        array_ranges(&todo),
+        logs.display()
+    );
+    Ok(Submitted::Job {
+        id,
+        tasks: todo.len(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::spec::{Condition, Resources, SlurmOptions};
+    use std::path::PathBuf;
+
+    fn sweep() -> Sweep {
+        let cond = |n: &str| Condition {
+            name: n.into(),
+            preset: "smoke".into(),
+            overrides: toml::Table::new(),
+        };
+        Sweep {
+            name: "fig3".into(),
+            origin: "fig3.toml".into(),
+            runs_dir: PathBuf::from("/shared/runs"),
+            seeds: vec![0, 1],
+            conditions: vec![cond("early"), cond("never")],
+            resources: Resources {
+                cores: 4,
+                gpus: 2,
+                time_limit: Some("1-00:00:00".into()),
+            },
+            slurm: SlurmOptions {
+                partition: Some("cpu".into()),
+                account: Some("proj42".into()),
+                extra: vec!["--qos=long".into(), "--mem=8G".into()],
+                grace_seconds: 300,
+                max_parallel: Some(3),
+            },
+        }
+    }
+
+    fn directives(script: &str) -> Vec<&str> {
+        script
+            .lines()
+            .filter_map(|l| l.strip_prefix("#SBATCH "))
+            .collect()
+    }
+
+    #[test]
+    fn array_syntax() {
+        assert_eq!(array_ranges(&[0, 1, 2, 5, 7, 8]), "0-2,5,7-8");
+        assert_eq!(array_ranges(&[3]), "3");
+        assert_eq!(array_ranges(&[4, 0, 1]), "0-1,4");
+    }
+
+    #[test]
+    fn the_batch_script_has_the_sweeps_directives() {
+        let s = sweep();
+        let layout = Layout::of(&s);
+        let script = batch_script(&s, &layout, Path::new("/shared/imagine"), &[0, 1, 3]);
+        assert_eq!(
+            directives(&script),
+            [
+                "--job-name=imagine-fig3",
+                "--array=0-1,3%3",
+                "--cpus-per-task=4",
+                "--time=1-00:00:00",
+                "--gres=gpu:2",
+                "--signal=B:TERM@300",
+                "--requeue",
+                "--open-mode=append",
+                "--output=/shared/runs/fig3/slurm/logs/%A_%a.out",
+                "--partition=cpu",
+                "--account=proj42",
+                "--qos=long",
+                "--mem=8G",
+            ]
+        );
+        // sbatch reads directives only before the first command.
+        let first_cmd = script
+            .lines()
+            .position(|l| !l.starts_with('#') && !l.trim().is_empty())
+            .unwrap();
+        let lines: Vec<&str> = script.lines().collect();
+        let last_directive = lines
+            .iter()
+            .rposition(|l| l.starts_with("#SBATCH"))
+            .unwrap();
+        assert!(last_directive < first_cmd);
+        assert!(script.starts_with("#!/bin/bash\n"));
+        assert!(script.contains("  0) run_id=fig3-early-s0; condition=early; seed=0 ;;\n"));
+        assert!(script.contains("  3) run_id=fig3-never-s1; condition=never; seed=1 ;;\n"));
+        assert!(
+            !script.contains("  2) "),
+            "task 2 is done: not in the array"
+        );
+        assert!(script.contains("\"$repo/deploy/run_local.sh\" \"${args[@]}\" &"));
+        assert!(script.contains("args+=(--resume)"));
+        assert!(script.contains("trap 'forward TERM' TERM"));
+        assert!(script.contains("repo=/shared/imagine\n"));
+        let st = std::process::Command::new("bash")
+            .args(["-n", "-c", &script])
+            .status()
+            .unwrap();
+        assert!(st.success(), "bash -n accepts the script");
+    }
+
+    #[test]
+    fn optional_directives_are_left_out() {
+        let mut s = sweep();
+        s.resources.gpus = 0;
+        s.resources.time_limit = None;
+        s.slurm = SlurmOptions {
+            grace_seconds: 180,
+            ..Default::default()
+        };
+        let layout = Layout::of(&s);
+        let script = batch_script(&s, &layout, Path::new("/r"), &[0, 1, 2, 3]);
+        let d = directives(&script);
+        assert!(d.contains(&"--array=0-3"));
+        assert!(d.contains(&"--signal=B:TERM@180"));
+        for absent in ["--time", "--gres", "--partition", "--account"] {
+            assert!(
+                !d.iter().any(|x| x.starts_with(absent)),
+                "{absent} in {d:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn slurm_commands_are_bounded() {
+        let mut c = Command::new("sh");
+        c.args(["-c", "echo out; echo err >&2; exit 4"]);
+        let o = output_bounded(c, Duration::from_secs(10)).unwrap();
+        assert_eq!(o.status.code(), Some(4));
+        assert_eq!(o.stdout, b"out\n");
+        assert_eq!(o.stderr, b"err\n");
+        let mut c = Command::new("sleep");
+        c.arg("30");
+        let t = Instant::now();
+        let e = output_bounded(c, Duration::from_millis(200)).unwrap_err();
+        assert_eq!(e, "sleep did not answer within 0 s");
+        assert!(t.elapsed() < Duration::from_secs(5));
+        assert!(
+            output_bounded(Command::new("no-such-command-here"), Duration::from_secs(1)).is_err()
+        );
+    }
+
+    #[test]
+    fn quoting() {
+        assert_eq!(shell_quote("/a/b-c_d.e"), "/a/b-c_d.e");
+        assert_eq!(shell_quote("a b"), "'a b'");
+        assert_eq!(shell_quote("it's"), r"'it'\''s'");
+        assert_eq!(shell_quote(""), "''");
+    }
+
+    #[test]
+    fn the_tasks_table() {
+        let s = sweep();
+        let t = tasks_table(&s, &s.runs());
+        let lines: Vec<&str> = t.lines().collect();
+        assert_eq!(lines[1], "0\tfig3-early-s0\tearly\t0");
+        assert_eq!(lines[4], "3\tfig3-never-s1\tnever\t1");
+    }
+}
