@@ -9,7 +9,6 @@ use std::time::Instant;
 
 use imagine_common::config::HindsightConfig;
 use imagine_common::wire::EMBED_DIM;
-use imagine_env::playground::STATE_DIM;
 use imagine_env::rng::Rng;
 use imagine_learner::hindsight::{GoalMemory, HindsightPlan, materialise_training_batch};
 use imagine_learner::replay::{
@@ -45,8 +44,7 @@ fn main() {
     let store = t0.elapsed().as_secs_f64() / (6 * per_shard) as f64;
     let cfg = HindsightConfig::default();
     let n = BATCH_SIZE;
-    let (mut s, mut s2) = (vec![0f32; n * STATE_DIM], vec![0f32; n * STATE_DIM]);
-    let (mut a, mut g, mut r) = (vec![0f32; n * 3], vec![0f32; n * EMBED_DIM], vec![0f32; n]);
+    let mut rows = imagine_learner::ddpg::Transitions::new(1, n);
     let mut refs = Vec::with_capacity(n);
     let (mut t_sample, mut t_plan, mut t_finish, mut t_mat) = (0.0, 0.0, 0.0, 0.0);
     for _ in 0..iters {
@@ -63,9 +61,7 @@ fn main() {
             let out = plan.finish(&scores, &cfg, &mut rng);
             t_finish += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            materialise_training_batch(
-                &shards, &out, &mem, &mut s, &mut a, &mut s2, &mut g, &mut r,
-            );
+            materialise_training_batch(&shards, &out, &mem, rows.worker_mut(0));
             t_mat += t.elapsed().as_secs_f64();
         }
     }

@@ -13,6 +13,7 @@ use imagine_common::wire::{EMBED_DIM, EpisodeMsg, GoalBook, RANDOM_GOAL};
 use imagine_env::playground::STATE_DIM;
 use imagine_env::rng::Rng;
 
+use crate::ddpg::BatchMut;
 use crate::replay::{ReplayShard, TransitionRef, materialise, materialise_states, state_from_msg};
 
 /// The goal memory as the replay side needs it: every goal's current cached embedding (index =
@@ -403,20 +404,22 @@ pub fn relabel(
     plan.finish(&scores, cfg, rng)
 }
 
-/// Write the training batch: rows of `s`, `s_next` (240), `a` (3), `g` (100) and `r` (1) for
-/// every transition of `batch`. Relabelled goals take their current cached embedding, original
-/// goals the embedding stored with the episode. No allocation.
-#[allow(clippy::too_many_arguments)]
+/// Write the training batch: the rows (s_t, a_t, s_{t+1}, goal embedding, reward) of every
+/// transition of `batch` into `out`. Relabelled goals take their current cached embedding,
+/// original goals the embedding stored with the episode. No allocation.
 pub fn materialise_training_batch(
     shards: &[ReplayShard],
     batch: &RelabelledBatch,
     memory: &GoalMemory,
-    s: &mut [f32],
-    a: &mut [f32],
-    s_next: &mut [f32],
-    g: &mut [f32],
-    r: &mut [f32],
+    out: BatchMut,
 ) {
+    let BatchMut {
+        states: s,
+        actions: a,
+        rewards: r,
+        next_states: s_next,
+        goals: g,
+    } = out;
     let n = batch.transitions.len();
     assert!(g.len() >= n * EMBED_DIM && r.len() >= n);
     for (i, t) in batch.transitions.iter().enumerate() {

@@ -766,11 +766,15 @@ fn training_batch_takes_current_or_stored_embeddings() {
         &mut rng,
     );
     let n = out.transitions.len();
-    let (mut s, mut s2) = (vec![0f32; n * STATE_DIM], vec![0f32; n * STATE_DIM]);
-    let (mut a, mut g, mut r) = (vec![0f32; n * 3], vec![0f32; n * EMBED_DIM], vec![0f32; n]);
-    materialise_training_batch(
-        &fx.shards, &out, &mem, &mut s, &mut a, &mut s2, &mut g, &mut r,
-    );
+    let mut rows = crate::ddpg::Transitions::new(1, n);
+    materialise_training_batch(&fx.shards, &out, &mem, rows.worker_mut(0));
+    let crate::ddpg::Transitions {
+        actions: a,
+        rewards: r,
+        next_states: s2,
+        goals: g,
+        ..
+    } = rows;
     let mut want = [0f32; STATE_DIM];
     for (i, t) in out.transitions.iter().enumerate() {
         let tr = t.transition;

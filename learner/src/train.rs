@@ -5,13 +5,12 @@
 use std::time::Instant;
 
 use imagine_common::exit::RoleError;
-use imagine_common::wire::{EMBED_DIM, EpisodeMsg, TargetGoal, TargetPool};
+use imagine_common::wire::{EpisodeMsg, TargetGoal, TargetPool};
 use imagine_env::exploration::I2cMode;
 use imagine_env::grammar::{DescrId, Split, catalog};
-use imagine_env::playground::{ACTION_DIM, STATE_DIM};
 use imagine_env::social_partner::Descriptions;
 
-use crate::ddpg::Batch;
+use crate::ddpg::Transitions;
 use crate::hindsight::{
     CycleEpisode, GoalMemory, cycle_reached_goals, materialise_training_batch, relabel,
 };
@@ -108,11 +107,7 @@ impl Learner {
         let memory = GoalMemory::from_book(&self.book);
         let active = self.cfg.imagination.active(self.c.epoch);
         let workers = self.shards.len();
-        let mut s = vec![0.0f32; workers * n * STATE_DIM];
-        let mut a = vec![0.0f32; workers * n * ACTION_DIM];
-        let mut s2 = vec![0.0f32; workers * n * STATE_DIM];
-        let mut g = vec![0.0f32; workers * n * EMBED_DIM];
-        let mut r = vec![0.0f32; workers * n];
+        let mut rows = Transitions::new(workers, n);
         let mut pos = 0.0;
         let th = Instant::now();
         for w in 0..workers {
@@ -128,28 +123,10 @@ impl Learner {
                 rng,
             );
             pos += batch.positive_ratio();
-            materialise_training_batch(
-                &self.shards,
-                &batch,
-                &memory,
-                &mut s[w * n * STATE_DIM..],
-                &mut a[w * n * ACTION_DIM..],
-                &mut s2[w * n * STATE_DIM..],
-                &mut g[w * n * EMBED_DIM..],
-                &mut r[w * n..],
-            );
+            materialise_training_batch(&self.shards, &batch, &memory, rows.worker_mut(w));
         }
-        let batches: Vec<Batch> = (0..workers)
-            .map(|w| Batch {
-                states: &s[w * n * STATE_DIM..(w + 1) * n * STATE_DIM],
-                actions: &a[w * n * ACTION_DIM..(w + 1) * n * ACTION_DIM],
-                rewards: &r[w * n..(w + 1) * n],
-                next_states: &s2[w * n * STATE_DIM..(w + 1) * n * STATE_DIM],
-                goals: &g[w * n * EMBED_DIM..(w + 1) * n * EMBED_DIM],
-            })
-            .collect();
         self.stats.t_hindsight += th.elapsed().as_secs_f64();
-        let u = self.ddpg.update(&batches);
+        let u = self.ddpg.update(&rows.batches());
         let st = &mut self.stats;
         st.critic_loss += u.critic_loss;
         st.actor_loss += u.actor_loss;

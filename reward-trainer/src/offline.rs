@@ -7,7 +7,6 @@ use std::time::Instant;
 
 use burn::prelude::*;
 use imagine_common::config::{Architecture, RewardConfig};
-use imagine_common::nets::RewardModel;
 use imagine_env::grammar::{DescrId, Split, catalog};
 use imagine_env::playground::{EPISODE_STEPS, Obs, STATE_DIM};
 use imagine_env::rng::Rng;
@@ -119,16 +118,53 @@ fn bar(n: usize, what: &str, show: bool) -> Option<indicatif::ProgressBar> {
     })
 }
 
-/// Run the benchmark.
+/// Run the benchmark: collect → label → train → score the held-out episodes → summarise.
 pub fn run(cfg: &OfflineConfig) -> OfflineReport {
     let start = Instant::now();
-    let c = catalog();
     let mut phases = BTreeMap::new();
+    let episodes = collect(cfg);
+    let n_eval = ((cfg.episodes as f64 * cfg.eval_fraction) as usize)
+        .min(cfg.eval_episodes_max)
+        .min(cfg.episodes / 2);
+    let n_train = cfg.episodes - n_eval;
+    let (train_eps, eval_eps) = episodes.split_at(n_train);
+    phases.insert("collect".to_string(), start.elapsed().as_secs_f64());
+    let t = Instant::now();
+    let (memory, held_out_from) = label(cfg, train_eps);
+    let (mut trainer, upd) = train(cfg, &memory, held_out_from);
+    phases.insert("train".to_string(), t.elapsed().as_secs_f64());
+    let t = Instant::now();
+    let (scores, eval_states) = score_held_out(cfg, &mut trainer, eval_eps);
+    phases.insert("evaluate".to_string(), t.elapsed().as_secs_f64());
+    let s = Summary::of(&scores);
+    OfflineReport {
+        f1_train: s.mean("train"),
+        f1_test: s.mean("test"),
+        f1_by_type: s.by_type(),
+        episodes: cfg.episodes,
+        seconds: start.elapsed().as_secs_f64(),
+        arch: match cfg.arch {
+            Architecture::Modular => "modular",
+            Architecture::Flat => "flat",
+        }
+        .to_string(),
+        train_episodes: n_train,
+        eval_episodes: n_eval,
+        eval_states,
+        goals_evaluated: s.counts(),
+        epochs: upd.epochs,
+        best_epoch: upd.best_epoch,
+        early_stop_f1: upd.best_f1,
+        phase_seconds: phases,
+        per_goal: s.per_goal,
+    }
+}
 
-    // 1. Collect (parallel; each episode has its own seeded stream, so the thread count does
-    // not change the data).
+/// Collect the scripted episodes (parallel; each episode has its own seeded stream, so the
+/// thread count does not change the data).
+fn collect(cfg: &OfflineConfig) -> Vec<Collected> {
     let b = bar(cfg.episodes, "collect", cfg.progress);
-    let episodes: Vec<Collected> = (0..cfg.episodes)
+    let episodes = (0..cfg.episodes)
         .into_par_iter()
         .map(|i| {
             let mut rng = Rng::derive(cfg.seed, i as u64);
@@ -145,24 +181,20 @@ pub fn run(cfg: &OfflineConfig) -> OfflineReport {
     if let Some(b) = b {
         b.finish_and_clear();
     }
-    let n_eval = ((cfg.episodes as f64 * cfg.eval_fraction) as usize)
-        .min(cfg.eval_episodes_max)
-        .min(cfg.episodes / 2);
-    let n_train = cfg.episodes - n_eval;
-    let (train_eps, eval_eps) = episodes.split_at(n_train);
-    phases.insert("collect".to_string(), start.elapsed().as_secs_f64());
+    episodes
+}
 
-    // 2. Label final states: positives = train descriptions; negatives = the other train goals
-    // known by then (known = described at least once before, as the social partner reveals
-    // goals one by one).
-    let t_train = Instant::now();
+/// Label the final states: positives = train descriptions; negatives = the other train goals
+/// known by then (known = described at least once before, as the social partner reveals goals
+/// one by one). Returns the memory and the first state held out for early stopping.
+fn label(cfg: &OfflineConfig, train_eps: &[Collected]) -> (RewardMemory, u64) {
     let mut memory = RewardMemory::new(
         MemoryConfig {
-            capacity: cfg.reward.memory.max(n_train),
+            capacity: cfg.reward.memory.max(train_eps.len()),
             batch_goals: cfg.reward.batch_goals,
             p_positive: cfg.reward.p_positive,
         },
-        c.strings.len(),
+        catalog().strings.len(),
     );
     let mut known: Vec<DescrId> = Vec::new();
     let mut known_set: HashSet<DescrId> = HashSet::new();
@@ -180,11 +212,27 @@ pub fn run(cfg: &OfflineConfig) -> OfflineReport {
     }
     let held_out_from = memory
         .next_id()
-        .saturating_sub(cfg.early_stop_states.min(n_train / 5) as u64);
+        .saturating_sub(cfg.early_stop_states.min(train_eps.len() / 5) as u64);
+    (memory, held_out_from)
+}
 
-    // 3. Train.
+/// Train the reward function once on the labelled memory, with progress.
+fn train(
+    cfg: &OfflineConfig,
+    memory: &RewardMemory,
+    held_out_from: u64,
+) -> (RewardTrainer, crate::trainer::UpdateReport) {
     let device = Device::flex().autodiff();
     let mut rng = Rng::derive(cfg.seed, 1 << 40);
+    let model = cfg
+        .arch
+        .reward_model(cfg.reward.lstm_init, &device, &mut rng)
+        .expect("shipped OR weights load");
+    let mut trainer = RewardTrainer::new(model, cfg.reward.clone(), device);
+    // Offline there is one update over a fixed data set: score early stopping with the current
+    // encoder (the code's per-epoch F1 uses embeddings cached before the update, which only
+    // makes sense when updates repeat every 1,200 episodes).
+    trainer.f1_with_cached_embeddings = false;
     let epochs_bar = bar(cfg.reward.max_epochs, "train", cfg.progress);
     let on_epoch = |epoch: usize, loss: f64, f1: f64| {
         tracing::info!(epoch, loss, early_stop_f1 = f1, "reward training epoch");
@@ -193,111 +241,23 @@ pub fn run(cfg: &OfflineConfig) -> OfflineReport {
             b.set_message(format!("loss {loss:.4} f1 {f1:.3}"));
         }
     };
-    let model = cfg
-        .arch
-        .reward_model(cfg.reward.lstm_init, &device, &mut rng)
-        .expect("shipped OR weights load");
-    let report = train_and_eval(
-        model,
-        cfg,
-        &memory,
-        held_out_from,
-        eval_eps,
-        &device,
-        &mut rng,
-        on_epoch,
-    );
+    let upd = trainer
+        .update(memory, held_out_from, &mut rng, on_epoch)
+        .expect("parameters round-trip");
     if let Some(b) = epochs_bar {
         b.finish_and_clear();
     }
-    let (upd, scores, eval_states, t_eval) = report;
-    phases.insert(
-        "train".to_string(),
-        t_train.elapsed().as_secs_f64() - t_eval,
-    );
-    phases.insert("evaluate".to_string(), t_eval);
-
-    // 4. Aggregate F1 per goal, only over goals with at least one positive state.
-    let mut per_goal = BTreeMap::new();
-    let mut groups: BTreeMap<String, Vec<f64>> = BTreeMap::new();
-    for (g, f1, positives) in scores {
-        if positives == 0 {
-            continue;
-        }
-        per_goal.insert(c.text(g).to_string(), f1);
-        let split = c.split(g);
-        groups.entry(split.name().to_string()).or_default().push(f1);
-        if let Some(t) = c.test_type(g) {
-            groups.entry(format!("type{t}")).or_default().push(f1);
-        }
-    }
-    let mean = |k: &str| {
-        groups
-            .get(k)
-            .map(|v| v.iter().sum::<f64>() / v.len() as f64)
-            .unwrap_or(f64::NAN)
-    };
-    let f1_by_type = (1..=5)
-        .filter(|t| groups.contains_key(&format!("type{t}")))
-        .map(|t| (t.to_string(), mean(&format!("type{t}"))))
-        .collect();
-    let goals_evaluated = ["train", "test"]
-        .iter()
-        .map(|k| (k.to_string(), groups.get(*k).map_or(0, |v| v.len())))
-        .collect();
-    OfflineReport {
-        f1_train: mean("train"),
-        f1_test: mean("test"),
-        f1_by_type,
-        episodes: cfg.episodes,
-        seconds: start.elapsed().as_secs_f64(),
-        arch: match cfg.arch {
-            Architecture::Modular => "modular",
-            Architecture::Flat => "flat",
-        }
-        .to_string(),
-        train_episodes: n_train,
-        eval_episodes: n_eval,
-        eval_states,
-        goals_evaluated,
-        epochs: upd.epochs,
-        best_epoch: upd.best_epoch,
-        early_stop_f1: upd.best_f1,
-        phase_seconds: phases,
-        per_goal,
-    }
+    (trainer, upd)
 }
 
-/// Train, then score every achievable goal on sampled states of the evaluation episodes.
-/// Returns (update report, (goal, F1, positives), states evaluated, evaluation seconds).
-#[allow(clippy::too_many_arguments)]
-fn train_and_eval(
-    model: RewardModel,
+/// Score every achievable goal on sampled states s_t of the held-out episodes (the final one
+/// and `eval_steps − 1` random t). Returns (goal, F1, positives) and the states evaluated.
+fn score_held_out(
     cfg: &OfflineConfig,
-    memory: &RewardMemory,
-    held_out_from: u64,
+    trainer: &mut RewardTrainer,
     eval_eps: &[Collected],
-    device: &Device,
-    rng: &mut Rng,
-    on_epoch: impl FnMut(usize, f64, f64),
-) -> (
-    crate::trainer::UpdateReport,
-    Vec<(DescrId, f64, usize)>,
-    usize,
-    f64,
-) {
-    let mut trainer = RewardTrainer::new(model, cfg.reward.clone(), device.clone());
-    // Offline there is one update over a fixed data set: score early stopping with the current
-    // encoder (the code's per-epoch F1 uses embeddings cached before the update, which only
-    // makes sense when updates repeat every 1,200 episodes).
-    trainer.f1_with_cached_embeddings = false;
-    let upd = trainer
-        .update(memory, held_out_from, rng, on_epoch)
-        .expect("parameters round-trip");
-
-    let t = Instant::now();
+) -> (Vec<(DescrId, f64, usize)>, usize) {
     let c = catalog();
-    // Sampled states with their SP labels.
     let mut states: Vec<f32> = Vec::new();
     let mut labels: Vec<Vec<DescrId>> = Vec::new();
     let mut srng = Rng::derive(cfg.seed, 2 << 40);
@@ -317,11 +277,15 @@ fn train_and_eval(
     let b = bar(goals.len(), "evaluate", cfg.progress);
     let mut scores = Vec::with_capacity(goals.len());
     for (g, e) in goals.iter().zip(&emb) {
-        let mut h = Vec::with_capacity(n * e.len());
-        for _ in 0..n {
-            h.extend_from_slice(e);
-        }
-        let probs = trainer.probabilities(&states, &h);
+        let h: Vec<f32> = std::iter::repeat_n(e.as_slice(), n)
+            .flatten()
+            .copied()
+            .collect();
+        let pred: Vec<bool> = trainer
+            .probabilities(&states, &h)
+            .into_iter()
+            .map(imagine_common::nets::binary_reward)
+            .collect();
         let examples: Vec<Example> = labels
             .iter()
             .enumerate()
@@ -330,10 +294,6 @@ fn train_and_eval(
                 goal: *g,
                 label: l.contains(g),
             })
-            .collect();
-        let pred: Vec<bool> = probs
-            .into_iter()
-            .map(imagine_common::nets::binary_reward)
             .collect();
         let positives = examples.iter().filter(|e| e.label).count();
         let (_, f1) = f1_per_goal(&examples, &pred);
@@ -345,5 +305,55 @@ fn train_and_eval(
     if let Some(b) = b {
         b.finish_and_clear();
     }
-    (upd, scores, n, t.elapsed().as_secs_f64())
+    (scores, n)
+}
+
+/// F1 per goal and its means by split and test type, over the goals with at least one positive
+/// state.
+struct Summary {
+    per_goal: BTreeMap<String, f64>,
+    groups: BTreeMap<String, Vec<f64>>,
+}
+
+impl Summary {
+    fn of(scores: &[(DescrId, f64, usize)]) -> Summary {
+        let c = catalog();
+        let mut per_goal = BTreeMap::new();
+        let mut groups: BTreeMap<String, Vec<f64>> = BTreeMap::new();
+        for &(g, f1, positives) in scores {
+            if positives == 0 {
+                continue;
+            }
+            per_goal.insert(c.text(g).to_string(), f1);
+            groups
+                .entry(c.split(g).name().to_string())
+                .or_default()
+                .push(f1);
+            if let Some(t) = c.test_type(g) {
+                groups.entry(format!("type{t}")).or_default().push(f1);
+            }
+        }
+        Summary { per_goal, groups }
+    }
+
+    fn mean(&self, k: &str) -> f64 {
+        self.groups
+            .get(k)
+            .map(|v| v.iter().sum::<f64>() / v.len() as f64)
+            .unwrap_or(f64::NAN)
+    }
+
+    fn by_type(&self) -> BTreeMap<String, f64> {
+        (1..=5)
+            .filter(|t| self.groups.contains_key(&format!("type{t}")))
+            .map(|t| (t.to_string(), self.mean(&format!("type{t}"))))
+            .collect()
+    }
+
+    fn counts(&self) -> BTreeMap<String, usize> {
+        ["train", "test"]
+            .iter()
+            .map(|k| (k.to_string(), self.groups.get(*k).map_or(0, |v| v.len())))
+            .collect()
+    }
 }

@@ -54,20 +54,7 @@ pub fn serve(cfg: Config, run_id: &str, run_dir: &Path) -> Result<(), RoleError>
     let free = cfg.run.schedule == Schedule::FreeRunning;
     let deadline = Deadlines::of(&cfg).between_cycles;
     let (per_cycle, per_epoch) = (cfg.run.episodes_per_cycle(), cfg.run.cycles_per_epoch);
-    let mut t = Trainer::new(cfg, Device::flex().autodiff())?;
-    let mut next = if free {
-        t.resume_free(&paths)?
-    } else {
-        t.resume_lock_step(&paths)?
-    };
-    let ports = Ports::open(Ipc::open(run_id, "reward-trainer")?)?;
-    ports.publish(&t, true)?;
-    tracing::info!(
-        run = run_id,
-        free,
-        next_cycle = next,
-        "reward-trainer started"
-    );
+    let (mut t, mut next, ports) = start(cfg, run_id, &paths)?;
     let mut inbox = Inbox::new(per_cycle);
     loop {
         // A background update adopted during the wait changes the version too.
@@ -92,8 +79,7 @@ pub fn serve(cfg: Config, run_id: &str, run_dir: &Path) -> Result<(), RoleError>
         match got {
             Next::Stop => break,
             Next::Adopted => {
-                let epoch = (next / per_epoch).saturating_sub(1);
-                t.save_checkpoint(&paths, epoch, next)?;
+                t.save_checkpoint(&paths, (next / per_epoch).saturating_sub(1), next)?
             }
             Next::Cycle(episodes) => {
                 t.ingest(next, &episodes)?;
@@ -112,6 +98,27 @@ pub fn serve(cfg: Config, run_id: &str, run_dir: &Path) -> Result<(), RoleError>
     }
     tracing::info!(cycles = next, "reward-trainer stopped: the run is finished");
     Ok(())
+}
+
+/// Resume the trainer from the run's checkpoint (lock-step: to the learner's; free-running:
+/// its newest), then open the ports and publish the model, book and status.
+fn start(cfg: Config, run_id: &str, paths: &RunPaths) -> Result<(Trainer, u64, Ports), RoleError> {
+    let free = cfg.run.schedule == Schedule::FreeRunning;
+    let mut t = Trainer::new(cfg, Device::flex().autodiff())?;
+    let next = if free {
+        t.resume_free(paths)?
+    } else {
+        t.resume_lock_step(paths)?
+    };
+    let ports = Ports::open(Ipc::open(run_id, "reward-trainer")?)?;
+    ports.publish(&t, true)?;
+    tracing::info!(
+        run = run_id,
+        free,
+        next_cycle = next,
+        "reward-trainer started"
+    );
+    Ok((t, next, ports))
 }
 
 impl Ports {

@@ -25,7 +25,10 @@ fn smoke_run_with_two_actors_learns_nothing_but_does_everything() {
     assert!(d.join("config.toml").exists());
     // The checkpoint: the manifest names the learner's file of the last cycle.
     let manifest = std::fs::read_to_string(d.join("checkpoints/manifest.json")).unwrap();
-    assert!(manifest.contains("\"epoch\": 3") && manifest.contains("learner-6.bin"), "{manifest}");
+    assert!(
+        manifest.contains("\"epoch\": 3") && manifest.contains("learner-6.bin"),
+        "{manifest}"
+    );
     assert!(d.join("checkpoints/learner-6.bin").exists());
     // Metrics: one row per epoch, policy updates happened from epoch 1.
     let m = metrics(d);

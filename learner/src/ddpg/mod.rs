@@ -96,6 +96,82 @@ impl Batch<'_> {
     }
 }
 
+/// One update's transitions as host rows, logical worker after worker (n rows each): the
+/// buffers hindsight writes into and [`Ddpg::update`] reads.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Transitions {
+    /// Rows per worker.
+    pub per_worker: usize,
+    /// s_t, `[W·n × 240]`.
+    pub states: Vec<f32>,
+    /// a_t, `[W·n × 3]`.
+    pub actions: Vec<f32>,
+    /// r_t, `[W·n]`.
+    pub rewards: Vec<f32>,
+    /// s_{t+1}, `[W·n × 240]`.
+    pub next_states: Vec<f32>,
+    /// Goal embeddings, `[W·n × 100]`.
+    pub goals: Vec<f32>,
+}
+
+/// One worker's rows of [`Transitions`], to be written.
+pub struct BatchMut<'a> {
+    /// s_t, `[n × 240]`.
+    pub states: &'a mut [f32],
+    /// a_t, `[n × 3]`.
+    pub actions: &'a mut [f32],
+    /// r_t, `[n]`.
+    pub rewards: &'a mut [f32],
+    /// s_{t+1}, `[n × 240]`.
+    pub next_states: &'a mut [f32],
+    /// Goal embeddings, `[n × 100]`.
+    pub goals: &'a mut [f32],
+}
+
+impl Transitions {
+    /// Zeroed rows for `workers` workers of `n` transitions.
+    pub fn new(workers: usize, n: usize) -> Transitions {
+        let rows = workers * n;
+        Transitions {
+            per_worker: n,
+            states: vec![0.0; rows * STATE_DIM],
+            actions: vec![0.0; rows * ACTION_DIM],
+            rewards: vec![0.0; rows],
+            next_states: vec![0.0; rows * STATE_DIM],
+            goals: vec![0.0; rows * EMBED_DIM],
+        }
+    }
+
+    /// Worker `w`'s rows, to be written.
+    pub fn worker_mut(&mut self, w: usize) -> BatchMut<'_> {
+        let n = self.per_worker;
+        let r = |d: usize| w * n * d..(w + 1) * n * d;
+        BatchMut {
+            states: &mut self.states[r(STATE_DIM)],
+            actions: &mut self.actions[r(ACTION_DIM)],
+            rewards: &mut self.rewards[r(1)],
+            next_states: &mut self.next_states[r(STATE_DIM)],
+            goals: &mut self.goals[r(EMBED_DIM)],
+        }
+    }
+
+    /// Every worker's batch.
+    pub fn batches(&self) -> Vec<Batch<'_>> {
+        let n = self.per_worker;
+        let workers = if n == 0 { 0 } else { self.rewards.len() / n };
+        let r = |w: usize, d: usize| w * n * d..(w + 1) * n * d;
+        (0..workers)
+            .map(|w| Batch {
+                states: &self.states[r(w, STATE_DIM)],
+                actions: &self.actions[r(w, ACTION_DIM)],
+                rewards: &self.rewards[r(w, 1)],
+                next_states: &self.next_states[r(w, STATE_DIM)],
+                goals: &self.goals[r(w, EMBED_DIM)],
+            })
+            .collect()
+    }
+}
+
 /// Wall-clock time of the phases of one update, in milliseconds.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct PhaseTimes {
