@@ -79,6 +79,46 @@ impl ImaginationMethod {
     }
 }
 
+/// What a variant keeps of CGH's candidates in one generation (spec §4.5).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Quotas {
+    /// How many test sentences the generated set may hold.
+    pub test: usize,
+    /// How many other (non-test) sentences it may hold.
+    pub other: usize,
+    /// CGH's other candidates fill the `other` quota.
+    pub cgh_others: bool,
+    /// Random sentences top the `other` quota up.
+    pub random_top_up: bool,
+    /// The 8 unreachable "flower" test goals are granted too.
+    pub flowers: bool,
+}
+
+impl ImaginationMethod {
+    /// The variant's quotas given CGH's `n_t` test and `n_g` other candidates: one row per
+    /// variant, the whole difference between them.
+    pub fn quotas(self, n_t: usize, n_g: usize) -> Quotas {
+        use ImaginationMethod::*;
+        // **Quirk**: the flower goals are granted only when CGH produced exactly 56 test goals.
+        let grant = n_t == 56;
+        let (test, other, cgh_others, random_top_up, flowers) = match self {
+            Cgh => (n_t, n_g, true, false, false),
+            LowCoverage => (n_t / 2, n_g / 2, true, false, false),
+            LowPrecision => (n_t, 2 * n_g, true, true, false),
+            Oracle => (if grant { 64 } else { n_t }, 0, true, false, grant),
+            RandomCode => (0, n_t + n_g, true, true, false),
+            RandomPaper => (0, n_t + n_g, false, true, false),
+        };
+        Quotas {
+            test,
+            other,
+            cgh_others,
+            random_top_up,
+            flowers,
+        }
+    }
+}
+
 /// When goal imagination starts.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -389,15 +429,7 @@ impl GoalGenerator {
         let cands = self.candidates();
         let (test, other): (Vec<String>, Vec<String>) = cands.into_iter().partition(|s| is_test(s));
         let (n_t, n_g) = (test.len(), other.len());
-        let (target_t, target_g) = match self.config.variant {
-            ImaginationMethod::Cgh => (n_t, n_g),
-            ImaginationMethod::LowCoverage => (n_t / 2, n_g / 2),
-            ImaginationMethod::LowPrecision => (n_t, 2 * n_g),
-            // **Quirk**: the 8 unreachable "flower" goals are granted only when CGH produced
-            // exactly 56 test goals, as in the code.
-            ImaginationMethod::Oracle => (if n_t == 56 { 64 } else { n_t }, 0),
-            ImaginationMethod::RandomCode | ImaginationMethod::RandomPaper => (0, n_t + n_g),
-        };
+        let q = self.config.variant.quotas(n_t, n_g);
         // **Quirk**: the running counts start at the numbers already generated, not at 0. Once
         // earlier imagined train goals become known they leave the candidates but still count,
         // so genuinely new non-test goals can then be suppressed.
@@ -407,7 +439,7 @@ impl GoalGenerator {
         // Interpretation: a candidate that was already generated takes no slot (it is already
         // in the cumulative set), so with CGH an incremental update adds exactly the new ones.
         for s in test {
-            if count_t >= target_t {
+            if count_t >= q.test {
                 break;
             }
             if !self.generated_set.contains(&s) {
@@ -415,7 +447,7 @@ impl GoalGenerator {
                 count_t += 1;
             }
         }
-        if self.config.variant == ImaginationMethod::Oracle && n_t == 56 {
+        if q.flowers {
             let flowers: Vec<String> = catalog()
                 .test()
                 .iter()
@@ -426,7 +458,7 @@ impl GoalGenerator {
                 .cloned()
                 .collect();
             for s in flowers {
-                if count_t >= target_t {
+                if count_t >= q.test {
                     break;
                 }
                 if !self.generated_set.contains(&s) && !self.known.contains(&s) {
@@ -435,9 +467,9 @@ impl GoalGenerator {
                 }
             }
         }
-        if self.config.variant != ImaginationMethod::RandomPaper {
+        if q.cgh_others {
             for s in other {
-                if count_g >= target_g {
+                if count_g >= q.other {
                     break;
                 }
                 if !self.generated_set.contains(&s) {
@@ -446,14 +478,8 @@ impl GoalGenerator {
                 }
             }
         }
-        if matches!(
-            self.config.variant,
-            ImaginationMethod::LowPrecision
-                | ImaginationMethod::RandomCode
-                | ImaginationMethod::RandomPaper
-        ) && count_g < target_g
-        {
-            let random = self.random_sentences(target_g - count_g);
+        if q.random_top_up && count_g < q.other {
+            let random = self.random_sentences(q.other - count_g);
             // **Quirk**: random sentences are not checked against CGH's candidates, so one can
             // coincide with an already generated sentence; it still counts but adds nothing.
             for s in random {

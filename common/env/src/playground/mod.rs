@@ -5,7 +5,9 @@
 //! Nothing here allocates after construction: one [`Playground::step`] is a few dozen float
 //! operations on fixed arrays.
 
-use crate::grammar::{Category, Colour, N_TYPES, ObjType, TypeClass};
+mod rules;
+
+use crate::grammar::{Category, Colour, N_TYPES, ObjType};
 use crate::rng::Rng;
 
 /// Objects per scene.
@@ -73,7 +75,7 @@ pub struct Object {
 }
 
 #[inline]
-fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
+pub(crate) fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
     // np.linalg.norm on 2 elements: sqrt(x0² + x1²) in this order.
     let dx = a[0] - b[0];
     let dy = a[1] - b[1];
@@ -81,7 +83,7 @@ fn dist(a: [f64; 2], b: [f64; 2]) -> f64 {
 }
 
 #[inline]
-fn clip(x: f64, lo: f64, hi: f64) -> f64 {
+pub(crate) fn clip(x: f64, lo: f64, hi: f64) -> f64 {
     if x < lo {
         lo
     } else if x > hi {
@@ -152,39 +154,12 @@ impl Playground {
     #[inline]
     fn update_objects(&mut self) {
         let closed = self.gripper > 0.0;
+        // Object by object, in index order: what object i sees of objects j < i is already
+        // this step's (a carried supply has moved), as in the authors' loop.
         for i in 0..N_OBJECTS {
-            let class = self.objects[i].ty.class();
-            if matches!(class, TypeClass::Animal | TypeClass::Plant) {
-                for j in 0..N_OBJECTS {
-                    let s = self.objects[j];
-                    let feeds = match class {
-                        TypeClass::Animal => s.ty.is_supply(),
-                        _ => s.ty.is_water(),
-                    };
-                    if feeds {
-                        let o = &mut self.objects[i];
-                        if dist(s.pos, o.pos) < (o.size + s.size) / 2.0 {
-                            o.size = (o.size + GROW_STEP).min(GROW_CAP);
-                        }
-                    }
-                }
-            }
-            let agent = self.agent;
-            let o = &mut self.objects[i];
-            if dist(o.pos, agent) < (o.size + AGENT_SIZE) / 2.0 {
-                if self.holding {
-                    if o.grasped && !closed {
-                        o.grasped = false;
-                        self.holding = false;
-                    }
-                } else if closed {
-                    o.grasped = true;
-                    self.holding = true;
-                }
-            }
-            if o.grasped {
-                o.pos = [clip(agent[0], -ARENA, ARENA), clip(agent[1], -ARENA, ARENA)];
-            }
+            rules::grow(&mut self.objects, i);
+            rules::grasp_or_release(&mut self.objects[i], self.agent, closed, &mut self.holding);
+            rules::carry(&mut self.objects[i], self.agent);
         }
     }
 
@@ -468,132 +443,7 @@ pub fn zones_of(x: f64, y: f64) -> [Option<&'static str>; 3] {
 mod tests {
     use super::*;
 
-    fn obj(ty: &str, pos: [f64; 2], size: f64) -> Object {
-        Object {
-            ty: ObjType::from_name(ty).unwrap(),
-            colour: Colour::Red,
-            rgb: [0.6, 0.05, 0.05],
-            size,
-            pos,
-            grasped: false,
-        }
-    }
-
-    fn far(ty: &str, k: f64) -> Object {
-        obj(ty, [-1.0 + k * 0.01, -1.0], 0.2)
-    }
-
-    #[test]
-    fn grasp_by_moving_onto_an_object_with_gripper_already_closed() {
-        let mut pg = Playground::new([
-            obj("cat", [0.3, 0.0], 0.25),
-            far("lamp", 0.0),
-            far("door", 50.0),
-        ]);
-        pg.step([0.0, 0.0, 1.0]); // close far from the cat
-        assert!(!pg.objects()[0].grasped);
-        pg.step([1.0, 0.0, 1.0]); // now at 0.15: distance 0.15 ≥ 0.15, not yet
-        assert!(!pg.objects()[0].grasped);
-        pg.step([1.0, 0.0, 1.0]); // at 0.30: contact, closed → grasped
-        assert!(pg.objects()[0].grasped);
-        // Carried.
-        pg.step([0.0, 1.0, 1.0]);
-        assert_eq!(pg.objects()[0].pos, pg.agent());
-        let o = pg.observation();
-        assert_eq!(o[obj_offset(0) + OFF_GRASPED], 1.0);
-        // Release on the first open step.
-        pg.step([0.0, 0.0, -0.5]);
-        assert!(!pg.objects()[0].grasped);
-        pg.step([1.0, 0.0, 0.0]);
-        assert_ne!(pg.objects()[0].pos, pg.agent());
-    }
-
-    #[test]
-    fn lowest_index_wins_when_two_objects_are_under_the_agent() {
-        let mut pg = Playground::new([
-            obj("cat", [0.01, 0.0], 0.25),
-            obj("dog", [0.0, 0.01], 0.25),
-            far("door", 0.0),
-        ]);
-        pg.step([0.0, 0.0, 1.0]);
-        assert!(pg.objects()[0].grasped);
-        assert!(!pg.objects()[1].grasped);
-        let mut pg = Playground::new([
-            far("door", 0.0),
-            obj("dog", [0.0, 0.01], 0.25),
-            obj("cat", [0.01, 0.0], 0.25),
-        ]);
-        pg.step([0.0, 0.0, 1.0]);
-        assert!(pg.objects()[1].grasped && !pg.objects()[2].grasped);
-    }
-
-    #[test]
-    fn plants_grow_with_water_only_animals_with_either() {
-        // A plant touching food does not grow; touching water it does.
-        let mut pg = Playground::new([
-            obj("tree", [0.8, 0.8], 0.2),
-            obj("food", [0.8, 0.9], 0.2),
-            far("door", 0.0),
-        ]);
-        let s0 = pg.objects()[0].size;
-        assert_eq!(s0, 0.2, "reset never grows a plant with food");
-        pg.step([0.0, 0.0, -1.0]);
-        assert_eq!(pg.objects()[0].size, s0);
-        let mut pg = Playground::new([
-            obj("tree", [0.8, 0.8], 0.2),
-            obj("water", [0.8, 0.9], 0.2),
-            far("door", 0.0),
-        ]);
-        // The reset update already grows once (the scene was built touching).
-        assert!((pg.objects()[0].size - 0.24).abs() < 1e-12);
-        pg.step([0.0, 0.0, -1.0]);
-        assert!((pg.objects()[0].size - 0.28).abs() < 1e-12);
-        for food_or_water in ["food", "water"] {
-            let mut pg = Playground::new([
-                far("door", 0.0),
-                obj("dog", [0.8, 0.8], 0.2),
-                obj(food_or_water, [0.8, 0.9], 0.2),
-            ]);
-            let before = pg.objects()[1].size;
-            pg.step([0.0, 0.0, -1.0]);
-            assert!(
-                (pg.objects()[1].size - before - 0.04).abs() < 1e-12,
-                "{food_or_water}"
-            );
-        }
-    }
-
-    #[test]
-    fn growth_caps_at_point_34_and_supplies_stack() {
-        let mut pg = Playground::new([
-            obj("dog", [0.8, 0.8], 0.2),
-            obj("food", [0.8, 0.85], 0.2),
-            obj("water", [0.85, 0.8], 0.2),
-        ]);
-        // The reset update: two supplies → +0.08 at once.
-        assert!((pg.objects()[0].size - 0.28).abs() < 1e-12);
-        pg.step([0.0, 0.0, -1.0]);
-        assert_eq!(pg.objects()[0].size, GROW_CAP);
-        assert_eq!(GROW_CAP, 0.33999999999999997);
-        for _ in 0..5 {
-            pg.step([0.0, 0.0, -1.0]);
-        }
-        assert_eq!(pg.objects()[0].size, GROW_CAP);
-        // Supplies are not used up and never grow.
-        assert_eq!(pg.objects()[1].size, 0.2);
-        assert_eq!(pg.objects()[2].size, 0.2);
-    }
-
-    #[test]
-    fn furniture_never_grows() {
-        let mut pg = Playground::new([
-            obj("lamp", [0.8, 0.8], 0.2),
-            obj("water", [0.8, 0.85], 0.2),
-            far("food", 0.0),
-        ]);
-        pg.step([0.0, 0.0, -1.0]);
-        assert_eq!(pg.objects()[0].size, 0.2);
-    }
+    use super::rules::tests::far;
 
     #[test]
     fn clipping_at_arena_edge_and_on_actions() {
