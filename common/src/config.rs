@@ -374,16 +374,9 @@ impl Default for EvalSettings {
 }
 
 /// A configuration problem: where and why.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
 pub struct ConfigError(pub String);
-
-impl std::fmt::Display for ConfigError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for ConfigError {}
 
 impl Config {
     /// Parse TOML text (`origin` names the file in errors) and validate it.
@@ -418,33 +411,102 @@ impl Config {
 
     /// Check ranges; returns the offending key and the reason.
     pub fn validate(&self) -> Result<(), (String, String)> {
-        fn prob(key: &str, p: f64) -> Result<(), (String, String)> {
+        type Check = Result<(), (String, String)>;
+        let bad = |key: &str, why: String| -> Check { Err((key.to_string(), why)) };
+        let prob = |key: &str, p: f64| -> Check {
             if (0.0..=1.0).contains(&p) {
                 Ok(())
             } else {
-                Err((key.into(), format!("{p} is not a probability in [0, 1]")))
+                bad(key, format!("{p} is not a probability in [0, 1]"))
             }
-        }
-        fn positive(key: &str, x: f64) -> Result<(), (String, String)> {
+        };
+        let real = |key: &str, x: f64, lo: f64, hi: f64| -> Check {
+            if x.is_finite() && (lo..=hi).contains(&x) {
+                Ok(())
+            } else {
+                bad(key, format!("{x} is not a finite number in [{lo}, {hi}]"))
+            }
+        };
+        let positive = |key: &str, x: f64| -> Check {
             if x > 0.0 && x.is_finite() {
                 Ok(())
             } else {
-                Err((key.into(), format!("{x} must be positive")))
+                bad(key, format!("{x} must be a positive finite number"))
             }
-        }
+        };
+        let count = |key: &str, n: u64, lo: u64, hi: u64, why: &str| -> Check {
+            if (lo..=hi).contains(&n) {
+                Ok(())
+            } else {
+                bad(key, format!("{n} is outside {lo}..={hi} ({why})"))
+            }
+        };
         let r = &self.run;
-        positive("run.epochs", r.epochs as f64)?;
-        positive("run.cycles_per_epoch", r.cycles_per_epoch as f64)?;
-        positive("run.logical_workers", r.logical_workers as f64)?;
-        positive("run.episodes_per_worker", r.episodes_per_worker as f64)?;
-        positive("run.actors", r.actors as f64)?;
-        positive("run.free_pending_cycles", r.free_pending_cycles as f64)?;
-        if r.actors > 64 {
-            return Err((
-                "run.actors".into(),
-                format!("{} actors is more than 64", r.actors),
-            ));
+        count("run.epochs", r.epochs, 1, 1 << 20, "epochs to run")?;
+        count(
+            "run.cycles_per_epoch",
+            r.cycles_per_epoch,
+            1,
+            1 << 20,
+            "cycles per epoch",
+        )?;
+        count(
+            "run.logical_workers",
+            r.logical_workers as u64,
+            1,
+            256,
+            "replay shards",
+        )?;
+        count(
+            "run.episodes_per_worker",
+            r.episodes_per_worker as u64,
+            1,
+            256,
+            "episodes per worker and cycle",
+        )?;
+        // A cycle's slots get seeds from (cycle << 8 | slot) and must fit the episode
+        // subscribers' buffers.
+        let per_cycle = r.episodes_per_cycle() as u64;
+        let max_cycle = crate::ipc::EPISODE_BUFFER.min(256) as u64;
+        if per_cycle > max_cycle {
+            return bad(
+                "run.logical_workers",
+                format!(
+                    "{} workers × {} episodes = {per_cycle} episodes per cycle, at most {max_cycle} \
+                     (slot seeds and the episode buffers)",
+                    r.logical_workers, r.episodes_per_worker
+                ),
+            );
         }
+        count(
+            "run.actors",
+            r.actors as u64,
+            1,
+            crate::wire::MAX_ACTORS as u64,
+            "actor processes",
+        )?;
+        if r.actors as u64 > per_cycle {
+            return bad(
+                "run.actors",
+                format!(
+                    "{} actors for {per_cycle} episodes per cycle: some would never run one",
+                    r.actors
+                ),
+            );
+        }
+        count(
+            "run.free_pending_cycles",
+            r.free_pending_cycles as u64,
+            1,
+            64,
+            "pending cycles",
+        )?;
+        real(
+            "run.peer_timeout_seconds",
+            r.peer_timeout_seconds,
+            1.0,
+            7.0 * 86400.0,
+        )?;
         match self.social_partner.availability {
             Availability::Probability { p } => prob("social_partner.availability.p", p)?,
             Availability::Always | Availability::FirstEpisodes { .. } => {}
@@ -454,39 +516,104 @@ impl Config {
             self.imagination.p_imagined_targets,
         )?;
         let w = &self.reward;
-        positive("reward.memory", w.memory as f64)?;
-        positive("reward.batch_goals", w.batch_goals as f64)?;
+        count(
+            "reward.memory",
+            w.memory as u64,
+            1,
+            10_000_000,
+            "final states kept",
+        )?;
+        count(
+            "reward.batch_goals",
+            w.batch_goals as u64,
+            1,
+            65_536,
+            "goals per batch",
+        )?;
         prob("reward.p_positive", w.p_positive)?;
         positive("reward.lr", w.lr)?;
-        positive("reward.batches_per_epoch", w.batches_per_epoch as f64)?;
-        positive("reward.max_epochs", w.max_epochs as f64)?;
-        positive("reward.update_every_epochs", w.update_every_epochs as f64)?;
+        count(
+            "reward.batches_per_epoch",
+            w.batches_per_epoch as u64,
+            1,
+            1 << 20,
+            "batches",
+        )?;
+        count(
+            "reward.max_epochs",
+            w.max_epochs as u64,
+            1,
+            1 << 20,
+            "training epochs",
+        )?;
+        count("reward.patience", w.patience as u64, 0, 1 << 20, "epochs")?;
+        count(
+            "reward.update_every_epochs",
+            w.update_every_epochs,
+            1,
+            1 << 20,
+            "RL epochs",
+        )?;
         let p = &self.policy;
         positive("policy.lr_actor", p.lr_actor)?;
         positive("policy.lr_critic", p.lr_critic)?;
-        if !(0.0..1.0).contains(&p.gamma) {
-            return Err((
-                "policy.gamma".into(),
-                format!("{} must be in [0, 1)", p.gamma),
-            ));
+        if !(p.gamma.is_finite() && (0.0..1.0).contains(&p.gamma)) {
+            return bad("policy.gamma", format!("{} is not in [0, 1)", p.gamma));
         }
         prob("policy.polyak", p.polyak)?;
-        if p.action_l2 < 0.0 {
-            return Err(("policy.action_l2".into(), "must be ≥ 0".into()));
-        }
-        positive("policy.batch_per_worker", p.batch_per_worker as f64)?;
-        if p.noise_eps < 0.0 {
-            return Err(("policy.noise_eps".into(), "must be ≥ 0".into()));
-        }
+        real("policy.action_l2", p.action_l2, 0.0, 1e6)?;
+        count(
+            "policy.batch_per_worker",
+            p.batch_per_worker as u64,
+            1,
+            crate::wire::MAX_BATCH_PER_WORKER as u64,
+            "transitions per worker and update",
+        )?;
+        count(
+            "policy.updates_per_cycle",
+            p.updates_per_cycle as u64,
+            0,
+            1 << 20,
+            "updates",
+        )?;
+        real("policy.noise_eps", p.noise_eps, 0.0, 1e3)?;
         prob("policy.random_eps", p.random_eps)?;
         prob("policy.p_exploit", p.p_exploit)?;
-        positive("policy.buffer_episodes", p.buffer_episodes as f64)?;
+        count(
+            "policy.buffer_episodes",
+            p.buffer_episodes as u64,
+            1,
+            10_000_000,
+            "episodes per shard",
+        )?;
         let h = &self.hindsight;
-        positive("hindsight.candidates", h.candidates as f64)?;
+        count(
+            "hindsight.candidates",
+            h.candidates as u64,
+            1,
+            4096,
+            "candidate goals",
+        )?;
         prob("hindsight.positive_ratio", h.positive_ratio)?;
         prob("hindsight.p_imagined", h.p_imagined)?;
-        positive("eval.train_every", self.eval.train_every as f64)?;
-        positive("eval.test_every", self.eval.test_every as f64)?;
+        let e = &self.eval;
+        count("eval.train_every", e.train_every, 1, 1 << 20, "epochs")?;
+        count("eval.test_every", e.test_every, 1, 1 << 20, "epochs")?;
+        // Evaluation episode seeds use 12 bits for the repetition.
+        count(
+            "eval.train_episodes",
+            e.train_episodes as u64,
+            1,
+            4096,
+            "episodes per train goal",
+        )?;
+        count(
+            "eval.test_episodes",
+            e.test_episodes as u64,
+            1,
+            4096,
+            "episodes per test goal",
+        )?;
         Ok(())
     }
 }
@@ -570,5 +697,21 @@ mod tests {
         assert!(e.starts_with("a.toml (line 2):"), "{e}");
         let e = Config::from_toml("[[run]]", "a.toml").unwrap_err().0;
         assert!(e.starts_with("a.toml"), "{e}");
+        // Every float finite and in range, every count within what the IPC and seeds allow.
+        for (text, key) in [
+            ("[policy]\nnoise_eps = nan\n", "policy.noise_eps: NaN is not a finite number"),
+            ("[policy]\naction_l2 = inf\n", "policy.action_l2: inf is not a finite number"),
+            ("[policy]\nlr_actor = -1e-3\n", "policy.lr_actor: -0.001 must be a positive"),
+            ("[policy]\ngamma = 1.0\n", "policy.gamma: 1 is not in [0, 1)"),
+            ("[policy]\nbatch_per_worker = 300\n", "policy.batch_per_worker: 300 is outside 1..=256"),
+            ("[run]\nactors = 13\n", "run.actors: 13 actors for 12 episodes per cycle"),
+            ("[run]\nlogical_workers = 200\n", "run.logical_workers: 200 workers × 2 episodes = 400"),
+            ("[run]\npeer_timeout_seconds = 0\n", "run.peer_timeout_seconds: 0 is not a finite number in [1, 604800]"),
+            ("[eval]\ntest_episodes = 0\n", "eval.test_episodes: 0 is outside 1..=4096"),
+            ("[hindsight]\np_imagined = 1.5\n", "hindsight.p_imagined: 1.5 is not a probability"),
+        ] {
+            let e = Config::from_toml(text, "b.toml").unwrap_err().0;
+            assert!(e.starts_with(&format!("b.toml: {key}")), "{text:?} gave {e}");
+        }
     }
 }

@@ -21,16 +21,9 @@ use iceoryx2::waitset::WaitSetRunResult;
 use crate::wire::{EpisodeMsg, Services};
 
 /// Something went wrong with shared memory.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
 pub struct IpcError(pub String);
-
-impl std::fmt::Display for IpcError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for IpcError {}
 
 fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
     move |e| IpcError(format!("{what}: {e:?}"))

@@ -258,9 +258,10 @@ const MAGIC: [u8; 4] = *b"IMGN";
 pub const HEADER_LEN: usize = 4 + 4 + 1 + 8 + 8 + 8;
 
 /// A decoding failure.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum BlobError {
     /// Shorter than its header or its declared length.
+    #[error("message truncated: {len} bytes, {needed} needed")]
     Truncated {
         /// Bytes present.
         len: usize,
@@ -268,8 +269,10 @@ pub enum BlobError {
         needed: usize,
     },
     /// Not one of our messages.
+    #[error("not an IMAGINE message (bad magic)")]
     BadMagic,
     /// Written by another build (a message) or another format (a checkpoint).
+    #[error("{}", schema_mismatch(*found, *kind))]
     Schema {
         /// Found schema number.
         found: u32,
@@ -277,6 +280,7 @@ pub enum BlobError {
         kind: BlobKind,
     },
     /// A different kind than expected.
+    #[error("expected a {expected:?} message, found kind {found}")]
     Kind {
         /// Expected kind.
         expected: BlobKind,
@@ -284,39 +288,25 @@ pub enum BlobError {
         found: u8,
     },
     /// The payload does not match its checksum.
+    #[error("message checksum mismatch (corrupted)")]
     Checksum,
     /// The payload does not decode.
+    #[error("message payload does not decode: {0}")]
     Decode(String),
 }
 
-impl std::fmt::Display for BlobError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            BlobError::Truncated { len, needed } => {
-                write!(f, "message truncated: {len} bytes, {needed} needed")
-            }
-            BlobError::BadMagic => write!(f, "not an IMAGINE message (bad magic)"),
-            BlobError::Schema { found, kind } => match kind {
-                BlobKind::Control => write!(
-                    f,
-                    "checkpoint format {found}, this build reads format {CHECKPOINT_FORMAT}"
-                ),
-                _ => write!(
-                    f,
-                    "a {kind:?} message built from wire schema …{found:08x} but the run uses \
-                     {WIRE_SCHEMA}: every process of a run must come from the same build"
-                ),
-            },
-            BlobError::Kind { expected, found } => {
-                write!(f, "expected a {expected:?} message, found kind {found}")
-            }
-            BlobError::Checksum => write!(f, "message checksum mismatch (corrupted)"),
-            BlobError::Decode(e) => write!(f, "message payload does not decode: {e}"),
+/// The message of [`BlobError::Schema`]: another checkpoint format, or another build.
+fn schema_mismatch(found: u32, kind: BlobKind) -> String {
+    match kind {
+        BlobKind::Control => {
+            format!("checkpoint format {found}, this build reads format {CHECKPOINT_FORMAT}")
         }
+        _ => format!(
+            "a {kind:?} message built from wire schema …{found:08x} but the run uses \
+             {WIRE_SCHEMA}: every process of a run must come from the same build"
+        ),
     }
 }
-
-impl std::error::Error for BlobError {}
 
 /// 64-bit checksum over 8-byte words (FNV-style multiply-xor): fast on MB-sized parameter
 /// blobs, and catches truncation and bit flips; not a cryptographic hash.
@@ -452,6 +442,10 @@ impl GoalBook {
 
 /// Most actor processes of a run (the services are sized for them).
 pub const MAX_ACTORS: u32 = 64;
+
+/// Most transitions per logical worker in one update (the replay's sampling buffers and the
+/// batch index of a relabelled transition are sized for it).
+pub const MAX_BATCH_PER_WORKER: usize = 256;
 
 impl Order {
     /// Check a received order: an actor count the run can have, embeddings of 100 finite

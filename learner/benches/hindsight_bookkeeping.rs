@@ -8,12 +8,11 @@
 use std::time::Instant;
 
 use imagine_common::config::HindsightConfig;
+use imagine_common::config::PolicyConfig;
 use imagine_common::wire::EMBED_DIM;
 use imagine_env::rng::Rng;
 use imagine_learner::hindsight::{GoalMemory, HindsightPlan, materialise_training_batch};
-use imagine_learner::replay::{
-    BATCH_SIZE, DEFAULT_CAPACITY, ReplayShard, noisy_playground_episodes,
-};
+use imagine_learner::replay::{ReplayShard, noisy_playground_episodes};
 
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
@@ -30,7 +29,9 @@ fn main() {
     for (k, m) in msgs.iter_mut().enumerate() {
         m.goal_id = (k % n_goals) as i32;
     }
-    let mut shards: Vec<ReplayShard> = (0..6).map(|_| ReplayShard::new(DEFAULT_CAPACITY)).collect();
+    let mut shards: Vec<ReplayShard> = (0..6)
+        .map(|_| ReplayShard::new(PolicyConfig::default().buffer_episodes))
+        .collect();
     let t0 = Instant::now();
     for (s, sh) in shards.iter_mut().enumerate() {
         for e in 0..per_shard {
@@ -43,7 +44,7 @@ fn main() {
     }
     let store = t0.elapsed().as_secs_f64() / (6 * per_shard) as f64;
     let cfg = HindsightConfig::default();
-    let n = BATCH_SIZE;
+    let n = PolicyConfig::default().batch_per_worker;
     let mut rows = imagine_learner::ddpg::Transitions::new(1, n);
     let mut refs = Vec::with_capacity(n);
     let (mut t_sample, mut t_plan, mut t_finish, mut t_mat) = (0.0, 0.0, 0.0, 0.0);

@@ -8,8 +8,9 @@
 
 use std::time::Instant;
 
+use imagine_common::config::PolicyConfig;
 use imagine_common::logging::resident_mib;
-use imagine_learner::replay::{DEFAULT_CAPACITY, ReplayShard, noisy_playground_episodes};
+use imagine_learner::replay::{ReplayShard, noisy_playground_episodes};
 
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
@@ -17,7 +18,9 @@ fn main() {
     let msgs = noisy_playground_episodes(256);
     let before = resident_mib().map_or(f64::NAN, |m| m.0);
     let t = Instant::now();
-    let mut shards: Vec<ReplayShard> = (0..6).map(|_| ReplayShard::new(DEFAULT_CAPACITY)).collect();
+    let mut shards: Vec<ReplayShard> = (0..6)
+        .map(|_| ReplayShard::new(PolicyConfig::default().buffer_episodes))
+        .collect();
     for (s, sh) in shards.iter_mut().enumerate() {
         for e in 0..per_shard {
             let reached: Vec<u32> = (0..20)

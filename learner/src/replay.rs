@@ -24,10 +24,6 @@ use serde::{Deserialize, Serialize};
 
 /// Dynamic floats per observation: agent x, y, gripper + per object x, y, size, grasped.
 pub const DYN_DIM: usize = BODY_DIM + 4 * N_OBJECTS;
-/// Default FIFO capacity of one shard in episodes (the code's 10^6 transitions / 50).
-pub const DEFAULT_CAPACITY: usize = 20_000;
-/// Default batch size (transitions per worker per update).
-pub const BATCH_SIZE: usize = 256;
 
 /// Bytes one stored episode takes in a shard (excluding the modular lists).
 pub const BYTES_PER_EPISODE: usize = EPISODE_OBS * DYN_DIM * 4 // dynamic part of o_0 … o_T

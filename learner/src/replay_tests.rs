@@ -2,6 +2,7 @@
 
 use std::collections::HashSet;
 
+use imagine_common::config::PolicyConfig;
 use imagine_common::config::{HindsightConfig, HindsightState, RandomGoalScoring};
 use imagine_common::wire::{EMBED_DIM, EpisodeMsg, RANDOM_GOAL};
 use imagine_env::playground::{
@@ -264,8 +265,8 @@ fn sampling_is_uniform_over_goal_lists() {
     let mut t_counts = [0usize; EPISODE_STEPS];
     let mut seen = HashSet::new();
     for _ in 0..200 {
-        let b = shard.sample(2, BATCH_SIZE, &mut r);
-        assert_eq!(b.len(), BATCH_SIZE);
+        let b = shard.sample(2, PolicyConfig::default().batch_per_worker, &mut r);
+        assert_eq!(b.len(), PolicyConfig::default().batch_per_worker);
         for tr in &b {
             assert_eq!(tr.shard, 2);
             assert!(
@@ -301,7 +302,7 @@ fn sampling_is_uniform_over_goal_lists() {
     }
     let mut counts = [0usize; 25];
     for _ in 0..100 {
-        for tr in empty.sample(0, BATCH_SIZE, &mut r) {
+        for tr in empty.sample(0, PolicyConfig::default().batch_per_worker, &mut r) {
             counts[tr.episode as usize] += 1;
         }
     }
@@ -312,7 +313,11 @@ fn sampling_is_uniform_over_goal_lists() {
             .all(|&c| (c as f64 - 2560.0).abs() < 300.0),
         "{counts:?}"
     );
-    assert!(ReplayShard::new(4).sample(0, BATCH_SIZE, &mut r).is_empty());
+    assert!(
+        ReplayShard::new(4)
+            .sample(0, PolicyConfig::default().batch_per_worker, &mut r)
+            .is_empty()
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -876,11 +881,14 @@ fn memory_budget_of_a_paper_run() {
         51 * 15 * 4 + 50 * 3 * 4 + 100 * 4 + 4 + 3 + 36
     );
     assert_eq!(BYTES_PER_EPISODE, 4103);
-    let shard = ReplayShard::new(DEFAULT_CAPACITY);
-    assert_eq!(shard.heap_bytes(), DEFAULT_CAPACITY * BYTES_PER_EPISODE);
+    let shard = ReplayShard::new(PolicyConfig::default().buffer_episodes);
+    assert_eq!(
+        shard.heap_bytes(),
+        PolicyConfig::default().buffer_episodes * BYTES_PER_EPISODE
+    );
     // 100k episodes: 6 shards × 16,700 episodes, storage reserved for 20,000 each, each episode
     // listed under 100 goals on average (a generous bound: SP ids + up to 50 imagined).
-    let est = estimated_run_bytes(6, DEFAULT_CAPACITY, 16_700, 100);
+    let est = estimated_run_bytes(6, PolicyConfig::default().buffer_episodes, 16_700, 100);
     assert!(est < 600_000_000, "{est} bytes");
     assert!(est < 2_000_000_000);
     // The estimate matches a measured shard.

@@ -15,7 +15,6 @@ use crate::hindsight::{
     CycleEpisode, GoalMemory, cycle_reached_goals, materialise_training_batch, relabel,
 };
 use crate::learner::Learner;
-use crate::replay::BATCH_SIZE;
 
 /// Goals tested on s_T per cycle for the modular buffer (imagined per worker; known when the
 /// social partner is away): the code's 50.
@@ -103,7 +102,7 @@ impl Learner {
     /// One update: each worker samples its transitions from its own shard and relabels them
     /// (hindsight), then one DDPG step on the sum of the workers' losses.
     pub(crate) fn update_once(&mut self) {
-        let n = self.cfg.policy.batch_per_worker.min(BATCH_SIZE);
+        let n = self.cfg.policy.batch_per_worker;
         let memory = GoalMemory::from_book(&self.book);
         let active = self.cfg.imagination.active(self.c.epoch);
         let workers = self.shards.len();

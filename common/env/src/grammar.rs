@@ -579,24 +579,15 @@ pub fn word_index(word: &str) -> Option<usize> {
 }
 
 /// Why a goal string cannot be encoded.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum EncodeError {
     /// A word that is not in the vocabulary.
+    #[error("word {0:?} is not in the vocabulary")]
     UnknownWord(String),
     /// More than [`MAX_TOKENS`] words.
+    #[error("goal has {0} words, at most {MAX_TOKENS}")]
     TooLong(usize),
 }
-
-impl std::fmt::Display for EncodeError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            EncodeError::UnknownWord(w) => write!(f, "word {w:?} is not in the vocabulary"),
-            EncodeError::TooLong(n) => write!(f, "goal has {n} words, at most {MAX_TOKENS}"),
-        }
-    }
-}
-
-impl std::error::Error for EncodeError {}
 
 /// The 4×51 one-hot encoding of a goal, row-major (token, word), padded with all-zero rows
 /// (not the pad one-hot: spec §6.1).

@@ -26,25 +26,14 @@ pub struct Scenario {
 }
 
 /// A bad scenario: the field path and what is wrong with it.
-#[derive(Clone, Debug, PartialEq, Eq)]
+#[derive(Clone, Debug, PartialEq, Eq, thiserror::Error)]
+#[error("{}{}", if field.is_empty() { String::new() } else { format!("{field}: ") }, message)]
 pub struct ScenarioError {
     /// Where, e.g. `objects[2].rgb`.
     pub field: String,
     /// What was expected.
     pub message: String,
 }
-
-impl std::fmt::Display for ScenarioError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        if self.field.is_empty() {
-            write!(f, "{}", self.message)
-        } else {
-            write!(f, "{}: {}", self.field, self.message)
-        }
-    }
-}
-
-impl std::error::Error for ScenarioError {}
 
 fn err(field: impl Into<String>, message: impl Into<String>) -> ScenarioError {
     ScenarioError {

@@ -241,14 +241,16 @@ fn zone_id(word: &str) -> DescrId {
 }
 
 /// Why a state cannot be described.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum DescribeError {
     /// An object's type block is not a one-hot vector.
+    #[error("object {object}: type block is not a one-hot vector")]
     BadTypeOneHot {
         /// Object index.
         object: usize,
     },
     /// An object's RGB lies in no colour box.
+    #[error("object {object}: rgb {rgb:?} lies in no colour box")]
     UnknownColour {
         /// Object index.
         object: usize,
@@ -256,21 +258,6 @@ pub enum DescribeError {
         rgb: [f64; 3],
     },
 }
-
-impl std::fmt::Display for DescribeError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            DescribeError::BadTypeOneHot { object } => {
-                write!(f, "object {object}: type block is not a one-hot vector")
-            }
-            DescribeError::UnknownColour { object, rgb } => {
-                write!(f, "object {object}: rgb {rgb:?} lies in no colour box")
-            }
-        }
-    }
-}
-
-impl std::error::Error for DescribeError {}
 
 /// Type and colour of object `i`, read from an observation (the SP reads them from o_0).
 pub fn read_attributes(o: &Obs, i: usize) -> Result<(ObjType, Colour), DescribeError> {

@@ -10,34 +10,19 @@ use burn::store::ModuleRecord;
 use burn::tensor::Bytes;
 
 /// Errors of parameter export/import.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum NetIoError {
     /// The bytes are not a valid burnpack record, or do not fit the module (shape or missing tensor).
+    #[error("parameter record error: {0}")]
     Record(String),
     /// Reading or writing a file failed.
-    Io(std::io::Error),
+    #[error("parameter file error: {0}")]
+    Io(#[from] std::io::Error),
 }
-
-impl std::fmt::Display for NetIoError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            NetIoError::Record(m) => write!(f, "parameter record error: {m}"),
-            NetIoError::Io(e) => write!(f, "parameter file error: {e}"),
-        }
-    }
-}
-
-impl std::error::Error for NetIoError {}
 
 impl From<burn::store::RecordError> for NetIoError {
     fn from(e: burn::store::RecordError) -> Self {
         NetIoError::Record(e.to_string())
-    }
-}
-
-impl From<std::io::Error> for NetIoError {
-    fn from(e: std::io::Error) -> Self {
-        NetIoError::Io(e)
     }
 }
 

@@ -28,13 +28,16 @@ pub struct Tensor {
 pub type Tensors = HashMap<String, Tensor>;
 
 /// Why a checkpoint could not be imported.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum ImportError {
     /// The file could not be read.
+    #[error("{}: {}", .0.display(), .1)]
     Io(PathBuf, std::io::Error),
     /// The file is not valid safetensors.
+    #[error("{}: not a safetensors file: {}", .0.display(), .1)]
     Format(PathBuf, String),
     /// A tensor the network needs is absent.
+    #[error("{}: tensor {name:?} is missing", file.display())]
     Missing {
         /// File.
         file: PathBuf,
@@ -42,6 +45,7 @@ pub enum ImportError {
         name: String,
     },
     /// A tensor has the wrong shape or dtype.
+    #[error("{}: tensor {name:?} has shape {found:?}, expected {expected:?}", file.display())]
     Shape {
         /// File.
         file: PathBuf,
@@ -53,6 +57,7 @@ pub enum ImportError {
         found: Vec<usize>,
     },
     /// A tensor is not float32.
+    #[error("{}: tensor {name:?} has dtype {found}, expected F32", file.display())]
     Dtype {
         /// File.
         file: PathBuf,
@@ -62,38 +67,9 @@ pub enum ImportError {
         found: String,
     },
     /// reference.json is missing a field or has a bad value.
+    #[error("{}: {}", .0.display(), .1)]
     Reference(PathBuf, String),
 }
-
-impl std::fmt::Display for ImportError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            ImportError::Io(p, e) => write!(f, "{}: {e}", p.display()),
-            ImportError::Format(p, e) => write!(f, "{}: not a safetensors file: {e}", p.display()),
-            ImportError::Missing { file, name } => {
-                write!(f, "{}: tensor {name:?} is missing", file.display())
-            }
-            ImportError::Shape {
-                file,
-                name,
-                expected,
-                found,
-            } => write!(
-                f,
-                "{}: tensor {name:?} has shape {found:?}, expected {expected:?}",
-                file.display()
-            ),
-            ImportError::Dtype { file, name, found } => write!(
-                f,
-                "{}: tensor {name:?} has dtype {found}, expected F32",
-                file.display()
-            ),
-            ImportError::Reference(p, e) => write!(f, "{}: {e}", p.display()),
-        }
-    }
-}
-
-impl std::error::Error for ImportError {}
 
 /// Expected tensors of `actor.safetensors` (PyTorch names and `[out, in]` shapes).
 pub const ACTOR_TENSORS: [(&str, &[usize]); 10] = [

@@ -33,9 +33,10 @@ use imagine_env::playground::{ACTION_DIM, N_OBJECTS, STATE_DIM};
 use imagine_env::rng::Rng;
 
 /// Why modules could not be built or loaded.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum BuildError {
     /// A tensor the module needs is absent from the tensor map.
+    #[error("{net}: tensor {name:?} is missing")]
     Missing {
         /// Which network (e.g. "actor").
         net: &'static str,
@@ -43,6 +44,7 @@ pub enum BuildError {
         name: String,
     },
     /// A tensor has the wrong shape.
+    #[error("{net}: tensor {name:?} has shape {found:?}, expected {expected:?}")]
     Shape {
         /// Which network.
         net: &'static str,
@@ -54,39 +56,14 @@ pub enum BuildError {
         found: Vec<usize>,
     },
     /// Reading the authors' checkpoint failed.
-    Checkpoint(ImportError),
+    #[error(transparent)]
+    Checkpoint(#[from] ImportError),
     /// A burnpack file of our own format could not be read or written.
+    #[error("{}: {}", .0.display(), .1)]
     Net(PathBuf, NetIoError),
     /// A checkpoint directory lacks a required file.
+    #[error("{}: no {}", .0.display(), .1)]
     NoFile(PathBuf, &'static str),
-}
-
-impl std::fmt::Display for BuildError {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            BuildError::Missing { net, name } => write!(f, "{net}: tensor {name:?} is missing"),
-            BuildError::Shape {
-                net,
-                name,
-                expected,
-                found,
-            } => write!(
-                f,
-                "{net}: tensor {name:?} has shape {found:?}, expected {expected:?}"
-            ),
-            BuildError::Checkpoint(e) => write!(f, "{e}"),
-            BuildError::Net(p, e) => write!(f, "{}: {e}", p.display()),
-            BuildError::NoFile(d, what) => write!(f, "{}: no {what}", d.display()),
-        }
-    }
-}
-
-impl std::error::Error for BuildError {}
-
-impl From<ImportError> for BuildError {
-    fn from(e: ImportError) -> Self {
-        BuildError::Checkpoint(e)
-    }
 }
 
 /// A checked tensor of the map: its row-major data.

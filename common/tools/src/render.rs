@@ -105,13 +105,16 @@ pub struct RenderSummary {
 }
 
 /// Why rendering failed; file errors name the file.
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum RenderError {
     /// No observation was given.
+    #[error("no observations to render")]
     NoObservations,
     /// The arena size is out of range.
+    #[error("size: expected 160 to {MAX_SIZE} pixels, found {0}")]
     BadSize(u32),
     /// Creating, writing or encoding a file failed.
+    #[error("{}: {message}", path.display())]
     File {
         /// The file (or directory).
         path: PathBuf,
@@ -119,23 +122,9 @@ pub enum RenderError {
         message: String,
     },
     /// Drawing into the frame buffer failed.
+    #[error("drawing failed: {0}")]
     Draw(String),
 }
-
-impl fmt::Display for RenderError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            RenderError::NoObservations => write!(f, "no observations to render"),
-            RenderError::BadSize(s) => {
-                write!(f, "size: expected 160 to {MAX_SIZE} pixels, found {s}")
-            }
-            RenderError::File { path, message } => write!(f, "{}: {message}", path.display()),
-            RenderError::Draw(m) => write!(f, "drawing failed: {m}"),
-        }
-    }
-}
-
-impl std::error::Error for RenderError {}
 
 const MIN_SIZE: u32 = 160;
 const MAX_SIZE: u32 = 4000;

@@ -5,26 +5,19 @@
 //! the test goals, for example, is only measured every few epochs).
 
 use std::collections::HashMap;
-use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// A user-facing error: a bad run directory or bad arguments (exit code 2).
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{0}")]
 pub struct InputError(pub String);
-
-impl fmt::Display for InputError {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(&self.0)
-    }
-}
-
-impl std::error::Error for InputError {}
 
 fn err(msg: impl Into<String>) -> InputError {
     InputError(msg.into())
 }
 
-/// Every column of `epochs.csv` this tool reads (the final schema).
+/// Every column of `epochs.csv` (the learner's `imagine_common::metrics::EpochRow`, in file
+/// order; `tests/schema.rs` checks the two agree).
 pub const EPOCH_COLUMNS: &[&str] = &[
     "epoch",
     "episodes",
@@ -81,12 +74,14 @@ pub const EPOCH_COLUMNS: &[&str] = &[
     "adapt_water",
     "adapt_food",
     "policy_lag_mean",
+    "episodes_skipped",
+    "learner_peak_rss_mib",
 ];
 
 /// Columns of `epochs.csv` without which no report can be made.
 pub const EPOCH_REQUIRED: &[&str] = &["epoch", "episodes", "sr_train"];
 
-/// Every column of `reward.csv` this tool reads.
+/// Every column of `reward.csv` (`imagine_common::metrics::RewardRow`, checked likewise).
 pub const REWARD_COLUMNS: &[&str] = &[
     "update",
     "epoch",
@@ -162,45 +157,42 @@ pub fn parse_csv(
     may_be_empty: &[&str],
 ) -> Result<Table, InputError> {
     let shown = path.display();
-    let mut lines = text.lines().enumerate();
-    let header_line = loop {
-        match lines.next() {
-            Some((_, l)) if l.trim().is_empty() => continue,
-            Some((i, l)) => break (i + 1, l),
-            None => {
-                return Err(err(format!(
-                    "{shown}: the file is empty (expected a header line)"
-                )));
-            }
+    let csv_err = |e: csv::Error| err(format!("{shown}: {e}"));
+    let mut reader = csv::ReaderBuilder::new()
+        .has_headers(false)
+        .flexible(true)
+        .from_reader(text.as_bytes());
+    // Blank lines are skipped by the csv reader; each record knows its line.
+    let mut records = reader.records();
+    let header_rec = match records.next() {
+        Some(r) => r.map_err(csv_err)?,
+        None => {
+            return Err(err(format!(
+                "{shown}: the file is empty (expected a header line)"
+            )));
         }
     };
-    let header: Vec<String> = header_line
-        .1
-        .split(',')
-        .map(|s| s.trim().trim_end_matches('\r').to_string())
-        .collect();
+    let header_line = header_rec.position().map_or(1, |p| p.line() as usize);
+    let header: Vec<String> = header_rec.iter().map(|s| s.trim().to_string()).collect();
     let mut index: HashMap<&str, usize> = HashMap::new();
     for (i, name) in header.iter().enumerate() {
         if name.is_empty() {
             return Err(err(format!(
-                "{shown}:{}:{}: empty column name in the header (field {})",
-                header_line.0,
-                field_offsets(header_line.1)[i],
+                "{shown}:{header_line}:{}: empty column name in the header (field {})",
+                column_of(&header_rec, i),
                 i + 1
             )));
         }
         if index.insert(name.as_str(), i).is_some() {
             return Err(err(format!(
-                "{shown}:{}: column \"{name}\" appears twice in the header",
-                header_line.0
+                "{shown}:{header_line}: column \"{name}\" appears twice in the header"
             )));
         }
     }
     for r in required {
         if !index.contains_key(r) {
             return Err(err(format!(
-                "{shown}:{}: missing required column \"{r}\" (required: {}; the header has {} columns: {})",
-                header_line.0,
+                "{shown}:{header_line}: missing required column \"{r}\" (required: {}; the header has {} columns: {})",
                 required.join(", "),
                 header.len(),
                 abbreviate(&header)
@@ -217,34 +209,29 @@ pub fn parse_csv(
         .collect();
     let mut rows = 0;
     let mut truncated = false;
-    let last_index = text.lines().count().saturating_sub(1);
-    for (i, line) in lines {
-        let line = line.trim_end_matches('\r');
-        if line.trim().is_empty() {
-            continue;
-        }
-        let lineno = i + 1;
-        let fields: Vec<&str> = line.split(',').collect();
-        if fields.len() < header.len() && i == last_index && !text.ends_with('\n') {
+    let records: Vec<csv::StringRecord> = records.collect::<Result<_, _>>().map_err(csv_err)?;
+    let n_records = records.len();
+    for (k, rec) in records.iter().enumerate() {
+        let lineno = rec.position().map_or(0, |p| p.line() as usize);
+        if rec.len() < header.len() && k + 1 == n_records && !text.ends_with('\n') {
             // A writer that has not finished its row yet: not an error in the file.
             truncated = true;
             break;
         }
-        if fields.len() != header.len() {
+        if rec.len() != header.len() {
             return Err(err(format!(
                 "{shown}:{lineno}: {} fields, but the header has {} columns",
-                fields.len(),
+                rec.len(),
                 header.len()
             )));
         }
-        let offsets = field_offsets(line);
         for (name, col) in &wanted {
-            let raw = fields[*col].trim();
+            let raw = rec[*col].trim();
             let value = if raw.is_empty() {
                 if required.contains(name) && !may_be_empty.contains(name) {
                     return Err(err(format!(
                         "{shown}:{lineno}:{}: column \"{name}\": expected a number, found an empty cell (this column is required)",
-                        offsets[*col]
+                        column_of(rec, *col)
                     )));
                 }
                 None
@@ -254,7 +241,7 @@ pub fn parse_csv(
                     None => {
                         return Err(err(format!(
                             "{shown}:{lineno}:{}: column \"{name}\": expected a finite number or an empty cell, found \"{raw}\"",
-                            offsets[*col]
+                            column_of(rec, *col)
                         )));
                     }
                 }
@@ -271,6 +258,15 @@ pub fn parse_csv(
         rows,
         truncated,
     })
+}
+
+/// 1-based character column where field `i` of a record starts (fields are unquoted here).
+fn column_of(rec: &csv::StringRecord, i: usize) -> usize {
+    1 + rec
+        .iter()
+        .take(i)
+        .map(|f| f.chars().count() + 1)
+        .sum::<usize>()
 }
 
 /// A number, `true`/`false` (1/0), or NaN (read as missing, since the writer uses it for
@@ -290,17 +286,6 @@ fn parse_number(raw: &str) -> Option<Option<f64>> {
         // An infinite value cannot be plotted or averaged; report it like a typo.
         None
     }
-}
-
-/// 1-based character column where each comma-separated field of `line` starts.
-fn field_offsets(line: &str) -> Vec<usize> {
-    let mut out = vec![1];
-    for (i, c) in line.chars().enumerate() {
-        if c == ',' {
-            out.push(i + 2);
-        }
-    }
-    out
 }
 
 fn abbreviate(names: &[String]) -> String {

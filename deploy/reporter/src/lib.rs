@@ -36,11 +36,13 @@ pub struct Args {
 }
 
 /// Why the tool failed: bad input (exit code 2) or a failure to write (exit code 1).
-#[derive(Debug)]
+#[derive(Debug, thiserror::Error)]
 pub enum Failure {
     /// A bad argument or run directory.
-    Input(InputError),
+    #[error(transparent)]
+    Input(#[from] InputError),
     /// Drawing or writing an output file failed.
+    #[error("{0}")]
     Output(String),
 }
 
@@ -51,21 +53,6 @@ impl Failure {
             Failure::Input(_) => 2,
             Failure::Output(_) => 1,
         }
-    }
-}
-
-impl std::fmt::Display for Failure {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Failure::Input(e) => write!(f, "{e}"),
-            Failure::Output(e) => write!(f, "{e}"),
-        }
-    }
-}
-
-impl From<InputError> for Failure {
-    fn from(e: InputError) -> Self {
-        Failure::Input(e)
     }
 }
 
