@@ -699,19 +699,52 @@ mod tests {
         assert!(e.starts_with("a.toml"), "{e}");
         // Every float finite and in range, every count within what the IPC and seeds allow.
         for (text, key) in [
-            ("[policy]\nnoise_eps = nan\n", "policy.noise_eps: NaN is not a finite number"),
-            ("[policy]\naction_l2 = inf\n", "policy.action_l2: inf is not a finite number"),
-            ("[policy]\nlr_actor = -1e-3\n", "policy.lr_actor: -0.001 must be a positive"),
-            ("[policy]\ngamma = 1.0\n", "policy.gamma: 1 is not in [0, 1)"),
-            ("[policy]\nbatch_per_worker = 300\n", "policy.batch_per_worker: 300 is outside 1..=256"),
-            ("[run]\nactors = 13\n", "run.actors: 13 actors for 12 episodes per cycle"),
-            ("[run]\nlogical_workers = 200\n", "run.logical_workers: 200 workers × 2 episodes = 400"),
-            ("[run]\npeer_timeout_seconds = 0\n", "run.peer_timeout_seconds: 0 is not a finite number in [1, 604800]"),
-            ("[eval]\ntest_episodes = 0\n", "eval.test_episodes: 0 is outside 1..=4096"),
-            ("[hindsight]\np_imagined = 1.5\n", "hindsight.p_imagined: 1.5 is not a probability"),
+            (
+                "[policy]\nnoise_eps = nan\n",
+                "policy.noise_eps: NaN is not a finite number",
+            ),
+            (
+                "[policy]\naction_l2 = inf\n",
+                "policy.action_l2: inf is not a finite number",
+            ),
+            (
+                "[policy]\nlr_actor = -1e-3\n",
+                "policy.lr_actor: -0.001 must be a positive",
+            ),
+            (
+                "[policy]\ngamma = 1.0\n",
+                "policy.gamma: 1 is not in [0, 1)",
+            ),
+            (
+                "[policy]\nbatch_per_worker = 300\n",
+                "policy.batch_per_worker: 300 is outside 1..=256",
+            ),
+            (
+                "[run]\nactors = 13\n",
+                "run.actors: 13 actors for 12 episodes per cycle",
+            ),
+            (
+                "[run]\nlogical_workers = 200\n",
+                "run.logical_workers: 200 workers × 2 episodes = 400",
+            ),
+            (
+                "[run]\npeer_timeout_seconds = 0\n",
+                "run.peer_timeout_seconds: 0 is not a finite number in [1, 604800]",
+            ),
+            (
+                "[eval]\ntest_episodes = 0\n",
+                "eval.test_episodes: 0 is outside 1..=4096",
+            ),
+            (
+                "[hindsight]\np_imagined = 1.5\n",
+                "hindsight.p_imagined: 1.5 is not a probability",
+            ),
         ] {
             let e = Config::from_toml(text, "b.toml").unwrap_err().0;
-            assert!(e.starts_with(&format!("b.toml: {key}")), "{text:?} gave {e}");
+            assert!(
+                e.starts_with(&format!("b.toml: {key}")),
+                "{text:?} gave {e}"
+            );
         }
     }
 }

@@ -488,6 +488,25 @@ impl Order {
     }
 }
 
+impl TrainerStatus {
+    /// Check a received status: feedback ids in the catalogue, a finite F1.
+    pub fn validate(&self) -> Result<(), String> {
+        let catalogue = imagine_env::grammar::catalog().strings.len();
+        if let Some(d) = self
+            .feedback
+            .iter()
+            .flatten()
+            .find(|&&d| d as usize >= catalogue)
+        {
+            return Err(format!("feedback id {d} outside the catalogue"));
+        }
+        if !self.reward_f1.is_finite() {
+            return Err(format!("reward F1 {}", self.reward_f1));
+        }
+        Ok(())
+    }
+}
+
 impl EvalResult {
     /// Check a received result against its order of `jobs` episodes: job indices in range,
     /// final states of 240 finite floats, description ids in the catalogue.
@@ -879,6 +898,9 @@ pub struct TrainerStatus {
     pub reward_update_seconds: f64,
     /// Epochs whose end-of-epoch work (the reward update when one is due) is done.
     pub epochs_done: u64,
+    /// Lock-step: for each slot of that cycle, the goals (catalog ids) the social partner's
+    /// feedback lists the episode under in the modular buffer (empty when it was away).
+    pub feedback: Vec<Vec<u16>>,
 }
 
 /// serde for bulk `Vec<f32>` (replay storage, states): written as one byte string (bincode: a

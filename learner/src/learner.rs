@@ -253,11 +253,15 @@ impl Learner {
             self.book = book;
         }
         if let Some((v, params)) = news.model {
-            self.scorer
-                .load(&params)
-                .map_err(|e| format!("reward model version {v}: {e}"))?;
-            self.reward_version = Some(v);
-            tracing::info!(version = v, "reward model loaded");
+            // A model that does not load or holds a NaN is dropped like any bad message.
+            let loaded = self
+                .scorer
+                .try_load(&params)
+                .map_err(|e| format!("version {v}: {e}"));
+            if ports.keep("reward-model", loaded)?.is_some() {
+                self.reward_version = Some(v);
+                tracing::info!(version = v, "reward model loaded");
+            }
         }
         if let Some(s) = news.status {
             self.status = s;

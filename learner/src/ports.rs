@@ -35,6 +35,8 @@ pub struct Ports {
     pub listener: Listener<ipc::Service>,
     /// The learner's node of the run.
     pub ipc: Ipc,
+    /// Bad messages received so far.
+    bad: std::cell::Cell<u64>,
 }
 
 /// The newest message of each reward-trainer service, decoded (or why it did not decode).
@@ -63,6 +65,7 @@ impl Ports {
             wake_trainer: ipc.notifier(Wake::RewardTrainer)?,
             listener: ipc.listener(Wake::Learner)?,
             ipc,
+            bad: std::cell::Cell::new(0),
         })
     }
 
@@ -96,25 +99,49 @@ impl Ports {
     }
 
     /// The newest goal book, reward model and status the reward-trainer published since the
-    /// last call; a message that does not decode is an error naming the service.
+    /// last call. A message that does not decode or validate is logged, counted and dropped;
+    /// [`BAD_MESSAGES`] of them end the learner (a broken or foreign reward-trainer).
     pub fn trainer_news(&self) -> Result<TrainerNews, String> {
         let mut news = TrainerNews::default();
-        let bad = |what: &str, e: &dyn std::fmt::Display| format!("bad {what} message: {e}");
         if let Some(b) = self.book.latest().map_err(|e| e.to_string())? {
-            let (_, book): (u64, GoalBook) =
-                decode(BlobKind::GoalBook, &b).map_err(|e| bad("goal-book", &e))?;
-            book.validate().map_err(|e| bad("goal-book", &e))?;
-            news.book = Some(book);
+            let book = decode::<GoalBook>(BlobKind::GoalBook, &b)
+                .map_err(|e| e.to_string())
+                .and_then(|(_, book)| book.validate().map(|()| book));
+            news.book = self.keep("goal-book", book)?;
         }
         if let Some(b) = self.model.latest().map_err(|e| e.to_string())? {
-            news.model =
-                Some(decode(BlobKind::RewardModel, &b).map_err(|e| bad("reward-model", &e))?);
+            news.model = self.keep(
+                "reward-model",
+                decode(BlobKind::RewardModel, &b).map_err(|e| e.to_string()),
+            )?;
         }
         if let Some(b) = self.status.latest().map_err(|e| e.to_string())? {
-            let (_, s): (u64, TrainerStatus) =
-                decode(BlobKind::Status, &b).map_err(|e| bad("trainer-status", &e))?;
-            news.status = Some(s);
+            let status = decode::<TrainerStatus>(BlobKind::Status, &b)
+                .map_err(|e| e.to_string())
+                .and_then(|(_, s)| s.validate().map(|()| s));
+            news.status = self.keep("trainer-status", status)?;
         }
         Ok(news)
     }
+
+    /// `Ok(Some(value))`, or log and count a bad message (`Err` after too many).
+    pub fn keep<T>(&self, service: &str, got: Result<T, String>) -> Result<Option<T>, String> {
+        match got {
+            Ok(v) => Ok(Some(v)),
+            Err(e) => {
+                self.bad.set(self.bad.get() + 1);
+                tracing::error!(bad = self.bad.get(), "bad {service} message dropped: {e}");
+                if self.bad.get() >= BAD_MESSAGES {
+                    return Err(format!(
+                        "{} bad messages from the reward-trainer",
+                        self.bad.get()
+                    ));
+                }
+                Ok(None)
+            }
+        }
+    }
 }
+
+/// Bad messages from the reward-trainer after which the learner gives up.
+pub const BAD_MESSAGES: u64 = 64;

@@ -5,7 +5,7 @@
 use burn::prelude::*;
 
 use imagine_common::config::RewardConfig;
-use imagine_common::nets::{NetIoError, RewardModel, binary_reward};
+use imagine_common::nets::{NetIoError, RewardModel, all_finite, binary_reward};
 use imagine_common::wire::EMBED_DIM;
 use imagine_env::playground::STATE_DIM;
 use imagine_env::rng::Rng;
@@ -39,9 +39,14 @@ impl Scorer {
         Ok(Scorer { net, device })
     }
 
-    /// Load the reward-trainer's parameters.
-    pub fn load(&mut self, bytes: &[u8]) -> Result<(), NetIoError> {
-        self.net = self.net.clone().load(bytes)?;
+    /// Load the reward-trainer's parameters; bytes that do not load, or parameters that are
+    /// not all finite, are refused and the current network is kept.
+    pub fn try_load(&mut self, bytes: &[u8]) -> Result<(), String> {
+        let net = self.net.clone().load(bytes).map_err(|e| e.to_string())?;
+        if !all_finite(&net) {
+            return Err("a NaN or infinite parameter".into());
+        }
+        self.net = net;
         Ok(())
     }
 

@@ -4,8 +4,11 @@
 
 use std::time::Instant;
 
+use imagine_common::config::Schedule;
 use imagine_common::exit::RoleError;
 use imagine_common::wire::{EpisodeMsg, TargetGoal, TargetPool};
+use std::collections::BTreeMap;
+
 use imagine_env::exploration::I2cMode;
 use imagine_env::grammar::{DescrId, Split, catalog};
 use imagine_env::social_partner::Descriptions;
@@ -27,15 +30,9 @@ impl Learner {
     pub(crate) fn store_cycle(&mut self, episodes: &[Box<EpisodeMsg>]) -> Result<(), RoleError> {
         let t = Instant::now();
         let per_worker = self.cfg.run.episodes_per_worker;
-        let sp_reached: Vec<Vec<u32>> = episodes
-            .iter()
-            .map(|m| {
-                m.description_ids()
-                    .filter(|&d| catalog().split(d) == Split::Train)
-                    .filter_map(|d| self.book_ids.get(catalog().text(d)).copied())
-                    .collect()
-            })
-            .collect();
+        let lock_step = self.cfg.run.schedule == Schedule::LockStep;
+        let reported = lock_step.then_some(self.status.feedback.as_slice());
+        let sp_reached = listed_under(episodes, reported, &self.book_ids);
         let descriptions: Vec<Descriptions> = episodes
             .iter()
             .map(|m| Descriptions::from_ids(&m.description_ids().collect::<Vec<DescrId>>()))
@@ -156,5 +153,72 @@ impl Learner {
             p_exploit: self.cfg.policy.p_exploit,
             episodes_per_worker: self.cfg.run.episodes_per_worker as u32,
         }
+    }
+}
+
+/// The goal-book ids each episode of a cycle is listed under for the social partner's feedback
+/// (spec §7.4 (a)). Lock-step passes the reward-trainer's report for this very cycle (`listed`
+/// per slot: one positive / one negative lists only its positive, exhaustive every train
+/// description); free-running (exhaustive feedback only) reads the episode's own train
+/// descriptions, which is what exhaustive feedback lists. Goals not in the book are left out.
+pub(crate) fn listed_under(
+    episodes: &[Box<EpisodeMsg>],
+    reported: Option<&[Vec<u16>]>,
+    book_ids: &BTreeMap<String, u32>,
+) -> Vec<Vec<u32>> {
+    let c = catalog();
+    let reported = reported.filter(|r| r.len() == episodes.len());
+    episodes
+        .iter()
+        .enumerate()
+        .map(|(k, m)| {
+            let listed: Vec<DescrId> = match reported {
+                Some(r) => r[k].iter().map(|&d| DescrId(d)).collect(),
+                None => m
+                    .description_ids()
+                    .filter(|&d| c.split(d) == Split::Train)
+                    .collect(),
+            };
+            listed
+                .into_iter()
+                .filter_map(|d| book_ids.get(c.text(d)).copied())
+                .collect()
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// With one positive / one negative feedback an episode is listed only under the goal the
+    /// partner gave, not under everything it described (the Fig. 5 fix).
+    #[test]
+    fn episodes_are_listed_under_the_partners_feedback() {
+        let c = catalog();
+        let train: Vec<DescrId> = c.ids(Split::Train).take(3).collect();
+        let book_ids: BTreeMap<String, u32> = train
+            .iter()
+            .enumerate()
+            .map(|(i, &g)| (c.text(g).to_string(), i as u32))
+            .collect();
+        let mut m = Box::new(EpisodeMsg::zeroed());
+        let described = [train[0], train[1], train[1], train[2]];
+        m.n_descriptions = described.len() as u32;
+        for (dst, d) in m.descriptions.iter_mut().zip(described) {
+            *dst = d.0;
+        }
+        let eps = vec![m];
+        // Free-running / exhaustive: every train description, duplicates kept.
+        assert_eq!(listed_under(&eps, None, &book_ids), vec![vec![0, 1, 1, 2]]);
+        // Lock-step: what the reward-trainer reports the feedback listed.
+        let one_pos = vec![vec![train[1].0]];
+        assert_eq!(listed_under(&eps, Some(&one_pos), &book_ids), vec![vec![1]]);
+        // A report of another cycle size is not this cycle's: fall back to the descriptions.
+        let wrong = vec![vec![train[1].0], vec![]];
+        assert_eq!(
+            listed_under(&eps, Some(&wrong), &book_ids),
+            vec![vec![0, 1, 1, 2]]
+        );
     }
 }

@@ -165,9 +165,10 @@ impl Trainer {
                 .present(cycle, episodes_before, &mut self.sp_rng);
         let book_before = self.book.version;
         let mut new_goals = false;
+        self.status.feedback = vec![Vec::new(); episodes.len()];
         if present {
             let known_before = self.known.clone();
-            for e in episodes {
+            for (k, e) in episodes.iter().enumerate() {
                 let train: Vec<DescrId> = e
                     .descriptions
                     .iter()
@@ -182,6 +183,7 @@ impl Trainer {
                 let state: &[f32; STATE_DIM] = e.state.as_slice().try_into().expect("checked s_T");
                 let id = self.memory.add(state, &fb.positives, &fb.negatives);
                 self.memory.set_descriptions(id, &e.descriptions);
+                self.status.feedback[k] = fb.listed.iter().map(|d| d.0).collect();
                 for g in fb.positives {
                     if !self.known.contains(&g) {
                         self.known.push(g);

@@ -392,10 +392,14 @@ pub enum FeedbackStrategy {
 /// Labels derived from one episode's feedback.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
 pub struct Feedback {
-    /// Goals the partner said were reached.
+    /// Goals the partner said were reached (the reward memory's positives; sorted, once each).
     pub positives: Vec<DescrId>,
     /// Known goals the partner did not describe, used as negatives.
     pub negatives: Vec<DescrId>,
+    /// The goals the episode is listed under in the policy's modular buffer (spec §7.4 (a)):
+    /// exhaustive feedback lists every train description in the partner's order, duplicates
+    /// kept (the code's); one positive / one negative lists only its positives.
+    pub listed: Vec<DescrId>,
 }
 
 impl FeedbackStrategy {
@@ -416,6 +420,7 @@ impl FeedbackStrategy {
             FeedbackStrategy::Exhaustive => Feedback {
                 positives: described,
                 negatives: not_described,
+                listed: train.to_vec(),
             },
             FeedbackStrategy::OnePosOneNeg => {
                 let new: Vec<DescrId> = described
@@ -445,6 +450,7 @@ impl FeedbackStrategy {
                     vec![*rng.choose(&not_described)]
                 };
                 Feedback {
+                    listed: positives.clone(),
                     positives,
                     negatives,
                 }
@@ -728,5 +734,16 @@ mod tests {
         let mut expect = vec![id("Go bottom"), id("Go bottom left")];
         expect.sort();
         assert_eq!(fb.positives, expect);
+        // The modular buffer lists the episode under the positives only (spec §7.4 (a)) ...
+        assert_eq!(fb.listed, expect);
+        // ... while exhaustive feedback lists every description, in order, duplicates kept.
+        let dup = vec![id("Go left"), id("Go bottom"), id("Go left")];
+        let ex = FeedbackStrategy::Exhaustive.feedback(&dup, &known, &mut rng);
+        assert_eq!(ex.listed, dup);
+        assert_eq!(ex.positives, {
+            let mut p = vec![id("Go left"), id("Go bottom")];
+            p.sort();
+            p
+        });
     }
 }
