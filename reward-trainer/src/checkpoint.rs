@@ -203,6 +203,7 @@ impl Trainer {
         for (cycle, episodes) in &replay {
             self.ingest(*cycle, episodes)?;
             if cycle % per_epoch == per_epoch - 1 {
+                self.finish_epoch(cycle / per_epoch)?;
                 self.save_checkpoint(paths, cycle / per_epoch, cycle + 1)?;
             }
         }

@@ -86,10 +86,16 @@ pub fn serve(cfg: Config, run_id: &str, run_dir: &Path) -> Result<(), RoleError>
                 if !free {
                     t.journal(&paths, next, &episodes)?;
                 }
-                // Free-running: not while an update runs in the background (the optimiser
-                // state is with it).
-                if next % per_epoch == per_epoch - 1 && t.background.is_none() {
-                    t.save_checkpoint(&paths, next / per_epoch, next + 1)?;
+                if next % per_epoch == per_epoch - 1 {
+                    // Report the cycle first: the learner runs its updates with the old reward
+                    // function while this one trains, as in the authors' order.
+                    ports.publish(&t, false)?;
+                    t.finish_epoch(next / per_epoch)?;
+                    // Free-running: not while an update runs in the background (the optimiser
+                    // state is with it).
+                    if t.background.is_none() {
+                        t.save_checkpoint(&paths, next / per_epoch, next + 1)?;
+                    }
                 }
                 next += 1;
             }

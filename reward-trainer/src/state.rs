@@ -152,8 +152,7 @@ impl Trainer {
         self.book.version += 1;
     }
 
-    /// Ingest one complete cycle (episodes in slot order); true if the goal book changed or the
-    /// epoch ended (something to publish).
+    /// Ingest one complete cycle (episodes in slot order); true if the goal book changed.
     pub fn ingest(&mut self, cycle: u64, episodes: &[Final]) -> Result<bool, RoleError> {
         let per_epoch = self.cfg.run.cycles_per_epoch;
         let epoch = cycle / per_epoch;
@@ -209,16 +208,23 @@ impl Trainer {
                 );
             }
         }
-        let end_of_epoch = cycle % per_epoch == per_epoch - 1;
-        if end_of_epoch {
-            self.end_of_epoch(epoch)?;
-            self.status.epochs_done = epoch + 1;
-        }
         self.status.cycle = Some(cycle);
         self.status.sp_present = present;
         self.status.goal_book_version = self.book.version;
         self.status.reward_version = self.reward_version;
-        Ok(self.book.version != book_before || end_of_epoch)
+        Ok(self.book.version != book_before)
+    }
+
+    /// The end of `epoch`, after its last cycle was ingested and reported (spec §7.7: the
+    /// authors update the reward function after the epoch's last updates): the held-out split
+    /// and, every `reward.update_every_epochs` epochs, the reward update — in a thread when
+    /// free-running.
+    pub fn finish_epoch(&mut self, epoch: u64) -> Result<(), RoleError> {
+        self.end_of_epoch(epoch)?;
+        self.status.epochs_done = epoch + 1;
+        self.status.goal_book_version = self.book.version;
+        self.status.reward_version = self.reward_version;
+        Ok(())
     }
 
     fn end_of_epoch(&mut self, epoch: u64) -> Result<(), RoleError> {
