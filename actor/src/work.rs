@@ -125,6 +125,7 @@ impl Worker {
                 exploit: s.exploit,
             };
             self.publish(r, &label)?;
+            imagine_common::fault::point("actor.episode");
         }
         tracing::debug!(cycle = w.cycle, episodes = w.slots.len(), "cycle done");
         wake(&self.wake_learner);

@@ -6,6 +6,7 @@
 pub mod config;
 pub mod durable;
 pub mod exit;
+pub mod fault;
 pub mod ipc;
 pub mod logging;
 pub mod metrics;

@@ -57,6 +57,7 @@ fn write(l: &Learner, counters: &Counters, stats: &EpochStats) -> Result<(), Rol
     };
     let file = paths.learner_checkpoint(counters.cycle);
     write_atomic(&file, &encode(BlobKind::Control, counters.cycle, &ck))?;
+    imagine_common::fault::point("learner.checkpoint");
     // The inference networks in the `playground --checkpoint DIR` format, so a user can render
     // or evaluate the policy (modular policies only: that command builds the modular actor).
     if l.cfg.policy.arch == Architecture::Modular {

@@ -6,6 +6,7 @@
 use std::collections::BTreeMap;
 use std::time::Instant;
 
+use imagine_common::config::Schedule;
 use imagine_common::exit::RoleError;
 use imagine_common::ipc::WaitError;
 use imagine_common::metrics::{F1Summary, f1_by_goal, labels_from_descriptions, summarise};
@@ -30,15 +31,19 @@ impl Learner {
     /// checkpoint.
     pub(crate) fn end_epoch(&mut self, ports: &Ports) -> Result<(), RoleError> {
         let epoch = self.c.epoch;
-        let what = format!("the reward-trainer's end of epoch {epoch}");
-        let deadline = self.deadlines.reward_update;
-        ports
-            .ipc
-            .wait_for(&ports.listener, &what, deadline, |woken| {
-                ports.greet(woken);
-                self.refresh(ports).map_err(WaitError::Other)?;
-                Ok((self.status.epochs_done > epoch).then_some(()))
-            })?;
+        // Lock-step: the reward function of the evaluation is the one updated after this
+        // epoch's last cycle (free-running, the reward-trainer counts its own epochs).
+        if self.cfg.run.schedule == Schedule::LockStep {
+            let what = format!("the reward-trainer's end of epoch {epoch}");
+            let deadline = self.deadlines.reward_update;
+            ports
+                .ipc
+                .wait_for(&ports.listener, &what, deadline, |woken| {
+                    ports.greet(woken);
+                    self.refresh(ports).map_err(WaitError::Other)?;
+                    Ok((self.status.epochs_done > epoch).then_some(()))
+                })?;
+        }
         let t = Instant::now();
         let eval = self.evaluate(ports, epoch)?;
         let t_eval = t.elapsed().as_secs_f64();
@@ -67,7 +72,7 @@ impl Learner {
         let last = epoch + 1 == self.cfg.run.epochs;
         (
             (epoch + 1) % e.train_every == 0 || last,
-            (epoch + 1) % e.test_every == 0,
+            (epoch + 1) % e.test_every == 0 || last,
         )
     }
 
@@ -170,11 +175,12 @@ impl Learner {
             final_states,
         };
         ports.send_order(id, &order)?;
+        imagine_common::fault::point("learner.evaluation");
         let mut answers = Answers {
             outcomes: BTreeMap::new(),
             finals: BTreeMap::new(),
         };
-        let free = self.cfg.run.schedule == imagine_common::config::Schedule::FreeRunning;
+        let free = self.cfg.run.schedule == Schedule::FreeRunning;
         let what = format!("evaluation results of epoch {epoch} ({n} episodes)");
         let deadline = self.deadlines.evaluation;
         let mut bad = 0u64;

@@ -24,6 +24,7 @@ impl Learner {
             let episodes = self.collect_cycle(ports, &order)?;
             self.store_cycle(&episodes)?;
             self.train_cycle();
+            imagine_common::fault::point("learner.cycle");
             self.c.policy_version += 1;
             self.publish_policy(ports)?;
             self.c.cycle += 1;

@@ -82,6 +82,7 @@ impl Trainer {
             &paths.trainer_checkpoint(epoch),
             &encode(BlobKind::Control, next_cycle, &ck),
         )?;
+        imagine_common::fault::point("trainer.checkpoint");
         for old in paths.numbered("reward-trainer-") {
             if old + 1 < epoch {
                 let _ = std::fs::remove_file(paths.trainer_checkpoint(old));

@@ -85,6 +85,7 @@ pub fn serve(cfg: Config, run_id: &str, run_dir: &Path) -> Result<(), RoleError>
                 t.ingest(next, &episodes)?;
                 if !free {
                     t.journal(&paths, next, &episodes)?;
+                    imagine_common::fault::point("trainer.journal");
                 }
                 if next % per_epoch == per_epoch - 1 {
                     // Report the cycle first: the learner runs its updates with the old reward

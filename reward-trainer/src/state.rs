@@ -247,7 +247,8 @@ impl Trainer {
         let report =
             self.trainer
                 .update(&self.memory, held_out_from, &mut self.rng, |e, loss, f1| {
-                    tracing::debug!(epoch = e, loss, f1, "reward epoch")
+                    tracing::debug!(epoch = e, loss, f1, "reward epoch");
+                    imagine_common::fault::point("trainer.reward-update");
                 });
         self.apply(epoch, held_out_from, report, t.elapsed().as_secs_f64())
     }
