@@ -47,7 +47,7 @@ pub struct CycleWork {
     pub slots: Vec<SlotOrder>,
 }
 
-/// Bad orders or policies after which the actor gives up.
+/// Bad orders or policies in a row after which the actor gives up.
 const BAD_MESSAGES: u64 = 64;
 
 /// The actor's subscriptions and what it has done with them.
@@ -196,30 +196,39 @@ impl Inbox {
     /// Load the newest policy if it is new; a blob that does not decode, load or is not finite
     /// is counted, logged and dropped.
     fn take_policy(&mut self) -> Result<(), RoleError> {
-        let Some(bytes) = self.policy.latest()? else {
+        let (newest, bad) = self
+            .policy
+            .latest_valid(|b| decode::<Vec<u8>>(BlobKind::Policy, b).map_err(|e| e.to_string()))?;
+        for e in bad {
+            self.bad_message(&format!("bad policy message dropped: {e}"))?;
+        }
+        let Some((v, params)) = newest else {
             return Ok(());
         };
-        let loaded = decode::<Vec<u8>>(BlobKind::Policy, &bytes)
+        if self.version == Some(v) {
+            return Ok(());
+        }
+        let loaded = self
+            .net
+            .clone()
+            .load(&params)
             .map_err(|e| e.to_string())
-            .and_then(|(v, params)| {
-                if self.version == Some(v) {
-                    return Ok(None);
-                }
-                let net = self.net.clone().load(&params).map_err(|e| e.to_string())?;
-                if !all_finite(&net) {
-                    return Err(format!(
+            .and_then(|net| {
+                if all_finite(&net) {
+                    Ok(net)
+                } else {
+                    Err(format!(
                         "policy version {v} has a NaN or infinite parameter"
-                    ));
+                    ))
                 }
-                Ok(Some((v, net)))
             });
         match loaded {
-            Ok(Some((v, net))) => {
+            Ok(net) => {
                 self.net = net;
                 self.version = Some(v);
+                self.bad = 0;
                 tracing::debug!(version = v, "policy loaded");
             }
-            Ok(None) => {}
             Err(e) => self.bad_message(&format!("bad policy message dropped: {e}"))?,
         }
         Ok(())
@@ -233,7 +242,11 @@ impl Inbox {
         })?;
         let mut stop = false;
         for o in got {
-            match o.and_then(|(_, o)| o.validate().map(|()| o)) {
+            let o = o.and_then(|(_, o)| o.validate().map(|()| o));
+            if o.is_ok() {
+                self.bad = 0;
+            }
+            match o {
                 Ok(o @ Order::Eval { .. }) => self.eval = Some(o),
                 Ok(Order::Free { actors, pool, .. }) => {
                     self.free = Some((actors, pool));

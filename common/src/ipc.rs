@@ -167,6 +167,20 @@ impl BlobSubscriber {
         self.drain(|b| last = Some(b.to_vec()))?;
         Ok(last)
     }
+
+    /// The newest waiting message that `read` accepts, and the reasons of those it rejected
+    /// (a bad message must not hide a good one sent before it).
+    pub fn latest_valid<T>(
+        &self,
+        mut read: impl FnMut(&[u8]) -> Result<T, String>,
+    ) -> Result<(Option<T>, Vec<String>), IpcError> {
+        let (mut last, mut bad) = (None, Vec::new());
+        self.drain(|b| match read(b) {
+            Ok(v) => last = Some(v),
+            Err(e) => bad.push(e),
+        })?;
+        Ok((last, bad))
+    }
 }
 
 /// A publisher of episodes (fixed-size, written in place).

@@ -98,30 +98,52 @@ impl Ports {
         Ok(())
     }
 
-    /// The newest goal book, reward model and status the reward-trainer published since the
-    /// last call. A message that does not decode or validate is logged, counted and dropped;
-    /// [`BAD_MESSAGES`] of them end the learner (a broken or foreign reward-trainer).
+    /// The newest valid goal book, reward model and status the reward-trainer published since
+    /// the last call. A message that does not decode or validate is logged, counted and
+    /// dropped; [`BAD_MESSAGES`] of them in a row end the learner (a broken or foreign
+    /// reward-trainer).
     pub fn trainer_news(&self) -> Result<TrainerNews, String> {
-        let mut news = TrainerNews::default();
-        if let Some(b) = self.book.latest().map_err(|e| e.to_string())? {
-            let book = decode::<GoalBook>(BlobKind::GoalBook, &b)
-                .map_err(|e| e.to_string())
-                .and_then(|(_, book)| book.validate().map(|()| book));
-            news.book = self.keep("goal-book", book)?;
+        let ipc = |e: IpcError| e.to_string();
+        let (book, bad_books) = self
+            .book
+            .latest_valid(|b| {
+                let (_, book) =
+                    decode::<GoalBook>(BlobKind::GoalBook, b).map_err(|e| e.to_string())?;
+                book.validate().map(|()| book)
+            })
+            .map_err(ipc)?;
+        let (model, bad_models) = self
+            .model
+            .latest_valid(|b| {
+                decode::<Vec<u8>>(BlobKind::RewardModel, b).map_err(|e| e.to_string())
+            })
+            .map_err(ipc)?;
+        let (status, bad_status) = self
+            .status
+            .latest_valid(|b| {
+                let (_, s) =
+                    decode::<TrainerStatus>(BlobKind::Status, b).map_err(|e| e.to_string())?;
+                s.validate().map(|()| s)
+            })
+            .map_err(ipc)?;
+        for (service, errors) in [
+            ("goal-book", bad_books),
+            ("reward-model", bad_models),
+            ("trainer-status", bad_status),
+        ] {
+            for e in errors {
+                self.keep::<()>(service, Err(e))?;
+            }
         }
-        if let Some(b) = self.model.latest().map_err(|e| e.to_string())? {
-            news.model = self.keep(
-                "reward-model",
-                decode(BlobKind::RewardModel, &b).map_err(|e| e.to_string()),
-            )?;
+        let good = book.is_some() || model.is_some() || status.is_some();
+        if good {
+            self.bad.set(0);
         }
-        if let Some(b) = self.status.latest().map_err(|e| e.to_string())? {
-            let status = decode::<TrainerStatus>(BlobKind::Status, &b)
-                .map_err(|e| e.to_string())
-                .and_then(|(_, s)| s.validate().map(|()| s));
-            news.status = self.keep("trainer-status", status)?;
-        }
-        Ok(news)
+        Ok(TrainerNews {
+            book,
+            model,
+            status,
+        })
     }
 
     /// `Ok(Some(value))`, or log and count a bad message (`Err` after too many).
@@ -143,5 +165,5 @@ impl Ports {
     }
 }
 
-/// Bad messages from the reward-trainer after which the learner gives up.
+/// Bad messages in a row from the reward-trainer after which the learner gives up.
 pub const BAD_MESSAGES: u64 = 64;

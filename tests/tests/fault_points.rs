@@ -95,7 +95,7 @@ fn learner_sent_sigterm_from_outside_checkpoints_and_is_restarted() {
     survives(
         "l-term",
         &["learner.cycle@4:TERM"],
-        "learner exited (status 3)",
+        "learner exited (status 3, stopped); restart 1/",
     );
 }
 

@@ -1,0 +1,306 @@
+//! Bad input never hangs a run and never passes for a success: corrupted, truncated and
+//! inconsistent checkpoints refuse the resume with one line naming the files; a NaN in a config
+//! is refused before anything starts; malformed messages injected into a live run are dropped
+//! (and logged) while the run ends with its uninterrupted metrics; a full disk stops the run
+//! with the path named, without a torn file and without a restart loop.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::OnceLock;
+use std::time::Duration;
+
+use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
+use imagine_common::wire::{BlobKind, EpisodeMsg, GoalBook, GoalEntry, encode};
+use imagine_e2e::{
+    assert_nothing_left, epochs_written, launch, launch_background, metrics_without_timing,
+    relaunch, repo_root, wait_for,
+};
+
+const ARGS: [&str; 6] = ["--preset", "smoke", "--actors", "2", "--epochs", "6"];
+
+/// The metrics of an uninterrupted 6-epoch smoke run.
+fn reference() -> &'static Vec<Vec<String>> {
+    static REF: OnceLock<Vec<Vec<String>>> = OnceLock::new();
+    REF.get_or_init(|| {
+        let out = launch(&format!("e2e-bad-ref-{}", std::process::id()), &ARGS);
+        assert!(out.status.success(), "{}", out.stderr);
+        let m = metrics_without_timing(&out.dir);
+        let _ = std::fs::remove_dir_all(&out.dir);
+        m
+    })
+}
+
+/// A run stopped (SIGTERM to the launcher) after two epochs: a checkpoint to damage.
+fn stopped_run(name: &str) -> (String, PathBuf) {
+    let run = format!("e2e-bad-{name}-{}", std::process::id());
+    let dir = repo_root().join("runs").join(&run);
+    let child = launch_background(&run, &ARGS);
+    wait_for("2 epochs", Duration::from_secs(180), || {
+        epochs_written(&dir) >= 2
+    });
+    let st = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(out.status.code(), Some(3), "a stopped run exits 3");
+    (run, dir)
+}
+
+/// The learner's checkpoint file named by the manifest.
+fn learner_file(dir: &Path) -> PathBuf {
+    let m = std::fs::read_to_string(dir.join("checkpoints/manifest.json")).unwrap();
+    let name = m
+        .split("\"learner\": \"")
+        .nth(1)
+        .unwrap()
+        .split('"')
+        .next()
+        .unwrap();
+    dir.join("checkpoints").join(name)
+}
+
+/// The resume is refused with exit 2 and a last line that contains every one of `words`.
+fn refused(run: &str, words: &[&str]) {
+    let out = relaunch(run, &["--resume"]);
+    assert_eq!(out.status.code(), Some(2), "{}", out.stderr);
+    let last = out.stderr.trim_end().lines().last().unwrap_or("");
+    for w in words {
+        assert!(
+            last.contains(w),
+            "{w:?} not in the refusal {last:?}\n{}",
+            out.stderr
+        );
+    }
+    assert_nothing_left(run);
+}
+
+#[test]
+fn a_corrupted_or_truncated_learner_checkpoint_refuses_the_resume_naming_the_file() {
+    let (run, dir) = stopped_run("corrupt");
+    let file = learner_file(&dir);
+    let good = std::fs::read(&file).unwrap();
+    let mut bad = good.clone();
+    let mid = bad.len() / 2;
+    bad[mid] ^= 0x40;
+    std::fs::write(&file, &bad).unwrap();
+    let name = file.file_name().unwrap().to_string_lossy().into_owned();
+    refused(&run, &[&name, "corrupted checkpoint", "checksum"]);
+    std::fs::write(&file, &good[..good.len() / 3]).unwrap();
+    refused(&run, &[&name, "corrupted checkpoint", "truncated"]);
+    // Put back, the run resumes and finishes as if nothing had happened.
+    std::fs::write(&file, &good).unwrap();
+    let out = relaunch(&run, &["--resume"]);
+    assert!(out.status.success(), "{}", out.stderr);
+    assert_eq!(&metrics_without_timing(&dir), reference());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn an_inconsistent_checkpoint_refuses_the_resume_naming_both_files() {
+    let (run, dir) = stopped_run("inconsistent");
+    let manifest = dir.join("checkpoints/manifest.json");
+    let text = std::fs::read_to_string(&manifest).unwrap();
+    // The learner killed between two files of an older layout, simulated: the manifest one
+    // epoch behind its learner file.
+    let behind = text.replace("\"epoch\": 2", "\"epoch\": 1");
+    assert_ne!(behind, text);
+    std::fs::write(&manifest, behind).unwrap();
+    refused(
+        &run,
+        &["manifest.json", "learner-", "inconsistent checkpoint"],
+    );
+    std::fs::write(&manifest, &text).unwrap();
+    // The reward-trainer's journal is what its state is rebuilt from: without it, no resume.
+    let journal = std::fs::read_dir(dir.join("checkpoints"))
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .find(|p| p.to_string_lossy().contains("reward-journal-"));
+    if let Some(j) = journal {
+        let keep = std::fs::read(&j).unwrap();
+        if !keep.is_empty() {
+            std::fs::remove_file(&j).unwrap();
+            refused(
+                &run,
+                &["reward-journal-", "not in the reward-trainer's journal"],
+            );
+            std::fs::write(&j, keep).unwrap();
+        }
+    }
+    let out = relaunch(&run, &["--resume"]);
+    assert!(out.status.success(), "{}", out.stderr);
+    assert_eq!(&metrics_without_timing(&dir), reference());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_nan_in_the_config_is_refused_before_anything_starts() {
+    let cfg = std::env::temp_dir().join(format!("imagine-nan-{}.toml", std::process::id()));
+    std::fs::write(&cfg, "[policy]\nnoise_eps = nan\n").unwrap();
+    let run = format!("e2e-bad-nan-{}", std::process::id());
+    let out = launch(&run, &["--config", cfg.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2), "{}", out.stderr);
+    assert!(
+        out.stderr
+            .contains("policy.noise_eps: NaN is not a finite number"),
+        "{}",
+        out.stderr
+    );
+    assert!(
+        !out.dir.join("logs/learner-0.log").exists(),
+        "no role started"
+    );
+    let _ = std::fs::remove_file(&cfg);
+    let _ = std::fs::remove_dir_all(&out.dir);
+}
+
+/// Publish malformed episodes, a malformed order and a malformed goal book into run `run`
+/// until `dir` holds 6 epoch rows.
+fn inject_garbage(run: &str, dir: &Path) -> u64 {
+    let ipc = Ipc::open(run, "injector").expect("join the run");
+    let episodes = ipc.episode_publisher().unwrap();
+    let orders = ipc.blob_publisher(BlobService::Orders).unwrap();
+    let books = ipc.blob_publisher(BlobService::GoalBook).unwrap();
+    let (learner, trainer) = (
+        ipc.notifier(Wake::Learner).unwrap(),
+        ipc.notifier(Wake::RewardTrainer).unwrap(),
+    );
+    let mut sent = 0u64;
+    let start = std::time::Instant::now();
+    while epochs_written(dir) < 6 && start.elapsed() < Duration::from_secs(300) {
+        let k = sent % 3;
+        let _ = episodes.send_with(|m: &mut EpisodeMsg| match k {
+            // More descriptions than the message holds.
+            0 => m.n_descriptions = 60,
+            // A NaN, which would poison every network.
+            1 => m.observations[7][5] = f32::NAN,
+            // A description id outside the catalogue.
+            _ => {
+                m.n_descriptions = 2;
+                m.descriptions[0] = 9999;
+            }
+        });
+        let _ = orders.send(b"not an order at all, but long enough for a header");
+        let book = GoalBook {
+            version: 1 << 40,
+            reward_version: 0,
+            goals: vec![GoalEntry {
+                id: 0,
+                text: "Go left".into(),
+                imagined: false,
+                embedding: vec![0.0; 3],
+            }],
+        };
+        let _ = books.send(&encode(BlobKind::GoalBook, 1 << 40, &book));
+        wake(&learner);
+        wake(&trainer);
+        sent += 1;
+        std::thread::sleep(Duration::from_millis(150));
+    }
+    sent
+}
+
+#[test]
+fn malformed_messages_are_dropped_and_change_nothing() {
+    let run = format!("e2e-bad-inject-{}", std::process::id());
+    let dir = repo_root().join("runs").join(&run);
+    let child = launch_background(&run, &ARGS);
+    wait_for("the learner's log", Duration::from_secs(60), || {
+        dir.join("logs/learner-0.log").exists()
+    });
+    let sent = inject_garbage(&run, &dir);
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(sent > 3, "only {sent} rounds of garbage were sent");
+    let log = |f: &str| std::fs::read_to_string(dir.join("logs").join(f)).unwrap_or_default();
+    assert!(
+        log("learner-0.log").contains("bad episode dropped"),
+        "the learner saw no bad episode"
+    );
+    assert!(log("reward-trainer-0.log").contains("bad episode dropped"));
+    assert!(log("learner-0.log").contains("bad goal-book message dropped"));
+    assert!(log("actor-0.log").contains("bad order dropped"));
+    assert_eq!(
+        &metrics_without_timing(&dir),
+        reference(),
+        "garbage changed the run"
+    );
+    assert_nothing_left(&run);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A tmpfs of `mib` MiB at a fresh directory, unmounted on drop.
+struct SmallDisk(PathBuf);
+
+impl SmallDisk {
+    fn new(mib: u32) -> SmallDisk {
+        let d = std::env::temp_dir().join(format!("imagine-full-{}", std::process::id()));
+        std::fs::create_dir_all(&d).unwrap();
+        let st = Command::new("mount")
+            .args(["-t", "tmpfs", "-o", &format!("size={mib}m"), "tmpfs"])
+            .arg(&d)
+            .status()
+            .expect("mount runs");
+        assert!(
+            st.success(),
+            "this test mounts a small tmpfs: it needs root (as CI has)"
+        );
+        SmallDisk(d)
+    }
+}
+
+impl Drop for SmallDisk {
+    fn drop(&mut self) {
+        let _ = Command::new("umount").arg(&self.0).status();
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[test]
+fn a_full_disk_stops_the_run_naming_the_path_without_a_torn_file_or_a_restart_loop() {
+    let disk = SmallDisk::new(10);
+    let run = format!("e2e-bad-full-{}", std::process::id());
+    imagine_e2e::build_binaries();
+    let out = Command::new(repo_root().join("deploy/run_local.sh"))
+        .args(["--no-build", "--run-id", &run, "--runs-dir"])
+        .arg(&disk.0)
+        .args(ARGS)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    let last = stderr.trim_end().lines().last().unwrap_or("");
+    assert!(
+        last.contains("No space left on device") && last.contains(&*disk.0.to_string_lossy()),
+        "{last}"
+    );
+    let dir = disk.0.join(&run);
+    let launcher = std::fs::read_to_string(dir.join("logs/launcher.log")).unwrap_or_default();
+    assert!(
+        !launcher.contains("restart 1/"),
+        "restarted after a full disk:\n{launcher}"
+    );
+    let torn: Vec<_> = std::fs::read_dir(dir.join("checkpoints"))
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+        .collect();
+    assert!(torn.is_empty(), "temporary files left: {torn:?}");
+    // What the manifest names is whole: the resume would load it (refused only for space).
+    if dir.join("checkpoints/manifest.json").exists() {
+        let f = learner_file(&dir);
+        let bytes = std::fs::read(&f).unwrap();
+        assert!(
+            imagine_common::wire::peek_version(&bytes).is_ok(),
+            "{} is torn",
+            f.display()
+        );
+    }
+    assert_nothing_left(&run);
+}
