@@ -7,6 +7,7 @@ use std::time::Duration;
 
 use serde::{Deserialize, Serialize};
 
+pub use crate::compute::DeviceSpec;
 use crate::nets::LstmInit;
 use imagine_env::exploration::I2cMode;
 pub use imagine_env::imagination::{ImaginationConfig, Onset};
@@ -26,6 +27,8 @@ pub struct Config {
     pub reward: RewardConfig,
     /// Policy, critic and DDPG.
     pub policy: PolicyConfig,
+    /// Where the learner computes.
+    pub learner: LearnerConfig,
     /// Reward-guided hindsight replay.
     pub hindsight: HindsightConfig,
     /// Online evaluation.
@@ -216,6 +219,9 @@ pub struct RewardConfig {
     pub update_every_epochs: u64,
     /// Held-out split. Default "code" (120 states); "paper" = 20% of 1,200.
     pub held_out: HeldOut,
+    /// Where the reward-trainer trains (see [`LearnerConfig::device`] for the values).
+    /// Default "cpu" (ours; the authors' code trains on the CPU).
+    pub device: String,
 }
 
 impl Default for RewardConfig {
@@ -232,6 +238,7 @@ impl Default for RewardConfig {
             patience: 15,
             update_every_epochs: 2,
             held_out: HeldOut::Code,
+            device: "cpu".into(),
         }
     }
 }
@@ -292,6 +299,40 @@ impl Default for PolicyConfig {
             p_exploit: 0.1,
             buffer_episodes: 20_000,
         }
+    }
+}
+
+/// The learner process (DDPG updates, hindsight scoring, evaluation scoring).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LearnerConfig {
+    /// Where the learner's networks (actor, critic, targets, its copy of the reward function)
+    /// compute: "cpu" (default, ours: burn's flex backend with the CPU fast paths; the authors'
+    /// code ran on CPUs), "cuda" / "cuda:N" (CUDA device N, a build with `--features cuda`),
+    /// "wgpu" / "wgpu:N" (discrete GPU N through wgpu, `--features wgpu`) or "wgpu-cpu" (wgpu's
+    /// software adapter, e.g. Mesa's lavapipe: for tests). The actors always run on the CPU.
+    pub device: String,
+}
+
+impl Default for LearnerConfig {
+    fn default() -> Self {
+        LearnerConfig {
+            device: "cpu".into(),
+        }
+    }
+}
+
+impl LearnerConfig {
+    /// The parsed `learner.device` (checked by [`Config::validate`]).
+    pub fn device_spec(&self) -> Result<DeviceSpec, String> {
+        self.device.parse()
+    }
+}
+
+impl RewardConfig {
+    /// The parsed `reward.device` (checked by [`Config::validate`]).
+    pub fn device_spec(&self) -> Result<DeviceSpec, String> {
+        self.device.parse()
     }
 }
 
@@ -586,6 +627,14 @@ impl Config {
             10_000_000,
             "episodes per shard",
         )?;
+        for (key, spec) in [
+            ("learner.device", self.learner.device_spec()),
+            ("reward.device", self.reward.device_spec()),
+        ] {
+            if let Err(why) = spec {
+                return bad(key, why);
+            }
+        }
         let h = &self.hindsight;
         count(
             "hindsight.candidates",
@@ -659,6 +708,16 @@ mod tests {
         );
         let c = Config::from_toml("[reward]\nlstm_init = \"Tf\"\n", "x.toml").unwrap();
         assert_eq!(c.reward.lstm_init, LstmInit::Tf);
+        assert_eq!(c.learner.device_spec(), Ok(DeviceSpec::Cpu));
+        assert_eq!(c.reward.device_spec(), Ok(DeviceSpec::Cpu));
+        let c = Config::from_toml(
+            "[learner]\ndevice = \"wgpu-cpu\"\n[reward]\ndevice = \"cuda:1\"\n",
+            "x.toml",
+        )
+        .unwrap();
+        assert_eq!(c.learner.device_spec(), Ok(DeviceSpec::WgpuCpu));
+        assert_eq!(c.reward.device_spec(), Ok(DeviceSpec::Cuda(1)));
+        assert_eq!(Config::from_toml(&c.to_toml(), "y.toml").unwrap(), c);
         for (text, x) in [
             ("\"never\"", None),
             ("\"half_way\"", Some(80)),
@@ -734,6 +793,14 @@ mod tests {
             (
                 "[eval]\ntest_episodes = 0\n",
                 "eval.test_episodes: 0 is outside 1..=4096",
+            ),
+            (
+                "[learner]\ndevice = \"tpu\"\n",
+                "learner.device: \"tpu\" is not a device (expected cpu, cuda[:N], wgpu[:N] or wgpu-cpu)",
+            ),
+            (
+                "[reward]\ndevice = \"cuda:x\"\n",
+                "reward.device: \"cuda:x\" is not a device",
             ),
             (
                 "[hindsight]\np_imagined = 1.5\n",
