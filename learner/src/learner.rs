@@ -109,12 +109,23 @@ pub struct Learner {
     pub(crate) check: EpisodeCheck,
 }
 
+/// The plain device of `learner.device`; a device this build cannot open (its feature is not
+/// compiled in, or it is absent) refuses the start with one line.
+pub fn learner_device(cfg: &Config) -> Result<Device, RoleError> {
+    let spec = cfg.learner.device_spec().map_err(RoleError::Refused)?;
+    let device = spec.open("learner.device").map_err(RoleError::Refused)?;
+    if spec != imagine_common::compute::DeviceSpec::Cpu {
+        tracing::info!(device = %spec, "learner computes on {device:?}");
+    }
+    Ok(device)
+}
+
 impl Learner {
     /// The learner of the run in `run_dir`, resumed from its checkpoint when it has one.
     pub fn new(cfg: Config, run_dir: &Path) -> Result<Learner, RoleError> {
         crate::tune_allocator();
         let paths = RunPaths::new(run_dir);
-        let device = Device::flex();
+        let device = learner_device(&cfg)?;
         let mut rng = Rng::derive(cfg.run.seed, 0x1EA);
         let ddpg = Ddpg::new(&cfg.policy, device.clone(), &mut rng);
         let workers = cfg.run.logical_workers;

@@ -16,7 +16,7 @@ pub mod metrics;
 mod ports;
 mod record;
 pub mod replay;
-mod scorer;
+pub mod scorer;
 mod train;
 
 #[cfg(test)]

@@ -107,11 +107,23 @@ pub fn serve(cfg: Config, run_id: &str, run_dir: &Path) -> Result<(), RoleError>
     Ok(())
 }
 
+/// The plain device of `reward.device`; a device this build cannot open (its feature is not
+/// compiled in, or it is absent) refuses the start with one line.
+pub fn reward_device(cfg: &Config) -> Result<Device, RoleError> {
+    let spec = cfg.reward.device_spec().map_err(RoleError::Refused)?;
+    let device = spec.open("reward.device").map_err(RoleError::Refused)?;
+    if spec != imagine_common::compute::DeviceSpec::Cpu {
+        tracing::info!(device = %spec, "reward-trainer trains on {device:?}");
+    }
+    Ok(device)
+}
+
 /// Resume the trainer from the run's checkpoint (lock-step: to the learner's; free-running:
 /// its newest), then open the ports and publish the model, book and status.
 fn start(cfg: Config, run_id: &str, paths: &RunPaths) -> Result<(Trainer, u64, Ports), RoleError> {
     let free = cfg.run.schedule == Schedule::FreeRunning;
-    let mut t = Trainer::new(cfg, Device::flex().autodiff())?;
+    let device = reward_device(&cfg)?;
+    let mut t = Trainer::new(cfg, device.autodiff())?;
     let next = if free {
         t.resume_free(paths)?
     } else {

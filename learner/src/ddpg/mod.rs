@@ -59,6 +59,25 @@ impl Default for UpdateOptions {
     }
 }
 
+impl UpdateOptions {
+    /// The switches for `device`: all on for the `flex` CPU device (the defaults); on any other
+    /// device the plain generic path: no packed inputs (their win is fewer CPU flops, while a
+    /// GPU is bound by kernel launches and the packing is host work) and no second thread
+    /// (a GPU runtime orders its work on its own queue). The frozen critic copy stays: it
+    /// only skips critic weight gradients that the actor step never uses, on any device.
+    pub fn for_device(device: &Device) -> UpdateOptions {
+        if imagine_common::compute::is_flex(device) {
+            UpdateOptions::default()
+        } else {
+            UpdateOptions {
+                freeze_critic_in_actor: true,
+                fast_inputs: false,
+                concurrent_steps: false,
+            }
+        }
+    }
+}
+
 /// One logical worker's transitions, row-major flat slices (n rows).
 #[derive(Clone, Copy, Debug)]
 pub struct Batch<'a> {
@@ -322,13 +341,14 @@ fn both<A: Send, B>(
 
 impl Ddpg {
     /// Fresh networks from `rng` on `plain` (its autodiff version is used for training); the
-    /// targets start as copies.
+    /// targets start as copies. The implementation switches are
+    /// [`UpdateOptions::for_device`] of `plain`.
     pub fn new(config: &PolicyConfig, plain: Device, rng: &mut Rng) -> Self {
         let device = plain.clone().autodiff();
         let (actor, critic) = config.arch.actor_critic(&device, rng);
         Ddpg {
             config: config.clone(),
-            options: UpdateOptions::default(),
+            options: UpdateOptions::for_device(&plain),
             target_actor: actor.valid(),
             target_critic: critic.valid(),
             actor,
