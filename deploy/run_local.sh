@@ -14,12 +14,23 @@ root=$(cd "$(dirname "$0")/.." && pwd)
 launcher="$root/target/release/imagine-launch"
 
 build=1
+features=()
 args=()
+# A GPU device needs binaries built with its burn backend (the default build is CPU only).
+device_features() {
+  case "$1" in
+    cuda|cuda:*) features=(--features cuda) ;;
+    wgpu|wgpu:*|wgpu-cpu) features=(--features wgpu) ;;
+    *) features=() ;;
+  esac
+}
 while [ $# -gt 0 ]; do
   case "$1" in
     --no-build) build=0; shift ;;
-    # --device is the launcher's to accept or refuse; passed on as it is.
-    --device) args+=("$1" "${2:?--device needs a value}"); shift 2 ;;
+    # --device sets learner.device and reward.device (the launcher passes it to imagine-config,
+    # which checks the value); here it only picks the build's features.
+    --device) device_features "${2:?--device needs a value}"; args+=("$1" "$2"); shift 2 ;;
+    --device=*) device_features "${1#--device=}"; args+=("$1"); shift ;;
     -h|--help) [ -x "$launcher" ] && build=0; args+=("$1"); shift ;;
     # Values are passed on whole, so a value that looks like --no-build stays a value.
     --*=*) args+=("$1"); shift ;;
@@ -30,8 +41,8 @@ while [ $# -gt 0 ]; do
 done
 
 if [ "$build" = 1 ]; then
-  echo "building (release)…" >&2
-  (cd "$root" && cargo build --release --workspace --bins -q) || {
+  echo "building (release${features[1]:+, --features ${features[1]}})…" >&2
+  (cd "$root" && cargo build --release --workspace --bins "${features[@]}" -q) || {
     echo "run_local.sh: build failed" >&2
     exit 2
   }

@@ -29,6 +29,9 @@ struct Args {
     /// Use the free-running schedule.
     #[arg(long)]
     free_running: bool,
+    /// Override learner.device and reward.device (cpu, cuda[:N], wgpu[:N], wgpu-cpu).
+    #[arg(long, value_name = "D")]
+    device: Option<String>,
     /// Where to write the resolved config.
     #[arg(long, required_unless_present = "ipc_paths")]
     out: Option<PathBuf>,
@@ -74,6 +77,10 @@ fn main() -> ExitCode {
     }
     if a.free_running {
         cfg.run.schedule = Schedule::FreeRunning;
+    }
+    if let Some(d) = &a.device {
+        cfg.learner.device = d.clone();
+        cfg.reward.device = d.clone();
     }
     if let Err((key, why)) = cfg.validate() {
         eprintln!("imagine-config: {key}: {why}");

@@ -46,7 +46,8 @@ pub struct Args {
     /// Use the free-running schedule.
     #[arg(long)]
     pub free_running: bool,
-    /// Not supported by this launcher yet: every role runs where its build puts it.
+    /// Override learner.device and reward.device: cpu (flex), cuda[:N], wgpu[:N] or wgpu-cpu
+    /// (the GPU ones need binaries built with --features cuda / wgpu; run_local.sh builds so).
     #[arg(long, value_name = "D")]
     pub device: Option<String>,
     /// At most this many restarts of each process kind in any sliding hour.
@@ -84,19 +85,11 @@ impl Args {
 
     /// True when an option changes a value of the resolved config.
     pub fn has_overrides(&self) -> bool {
-        self.actors.is_some() || self.epochs.is_some() || self.seed.is_some() || self.free_running
-    }
-
-    /// `--device` is accepted by the command line so it can be given one meaning later; until
-    /// `imagine-config` has a device key, a launch with it is refused rather than ignored.
-    pub fn check_device(&self) -> Result<(), String> {
-        match &self.device {
-            None => Ok(()),
-            Some(d) => Err(format!(
-                "--device {d}: this launcher cannot place roles on a device yet (imagine-config \
-has no device setting); launch without --device"
-            )),
-        }
+        self.actors.is_some()
+            || self.epochs.is_some()
+            || self.seed.is_some()
+            || self.free_running
+            || self.device.is_some()
     }
 }
 
@@ -178,7 +171,8 @@ mod tests {
         assert_eq!(a.runs_dir, Some(PathBuf::from("/data/runs")));
         assert!(a.resume && a.free_running && a.no_build && a.has_overrides());
         assert_eq!((a.max_restarts, a.stop_grace), (2, 0.5));
-        assert!(a.check_device().unwrap_err().contains("--device cuda"));
+        assert_eq!(a.device.as_deref(), Some("cuda"));
+        assert!(parse(&["--device", "wgpu-cpu"]).unwrap().has_overrides());
     }
 
     #[test]

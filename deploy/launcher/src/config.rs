@@ -19,6 +19,8 @@ pub struct Overrides {
     pub seed: Option<u64>,
     /// run.schedule = "free_running".
     pub free_running: bool,
+    /// learner.device and reward.device.
+    pub device: Option<String>,
 }
 
 /// Resolve `file` plus `overrides` into `out` with `imagine-config`; the error is the tool's
@@ -37,6 +39,9 @@ pub fn resolve(tool: &Path, file: &Path, o: &Overrides, out: &Path) -> Result<()
     }
     if o.free_running {
         cmd.arg("--free-running");
+    }
+    if let Some(d) = &o.device {
+        cmd.arg("--device").arg(d);
     }
     let output = cmd
         .output()

@@ -69,7 +69,6 @@ fn main() -> ExitCode {
 
 /// One launch, top to bottom; returns the exit status of a run that got to start.
 fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fatal> {
-    args.check_device().map_err(Fatal::Refused)?;
     let env = Env::discover(args).map_err(Fatal::Failed)?;
     // Checked before anything is made: a typo in a preset name leaves no run directory.
     let source = config_source(args, &env)?;
@@ -267,6 +266,7 @@ fn prepare_config(
         epochs: args.epochs,
         seed: args.seed,
         free_running: args.free_running,
+        device: args.device.clone(),
     };
     if !args.resume {
         let file = source.expect("a fresh launch always has a config source");

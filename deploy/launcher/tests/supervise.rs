@@ -664,8 +664,8 @@ fn config_paths_are_the_callers_and_bad_input_is_one_line_with_status_2() {
             "imagine-launch: no preset 'nope' in ",
         ),
         (
-            vec!["--device", "cuda"],
-            "imagine-launch: --device cuda: this launcher cannot place",
+            vec!["--run-id", "sv-bad-device", "--device", "tpu"],
+            "imagine-launch: imagine-config: learner.device: \"tpu\" is not a device",
         ),
         (
             vec!["--epoch", "3"],
