@@ -98,6 +98,31 @@ pub fn epochs_written(dir: &Path) -> usize {
         .unwrap_or(0)
 }
 
+/// Launch `run_id` with `args` in the background, send its launcher SIGTERM once `epochs` epoch
+/// rows are written, and return the launcher's output (it must exit 3, "stopped").
+pub fn stop_after_epochs(run_id: &str, args: &[&str], epochs: usize) -> std::process::Output {
+    let dir = repo_root().join("runs").join(run_id);
+    let child = launch_background(run_id, args);
+    wait_for(
+        &format!("{epochs} epochs"),
+        Duration::from_secs(180),
+        || epochs_written(&dir) >= epochs,
+    );
+    let st = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(st.success());
+    let out = child.wait_with_output().unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "a stopped run exits 3: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
 /// Files in /dev/shm that belong to `run_id`.
 pub fn shm_files(run_id: &str) -> Vec<String> {
     let prefix = imagine_common::wire::Services::new(run_id)

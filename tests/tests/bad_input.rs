@@ -13,10 +13,12 @@ use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
 use imagine_common::wire::{BlobKind, EpisodeMsg, GoalBook, GoalEntry, encode};
 use imagine_e2e::{
     assert_nothing_left, epochs_written, launch, launch_background, metrics_without_timing,
-    relaunch, repo_root, wait_for,
+    relaunch, repo_root, stop_after_epochs, wait_for,
 };
 
 const ARGS: [&str; 6] = ["--preset", "smoke", "--actors", "2", "--epochs", "6"];
+/// `run.cycles_per_epoch` of the smoke preset (deploy/presets/smoke.toml).
+const SMOKE_CYCLES_PER_EPOCH: u64 = 2;
 
 /// The metrics of an uninterrupted 6-epoch smoke run.
 fn reference() -> &'static Vec<Vec<String>> {
@@ -34,17 +36,7 @@ fn reference() -> &'static Vec<Vec<String>> {
 fn stopped_run(name: &str) -> (String, PathBuf) {
     let run = format!("e2e-bad-{name}-{}", std::process::id());
     let dir = repo_root().join("runs").join(&run);
-    let child = launch_background(&run, &ARGS);
-    wait_for("2 epochs", Duration::from_secs(180), || {
-        epochs_written(&dir) >= 2
-    });
-    let st = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
-    let out = child.wait_with_output().unwrap();
-    assert_eq!(out.status.code(), Some(3), "a stopped run exits 3");
+    stop_after_epochs(&run, &ARGS, 2);
     (run, dir)
 }
 
@@ -112,22 +104,33 @@ fn an_inconsistent_checkpoint_refuses_the_resume_naming_both_files() {
         &["manifest.json", "learner-", "inconsistent checkpoint"],
     );
     std::fs::write(&manifest, &text).unwrap();
-    // The reward-trainer's journal is what its state is rebuilt from: without it, no resume.
-    let journal = std::fs::read_dir(dir.join("checkpoints"))
-        .unwrap()
-        .flatten()
-        .map(|e| e.path())
-        .find(|p| p.to_string_lossy().contains("reward-journal-"));
-    if let Some(j) = journal {
-        let keep = std::fs::read(&j).unwrap();
-        if !keep.is_empty() {
-            std::fs::remove_file(&j).unwrap();
-            refused(
-                &run,
-                &["reward-journal-", "not in the reward-trainer's journal"],
-            );
-            std::fs::write(&j, keep).unwrap();
-        }
+    // The reward-trainer's journal of the checkpoint's epoch holds the cycles it replays on
+    // top of its last state file. A checkpoint taken mid-epoch (the stop landed between two
+    // cycles) needs it: without it, no resume. One taken at the epoch's end does not read it
+    // (its cycles come after the checkpoint and are cut): the resume below then runs without
+    // it and must still end with the reference's metrics.
+    let cycle: u64 = text
+        .split("\"cycle\": ")
+        .nth(1)
+        .and_then(|t| t.split(|c: char| !c.is_ascii_digit()).next())
+        .and_then(|n| n.parse().ok())
+        .expect("the manifest has a cycle");
+    let journal = dir.join("checkpoints").join(format!(
+        "reward-journal-{}.bin",
+        cycle / SMOKE_CYCLES_PER_EPOCH
+    ));
+    let keep = std::fs::read(&journal).ok();
+    let _ = std::fs::remove_file(&journal);
+    if cycle % SMOKE_CYCLES_PER_EPOCH != 0 {
+        refused(
+            &run,
+            &["reward-journal-", "not in the reward-trainer's journal"],
+        );
+        std::fs::write(
+            &journal,
+            keep.expect("a mid-epoch checkpoint has its journal"),
+        )
+        .unwrap();
     }
     let out = relaunch(&run, &["--resume"]);
     assert!(out.status.success(), "{}", out.stderr);

@@ -8,12 +8,9 @@
 //!   launcher reports ("stopped at epoch E of N").
 //! - The resumed run ends with the metrics of an uninterrupted one.
 
-use std::process::Command;
-use std::time::Duration;
-
 use imagine_e2e::{
-    assert_nothing_left, epochs_written, launch_background, metrics_without_timing, relaunch,
-    repo_root, wait_for,
+    assert_nothing_left, launch_background, metrics_without_timing, relaunch, repo_root,
+    stop_after_epochs,
 };
 
 const ARGS: [&str; 6] = ["--preset", "smoke", "--actors", "2", "--epochs", "12"];
@@ -35,18 +32,8 @@ fn sigterm_makes_the_learner_checkpoint_and_exit_3_and_the_manifest_names_the_ep
 
     let run = format!("e2e-contract-term-{pid}");
     let dir = repo_root().join("runs").join(&run);
-    let child = launch_background(&run, &ARGS);
-    wait_for("2 epochs", Duration::from_secs(180), || {
-        epochs_written(&dir) >= 2
-    });
-    let st = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(st.success());
-    let out = child.wait_with_output().unwrap();
+    let out = stop_after_epochs(&run, &ARGS, 2);
     let stderr = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(3), "{stderr}");
     let log = std::fs::read_to_string(dir.join("logs/launcher.log")).unwrap();
     assert!(
         log.contains("learner exited (status 3, stopped) after the stop request"),

@@ -55,13 +55,16 @@ reward_f1_zs_type5,adapt_water,adapt_food,policy_lag_mean,episodes_skipped,learn
     );
     assert!(m.iter().all(|r| r.len() == m[0].len()), "ragged rows");
     // Imagination starts from epoch 0, which the code shifts to epoch 2 (spec §7.8); the test
-    // goals are evaluated after epoch 1 (test_every 2), so the test-set measures are there only.
+    // goals are evaluated after epoch 1 (test_every 2) and after the last epoch (2), so the
+    // test-set measures are in those rows only.
     assert_eq!(m[1][col("imagination_active")], "0");
     assert_eq!(m[3][col("imagination_active")], "1");
-    for r in [1, 3] {
-        assert!(m[r][col("reward_f1_zs_test")].is_empty());
-        assert!(m[r][col("adapt_water")].is_empty());
-    }
+    assert!(m[1][col("reward_f1_zs_test")].is_empty());
+    assert!(m[1][col("adapt_water")].is_empty());
+    assert!(
+        !m[3][col("adapt_water")].is_empty(),
+        "the last epoch evaluates the test goals"
+    );
     // The zero-shot F1 needs a test goal with a positive final state, which an untrained agent
     // may not produce; the learner logs it either way.
     assert!(
