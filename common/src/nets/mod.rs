@@ -28,6 +28,7 @@ pub mod or_net;
 pub mod packed;
 pub mod policy;
 pub mod reward;
+mod reward_fused;
 pub mod reward_model;
 
 #[cfg(test)]

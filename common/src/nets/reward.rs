@@ -105,49 +105,132 @@ pub fn binary_rewards(probs: Tensor<2>) -> Vec<bool> {
 /// Columns of the 84-float per-object input that can be non-zero besides the type one-hot:
 /// body, Δbody, position, size, RGB, grasped, Δposition, Δsize, Δgrasped. The Δ one-hot
 /// (45..77) and Δ RGB (80..83) are always zero within an episode.
-const DENSE_COLS: [usize; 17] = [0, 1, 2, 3, 4, 5, 38, 39, 40, 41, 42, 43, 44, 77, 78, 79, 83];
+pub(crate) const DENSE_COLS: [usize; 17] =
+    [0, 1, 2, 3, 4, 5, 38, 39, 40, 41, 42, 43, 44, 77, 78, 79, 83];
 /// Start of the type one-hot in the per-object input.
-const TYPE_COL: usize = 6;
+pub(crate) const TYPE_COL: usize = 6;
 
 fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.into_data().try_to_vec::<f32>().expect("f32 tensor")
+}
+
+/// Per state and object the 17 dense inputs (`[n·3, 17]`) and the type index (`[n·3]`), or
+/// `None` when a state breaks the invariants the fast paths rely on (exactly one type bit set,
+/// to 1; zero Δ one-hot and Δ RGB).
+fn pair_inputs(states: &[f32]) -> Option<(Vec<f32>, Vec<usize>)> {
+    let n = states.len() / STATE_DIM;
+    let mut dense = vec![0.0f32; n * N_OBJECTS * DENSE_COLS.len()];
+    let mut types = vec![0usize; n * N_OBJECTS];
+    let x = super::objects::object_inputs_host(states);
+    for r in 0..n * N_OBJECTS {
+        let xi = &x[r * OBJ_INPUT_DIM..(r + 1) * OBJ_INPUT_DIM];
+        let mut hot = (0..32).filter(|&t| xi[TYPE_COL + t] != 0.0);
+        let (Some(t), None) = (hot.next(), hot.next()) else {
+            return None;
+        };
+        let zero_deltas = xi[45..77].iter().chain(&xi[80..83]).all(|&v| v == 0.0);
+        if xi[TYPE_COL + t] != 1.0 || !zero_deltas {
+            return None;
+        }
+        types[r] = t;
+        for (d, &c) in DENSE_COLS.iter().enumerate() {
+            dense[r * DENSE_COLS.len() + d] = xi[c];
+        }
+    }
+    Some((dense, types))
 }
 
 impl RewardNet {
     /// Reward probabilities of many (state, goal) pairs, for hindsight scoring: `states` n×240,
     /// `goals` k×100 (embeddings), `pairs` (state row, goal row) → one probability per pair.
     ///
-    /// Same function as [`RewardNet::forward_embedding`] (up to float rounding), ≈ 5× fewer
-    /// flops: the attention is cast once per goal, the always-zero Δ one-hot and Δ RGB columns
-    /// are skipped, and the one-hot type block becomes a row gather. States that break those
-    /// invariants fall back to the reference computation. Inference only (no autodiff graph).
+    /// Same function as [`RewardNet::forward_embedding`] (up to float rounding), far fewer
+    /// flops and bytes: the attention is cast once per goal, the always-zero Δ one-hot and
+    /// Δ RGB columns are skipped, the one-hot type block becomes a row gather, and each pair is
+    /// computed on the host in one fused pass ([`super::reward_fused`], on up to 4 threads).
+    /// States that break those invariants fall back to the reference computation. Inference
+    /// only (no autodiff graph).
     pub fn score_pairs(&self, states: &[f32], goals: &[f32], pairs: &[(u32, u32)]) -> Vec<f32> {
-        let n = states.len() / STATE_DIM;
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(4));
+        self.score_pairs_on(states, goals, pairs, threads)
+    }
+
+    /// [`RewardNet::score_pairs`] on `threads` threads (the same values for any number).
+    pub fn score_pairs_on(
+        &self,
+        states: &[f32],
+        goals: &[f32],
+        pairs: &[(u32, u32)],
+        threads: usize,
+    ) -> Vec<f32> {
+        if pairs.is_empty() {
+            return Vec::new();
+        }
+        let Some((dense, types)) = pair_inputs(states) else {
+            return self.score_pairs_reference(states, goals, pairs);
+        };
+        let alpha = self.attention(goals);
+        let inputs = super::reward_fused::FusedInputs {
+            dense: &dense,
+            types: &types,
+            alpha: &alpha,
+        };
+        super::reward_fused::score(&self.fused_weights(), &inputs, pairs, threads)
+    }
+
+    /// The attention of every goal row, `[k, 84]` row-major on the host.
+    fn attention(&self, goals: &[f32]) -> Vec<f32> {
         let k = goals.len() / EMBED_DIM;
+        let device = self.cast.weight.val().device();
+        let g = Tensor::<2>::from_data(TensorData::new(goals.to_vec(), [k, EMBED_DIM]), &device);
+        host(sigmoid(self.cast.forward(g)))
+    }
+
+    /// The weights of the fused host path ([`super::reward_fused`]), copied from the device.
+    fn fused_weights(&self) -> super::reward_fused::FusedWeights {
+        let w1 = host(self.obj_l1.weight.val()); // [84,100] (burn: [in, out])
+        let hidden = self.obj_l1.weight.val().dims()[1];
+        let blocks = super::reward_fused::blocks;
+        let row = |c: usize| blocks(&w1[c * hidden..(c + 1) * hidden]);
+        let w_dense = DENSE_COLS.iter().flat_map(|&c| row(c)).collect();
+        let w_type = (TYPE_COL..TYPE_COL + 32).flat_map(row).collect();
+        let bias = |l: &Linear, n: usize| l.bias.as_ref().map_or(vec![0.0; n], |b| host(b.val()));
+        let or = &self.or_net;
+        // A `[rows, 16]` weight (burn: [in, out]) as rows of 16.
+        fn rows<const R: usize>(v: Vec<f32>) -> [[f32; 16]; R] {
+            std::array::from_fn(|r| v[r * 16..(r + 1) * 16].try_into().expect("16 wide"))
+        }
+        let v16 = |v: Vec<f32>| -> [f32; 16] { v.try_into().expect("16 values") };
+        super::reward_fused::FusedWeights {
+            w_dense,
+            w_type,
+            b1: blocks(&bias(&self.obj_l1, hidden)),
+            w2: blocks(&host(self.obj_l2.weight.val())),
+            b2: bias(&self.obj_l2, 1)[0],
+            or1: (rows(host(or.l1.weight.val())), v16(bias(&or.l1, 16))),
+            or2: (rows(host(or.l2.weight.val())), v16(bias(&or.l2, 16))),
+            or3: (v16(host(or.l3.weight.val())), bias(&or.l3, 1)[0]),
+        }
+    }
+
+    /// The tensor formulation of [`RewardNet::score_pairs`] (one gather and matmul over every
+    /// pair-object row, on the model's device): what a GPU runs; on the CPU the fused host
+    /// pass is faster.
+    pub fn score_pairs_tensor(
+        &self,
+        states: &[f32],
+        goals: &[f32],
+        pairs: &[(u32, u32)],
+    ) -> Vec<f32> {
         let p = pairs.len();
         if p == 0 {
             return Vec::new();
         }
+        let Some((dense, types)) = pair_inputs(states) else {
+            return self.score_pairs_reference(states, goals, pairs);
+        };
         let device = self.cast.weight.val().device();
-        // Per state and object: the 17 dense inputs and the type index.
-        let mut dense = vec![0.0f32; n * N_OBJECTS * DENSE_COLS.len()];
-        let mut types = vec![0usize; n * N_OBJECTS];
-        let x = super::objects::object_inputs_host(states);
-        for r in 0..n * N_OBJECTS {
-            let xi = &x[r * OBJ_INPUT_DIM..(r + 1) * OBJ_INPUT_DIM];
-            let hot: Vec<usize> = (0..32).filter(|&t| xi[TYPE_COL + t] != 0.0).collect();
-            let zero_deltas = xi[45..77].iter().chain(&xi[80..83]).all(|&v| v == 0.0);
-            if hot.len() != 1 || xi[TYPE_COL + hot[0]] != 1.0 || !zero_deltas {
-                return self.score_pairs_reference(states, goals, pairs);
-            }
-            types[r] = hot[0];
-            for (d, &c) in DENSE_COLS.iter().enumerate() {
-                dense[r * DENSE_COLS.len() + d] = xi[c];
-            }
-        }
-        // Attention per goal, once.
-        let g = Tensor::<2>::from_data(TensorData::new(goals.to_vec(), [k, EMBED_DIM]), &device);
-        let alpha = host(sigmoid(self.cast.forward(g))); // [k,84]
+        let alpha = self.attention(goals);
         let nd = DENSE_COLS.len();
         let rows = p * N_OBJECTS;
         let mut a = vec![0.0f32; rows * nd];

@@ -472,12 +472,21 @@ fn fast_pair_scoring_matches_the_reference() {
         .collect();
     let fast = model.score_pairs(&states, &goals, &pairs);
     let slow = model.score_pairs_reference(&states, &goals, &pairs);
+    let tensor = model.score_pairs_tensor(&states, &goals, &pairs);
     assert_eq!(fast.len(), 60);
-    assert!(
-        max_diff(&fast, &slow) < 1e-5,
-        "fast vs reference {}",
-        max_diff(&fast, &slow)
-    );
+    for (name, v) in [("fused", &fast), ("tensor", &tensor)] {
+        assert!(
+            max_diff(v, &slow) < 1e-5,
+            "{name} vs reference {}",
+            max_diff(v, &slow)
+        );
+    }
+    // Pairs in any order and any number, split over threads, give the same values.
+    let shuffled: Vec<(u32, u32)> = pairs.iter().rev().copied().cycle().take(2500).collect();
+    let many = model.score_pairs(&states, &goals, &shuffled);
+    for (&(i, j), &p) in shuffled.iter().zip(&many) {
+        assert_eq!(p, fast[i as usize * 5 + j as usize]);
+    }
     // A state that breaks the invariants falls back to the reference and still agrees.
     let mut odd = states.clone();
     odd[OBS_DIM + 3] = 0.5; // a non-zero Δ one-hot entry

@@ -1,0 +1,100 @@
+//! Hindsight scoring at paper scale: one update's query of 6 workers × 256 transitions × 50
+//! candidate goals (76,800 pairs, plus one pair per transition for its original goal) through
+//! the learned MA-R reward function, by the fused host path (`RewardNet::score_pairs`, what the
+//! learner runs) and by the tensor path it replaced (`score_pairs_tensor`), on the same
+//! inputs; prints both times, their ratio, the largest probability difference and how many
+//! accept/reject decisions differ.
+//!
+//! Run: `cargo bench -p imagine-learner --bench hindsight_scoring` (`cargo test --benches`
+//! runs a tiny smoke pass). Inputs: s_t of 1,536 transitions of real Playground episodes
+//! (noisy random-ish policy), 58 goal rows = the encoder's embeddings of train goals, a reward
+//! network with fresh random weights whose second per-object layer is scaled by 6 so that
+//! both decisions are frequent (the accepted count is printed): a disagreement between the
+//! paths would show in the decisions.
+
+use std::time::Instant;
+
+use burn::prelude::*;
+use imagine_common::config::Architecture;
+use imagine_common::nets::{LstmInit, RewardModel, binary_reward};
+use imagine_env::grammar::catalog;
+use imagine_env::playground::STATE_DIM;
+use imagine_env::rng::Rng;
+use imagine_learner::replay::{noisy_playground_episodes, state_from_msg};
+
+fn main() {
+    let full = std::env::args().any(|a| a == "--bench");
+    let (transitions, candidates, iters) = if full { (1536, 50, 10) } else { (64, 5, 1) };
+    let device = Device::flex();
+    let RewardModel::Modular(mut net) = Architecture::Modular
+        .reward_model(LstmInit::Torch, &device, &mut Rng::new(3))
+        .expect("reward model")
+    else {
+        unreachable!("MA-R")
+    };
+    let w2 = net.obj_l2.weight.val();
+    net.obj_l2.weight = burn::module::Param::from_tensor(w2.mul_scalar(6.0));
+    let model = RewardModel::Modular(net);
+    let msgs = noisy_playground_episodes(64);
+    let mut states = vec![0.0f32; transitions * STATE_DIM];
+    for (i, s) in states.chunks_mut(STATE_DIM).enumerate() {
+        state_from_msg(&msgs[i % msgs.len()], 1 + (i * 7) % 49, s);
+    }
+    let texts: Vec<&str> = catalog()
+        .train()
+        .iter()
+        .take(candidates + 8)
+        .map(|g| g.as_str())
+        .collect();
+    let goals: Vec<f32> = model.embed_texts(&texts, &device).expect("goals").concat();
+    let mut pairs: Vec<(u32, u32)> = (0..transitions as u32)
+        .flat_map(|i| (0..candidates as u32).map(move |j| (i, j)))
+        .collect();
+    pairs.extend((0..transitions as u32).map(|i| (i, candidates as u32 + i % 8)));
+    let RewardModel::Modular(net) = &model else {
+        unreachable!()
+    };
+    let time = |f: &dyn Fn() -> Vec<f32>| {
+        let out = f(); // warm-up
+        let mut best = f64::INFINITY;
+        for _ in 0..iters {
+            let t = Instant::now();
+            std::hint::black_box(f());
+            best = best.min(t.elapsed().as_secs_f64());
+        }
+        (out, best * 1e3)
+    };
+    let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(4));
+    let (fused, t_fused) = time(&|| net.score_pairs(&states, &goals, &pairs));
+    let (one, t_one) = time(&|| net.score_pairs_on(&states, &goals, &pairs, 1));
+    assert_eq!(one, fused, "the thread count changed a value");
+    let (tensor, t_tensor) = time(&|| net.score_pairs_tensor(&states, &goals, &pairs));
+    let max_diff = fused
+        .iter()
+        .zip(&tensor)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    let differ = fused
+        .iter()
+        .zip(&tensor)
+        .filter(|(a, b)| binary_reward(**a) != binary_reward(**b))
+        .count();
+    let accepted = fused.iter().filter(|p| binary_reward(**p)).count();
+    println!("hindsight scoring benchmark (MA-R, one update's query)");
+    println!(
+        "method: {transitions} transitions x {candidates} candidates + {transitions} original-goal pairs = {} pairs; \
+         min wall clock of {iters} calls after a warm-up",
+        pairs.len()
+    );
+    println!(
+        "fused {t_one:.1} ms on 1 thread, {t_fused:.1} ms on {threads}; tensor {t_tensor:.1} ms ({:.1}x slower \
+         than fused on {threads}); max |p_fused - p_tensor| {max_diff:.2e}; decisions differing {differ} of {} \
+         ({accepted} accepted)",
+        t_tensor / t_fused,
+        pairs.len()
+    );
+    assert!(
+        max_diff < 1e-5,
+        "fused and tensor paths disagree by {max_diff}"
+    );
+}
