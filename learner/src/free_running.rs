@@ -37,14 +37,7 @@ impl Learner {
             let episodes: Vec<Box<EpisodeMsg>> = self.free_pending.drain(..per_cycle).collect();
             self.store_cycle(&episodes)?;
             self.train_cycle_free(ports, &mut sent)?;
-            self.c.policy_version += 1;
-            self.publish_policy(ports)?;
-            self.c.cycle += 1;
-            self.mark_boundary();
-            if self.c.cycle % self.cfg.run.cycles_per_epoch == 0 {
-                self.end_epoch(ports)?;
-            }
-            self.stop_if_requested(ports)?;
+            self.close_cycle(ports)?;
         }
         Ok(())
     }

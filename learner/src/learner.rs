@@ -228,6 +228,19 @@ impl Learner {
         };
     }
 
+    /// The end of every cycle, whatever the schedule: publish the new policy, count the cycle,
+    /// close the epoch at its last cycle, and stop here if a stop was asked for.
+    pub(crate) fn close_cycle(&mut self, ports: &Ports) -> Result<(), RoleError> {
+        self.c.policy_version += 1;
+        self.publish_policy(ports)?;
+        self.c.cycle += 1;
+        self.mark_boundary();
+        if self.c.cycle % self.cfg.run.cycles_per_epoch == 0 {
+            self.end_epoch(ports)?;
+        }
+        self.stop_if_requested(ports)
+    }
+
     /// At a cycle boundary: stop now if a stop was requested.
     pub(crate) fn stop_if_requested(&mut self, ports: &Ports) -> Result<(), RoleError> {
         self.mark_boundary();

@@ -25,14 +25,7 @@ impl Learner {
             self.store_cycle(&episodes)?;
             self.train_cycle();
             imagine_common::fault::point("learner.cycle");
-            self.c.policy_version += 1;
-            self.publish_policy(ports)?;
-            self.c.cycle += 1;
-            self.mark_boundary();
-            if self.c.cycle % self.cfg.run.cycles_per_epoch == 0 {
-                self.end_epoch(ports)?;
-            }
-            self.stop_if_requested(ports)?;
+            self.close_cycle(ports)?;
         }
         Ok(())
     }

@@ -181,18 +181,7 @@ fn verb_ids(verb: &str, t: ObjType, c: Colour) -> Vec<DescrId> {
 
 static TABLES: LazyLock<DescrTables> = LazyLock::new(|| {
     let cat = catalog();
-    let zone_words = [
-        "left",
-        "right",
-        "bottom",
-        "top",
-        "bottom left",
-        "top left",
-        "bottom right",
-        "top right",
-        "center",
-    ];
-    let go = zone_words.map(|z| cat.id(&format!("Go {z}")).expect("go goal"));
+    let go = crate::grammar::ZONES.map(|z| cat.id(&format!("Go {z}")).expect("go goal"));
     let mut grasp = Vec::new();
     let mut grow = Vec::new();
     let mut attempted = Vec::new();
