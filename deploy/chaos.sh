@@ -69,7 +69,7 @@ stable_metrics() {
 pid_of_kind() {
   local p cmd
   for p in /proc/[0-9]*; do
-    cmd=$(tr '\0' ' ' <"$p/cmdline" 2>/dev/null) || continue
+    cmd=$(tr '\0' ' ' 2>/dev/null <"$p/cmdline") || continue
     case "$cmd" in
       *"imagine-$2 "*"--run-dir $1"*) echo "${p#/proc/}"; return 0 ;;
     esac
