@@ -121,7 +121,7 @@ fn an_inconsistent_checkpoint_refuses_the_resume_naming_both_files() {
     ));
     let keep = std::fs::read(&journal).ok();
     let _ = std::fs::remove_file(&journal);
-    if cycle % SMOKE_CYCLES_PER_EPOCH != 0 {
+    if !cycle.is_multiple_of(SMOKE_CYCLES_PER_EPOCH) {
         refused(
             &run,
             &["reward-journal-", "not in the reward-trainer's journal"],

@@ -89,6 +89,8 @@ fn madd<const F: bool>(a: f32, b: f32, c: f32) -> f32 {
 }
 
 /// One pair: the per-object probabilities, then the soft OR (`F`: multiply-adds fused).
+// Index loops over fixed-size arrays: the form the compiler turns into one vector op per block.
+#[allow(clippy::needless_range_loop)]
 #[inline(always)]
 fn score_one<const F: bool>(w: &FusedWeights, x: &FusedInputs, i: usize, j: usize) -> f32 {
     let al = &x.alpha[j * 84..(j + 1) * 84];
