@@ -149,8 +149,12 @@ impl RewardNet {
     /// Δ RGB columns are skipped, the one-hot type block becomes a row gather, and each pair is
     /// computed on the host in one fused pass ([`super::reward_fused`], on up to 4 threads).
     /// States that break those invariants fall back to the reference computation. Inference
-    /// only (no autodiff graph).
+    /// only (no autodiff graph). The fused host pass is the CPU (`flex`) path; a model on any
+    /// other device (a GPU) runs [`RewardNet::score_pairs_tensor`] there instead.
     pub fn score_pairs(&self, states: &[f32], goals: &[f32], pairs: &[(u32, u32)]) -> Vec<f32> {
+        if !crate::compute::is_flex(&self.cast.weight.val().device()) {
+            return self.score_pairs_tensor(states, goals, pairs);
+        }
         let threads = std::thread::available_parallelism().map_or(1, |n| n.get().min(4));
         self.score_pairs_on(states, goals, pairs, threads)
     }
