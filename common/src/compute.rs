@@ -105,7 +105,9 @@ impl DeviceSpec {
         if let Some(d) = opened.get(self) {
             return Ok(d.clone());
         }
-        let device = self.open_new().map_err(|why| format!("{key} = \"{self}\": {why}"))?;
+        let device = self
+            .open_new()
+            .map_err(|why| format!("{key} = \"{self}\": {why}"))?;
         opened.insert(*self, device.clone());
         Ok(device)
     }
@@ -127,11 +129,34 @@ impl DeviceSpec {
 
 #[cfg(feature = "wgpu")]
 fn open_wgpu(kind: burn::tensor::DeviceKind) -> Result<Device, String> {
-    let line = |s: String| s.lines().next().unwrap_or("").to_string();
     Device::wgpu_options()
         .device_kind(kind)
         .init()
-        .map_err(|e| line(e.to_string()))
+        .map_err(|e| short_wgpu_error(&e.to_string()))
+}
+
+/// wgpu's "no adapter" error as one short line: the adapters it found by name only, not
+/// their whole debug dump.
+#[cfg_attr(not(feature = "wgpu"), allow(dead_code))]
+fn short_wgpu_error(e: &str) -> String {
+    let e = e.lines().next().unwrap_or("");
+    let Some(at) = e.find(", adapters [") else {
+        return e.to_string();
+    };
+    let names: Vec<&str> = e[at..]
+        .split("name: \"")
+        .skip(1)
+        .filter_map(|n| n.split('"').next())
+        .collect();
+    format!(
+        "{} (adapters: {})",
+        &e[..at],
+        if names.is_empty() {
+            "none".into()
+        } else {
+            names.join(", ")
+        }
+    )
 }
 
 #[cfg(feature = "cuda")]
@@ -170,10 +195,25 @@ mod tests {
             assert_eq!(s.parse::<DeviceSpec>(), Ok(d), "{s}");
             assert_eq!(d.to_string().parse::<DeviceSpec>(), Ok(d));
         }
-        for bad in ["", "gpu", "cuda:", "cuda:x", "wgpu:-1", "wgpu0", "cpu:0", "CUDA"] {
+        for bad in [
+            "", "gpu", "cuda:", "cuda:x", "wgpu:-1", "wgpu0", "cpu:0", "CUDA",
+        ] {
             let e = bad.parse::<DeviceSpec>().unwrap_err();
             assert!(e.contains("is not a device (expected cpu"), "{bad:?}: {e}");
         }
+    }
+
+    #[test]
+    fn a_wgpu_adapter_list_is_shortened_to_names() {
+        let e = "No adapter available for WgpuDevice { kind: DiscreteGpu(0), backend: Auto }: \
+                 No Discrete GPU device found, adapters [AdapterInfo { name: \"llvmpipe (LLVM \
+                 15.0.6, 256 bits)\", vendor: 65541, device_type: Cpu }]";
+        assert_eq!(
+            short_wgpu_error(e),
+            "No adapter available for WgpuDevice { kind: DiscreteGpu(0), backend: Auto }: No \
+             Discrete GPU device found (adapters: llvmpipe (LLVM 15.0.6, 256 bits))"
+        );
+        assert_eq!(short_wgpu_error("other\nmore"), "other");
     }
 
     #[test]

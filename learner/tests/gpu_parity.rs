@@ -67,8 +67,13 @@ fn params<M: Module>(m: &M) -> Vec<f32> {
     struct V(Vec<f32>);
     impl ModuleVisitor for V {
         fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            self.0
-                .extend(p.val().into_data().convert::<f32>().try_to_vec::<f32>().unwrap());
+            self.0.extend(
+                p.val()
+                    .into_data()
+                    .convert::<f32>()
+                    .try_to_vec::<f32>()
+                    .unwrap(),
+            );
         }
     }
     let mut v = V(Vec::new());
@@ -91,7 +96,8 @@ fn max_rel(a: &[f32], b: &[f32], floor: f64) -> f64 {
 
 /// ‖after_b − after_a‖₂ / ‖after_a − before‖₂.
 fn step_error(before: &[f32], after_a: &[f32], after_b: &[f32]) -> f64 {
-    let norm = |f: &dyn Fn(usize) -> f64| (0..before.len()).map(|i| f(i).powi(2)).sum::<f64>().sqrt();
+    let norm =
+        |f: &dyn Fn(usize) -> f64| (0..before.len()).map(|i| f(i).powi(2)).sum::<f64>().sqrt();
     let err = norm(&|i| after_b[i] as f64 - after_a[i] as f64);
     let step = norm(&|i| after_a[i] as f64 - before[i] as f64);
     err / step.max(1e-30)
@@ -125,8 +131,14 @@ fn ddpg_parity(arch: Architecture) {
         ("mean Q", s_cpu.mean_q, s_gpu.mean_q),
         ("mean target", s_cpu.mean_target, s_gpu.mean_target),
     ] {
-        eprintln!("{arch:?} {what}: flex {a:.9} wgpu-cpu {b:.9} rel {:.2e}", rel(a, b));
-        assert!(rel(a, b) <= REL_TOL, "{arch:?} {what}: flex {a} vs wgpu-cpu {b}");
+        eprintln!(
+            "{arch:?} {what}: flex {a:.9} wgpu-cpu {b:.9} rel {:.2e}",
+            rel(a, b)
+        );
+        assert!(
+            rel(a, b) <= REL_TOL,
+            "{arch:?} {what}: flex {a} vs wgpu-cpu {b}"
+        );
         worst = worst.max(rel(a, b));
     }
     for (what, before, a, b) in [
@@ -144,7 +156,10 @@ fn ddpg_parity(arch: Architecture) {
     cpu.soft_update();
     gpu.soft_update();
     let b = OwnedBatch::random(64, &mut rng);
-    let (y_cpu, y_gpu) = (cpu.targets(&b.r, &b.s2, &b.g), gpu.targets(&b.r, &b.s2, &b.g));
+    let (y_cpu, y_gpu) = (
+        cpu.targets(&b.r, &b.s2, &b.g),
+        gpu.targets(&b.r, &b.s2, &b.g),
+    );
     let r = max_rel(&y_cpu, &y_gpu, 1e-2);
     eprintln!("{arch:?} targets after soft update: max rel {r:.2e} (worst loss rel {worst:.2e})");
     assert!(r <= REL_TOL, "{arch:?} targets: max rel {r}");
@@ -182,7 +197,12 @@ fn hindsight_scoring_matches_flex() {
         assert_eq!(params(&cpu.net), params(&gpu.net));
 
         // Goal embeddings of 40 catalog goals (the encoder's LSTM on both devices).
-        let texts: Vec<&str> = catalog().strings.iter().take(40).map(|s| s.as_str()).collect();
+        let texts: Vec<&str> = catalog()
+            .strings
+            .iter()
+            .take(40)
+            .map(|s| s.as_str())
+            .collect();
         let (e_cpu, e_gpu) = (cpu.embed(&texts), gpu.embed(&texts));
         let (e_cpu, e_gpu) = (e_cpu.concat(), e_gpu.concat());
         assert_eq!(e_cpu.len(), 40 * EMBED_DIM);

@@ -53,8 +53,13 @@ fn params<M: Module>(m: &M) -> Vec<f32> {
     struct V(Vec<f32>);
     impl ModuleVisitor for V {
         fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            self.0
-                .extend(p.val().into_data().convert::<f32>().try_to_vec::<f32>().unwrap());
+            self.0.extend(
+                p.val()
+                    .into_data()
+                    .convert::<f32>()
+                    .try_to_vec::<f32>()
+                    .unwrap(),
+            );
         }
     }
     let mut v = V(Vec::new());
@@ -124,7 +129,8 @@ fn reward_training_batch_matches_flex() {
         let (l_cpu, l_gpu) = (r_cpu.losses[0], r_gpu.losses[0]);
         let rl = (l_cpu - l_gpu).abs() / l_cpu.abs();
         let (a, b) = (params(cpu.model()), params(gpu.model()));
-        let norm = |f: &dyn Fn(usize) -> f64| (0..a.len()).map(|i| f(i).powi(2)).sum::<f64>().sqrt();
+        let norm =
+            |f: &dyn Fn(usize) -> f64| (0..a.len()).map(|i| f(i).powi(2)).sum::<f64>().sqrt();
         let err = norm(&|i| b[i] as f64 - a[i] as f64);
         let step = norm(&|i| a[i] as f64 - before[i] as f64);
         let max_entry = (0..a.len())
@@ -137,8 +143,15 @@ fn reward_training_batch_matches_flex() {
             r_cpu.best_f1,
             r_gpu.best_f1
         );
-        assert!(rl <= REL_TOL, "{arch:?} loss: flex {l_cpu} vs wgpu-cpu {l_gpu}");
-        assert!(err / step <= STEP_TOL, "{arch:?} params: error/step {}", err / step);
+        assert!(
+            rl <= REL_TOL,
+            "{arch:?} loss: flex {l_cpu} vs wgpu-cpu {l_gpu}"
+        );
+        assert!(
+            err / step <= STEP_TOL,
+            "{arch:?} params: error/step {}",
+            err / step
+        );
         assert!(
             (r_cpu.best_f1 - r_gpu.best_f1).abs() <= 0.05,
             "{arch:?} held-out F1 {} vs {}",
