@@ -24,5 +24,5 @@ if [ -z "${XDG_RUNTIME_DIR:-}" ] || [ ! -d "$XDG_RUNTIME_DIR" ]; then
 fi
 cargo test --release --workspace --features wgpu --test gpu_parity -- --nocapture
 if [ "${IMAGINE_CHECK_CUDA:-0}" = 1 ]; then
-  DOCS_RS=1 cargo check --release --features cuda -p imagine-learner -p imagine-reward-trainer
+  DOCS_RS=1 cargo check --release --workspace --features cuda
 fi
