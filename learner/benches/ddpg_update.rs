@@ -1,10 +1,12 @@
-//! DDPG update benchmark (MA actor/critic, flex CPU backend).
+//! DDPG update benchmark (MA actor/critic, on the CPU or, with `--device D`, any device).
 //!
 //! `cargo bench -p imagine-learner --bench ddpg_update` runs the full benchmark (B = 1536 = 6 ×
 //! 256 and B = 256, every implementation variant, ≥ 10 timed iterations after warm-up); without
 //! `--bench` (e.g. `cargo test --benches`) it runs a tiny smoke pass. Options:
 //! `--threads N` (rayon threads, default 2), `--iters N`, `--warmup N`, `--variant NAME` (repeatable),
-//! `--batch B` (repeatable; B is split into shards of 256), `--no-tune-alloc` (keep glibc's
+//! `--batch B` (repeatable; B is split into shards of 256), `--device D` (`cpu` default,
+//! `cuda[:N]`, `wgpu[:N]`, `wgpu-cpu`; off the CPU only the variant the learner runs there,
+//! `device-default`: frozen critic, no packed inputs, one thread), `--no-tune-alloc` (keep glibc's
 //! malloc defaults instead of [`imagine_learner::tune_allocator`]).
 //!
 //! One iteration = `Ddpg::update` (host prepare, target forward, actor step through the critic,
@@ -56,20 +58,38 @@ fn main() {
         batches = if full { vec![1536, 256] } else { vec![32] };
     }
     let all = [
+        ("device-default", false, true, false),
         ("baseline", false, false, false),
         ("frozen-critic", false, true, false),
         ("fast-inputs", true, false, false),
         ("fast+frozen", true, true, false),
         ("all+concurrent", true, true, true),
     ];
-    let wanted = get("--variant");
+    let mut wanted = get("--variant");
+    // `--device D` (cpu, cuda[:N], wgpu[:N], wgpu-cpu): where the networks live.
+    let spec: imagine_common::compute::DeviceSpec = get("--device")
+        .last()
+        .map_or("cpu", |d| d.as_str())
+        .parse()
+        .unwrap_or_else(|e| panic!("--device: {e}"));
+    let device = spec.open("--device").unwrap_or_else(|e| panic!("{e}"));
+    // The CPU variants are flex optimisations; elsewhere time what the learner runs there.
+    if wanted.is_empty() {
+        let on_cpu = imagine_common::compute::is_flex(&device);
+        wanted = all
+            .iter()
+            .map(|v| v.0)
+            .filter(|&n| (n == "device-default") != on_cpu)
+            .map(String::from)
+            .collect();
+    }
     let tuned = !args.iter().any(|a| a == "--no-tune-alloc") && imagine_learner::tune_allocator();
     rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build_global()
         .expect("rayon pool");
     println!(
-        "# DDPG update, MA actor/critic, burn 0.22.1 flex, {threads} rayon threads, {iters} timed iterations after {warmup} warm-up, allocator tuned: {tuned}"
+        "# DDPG update, MA actor/critic, burn 0.22.1 on {spec}, {threads} rayon threads, {iters} timed iterations after {warmup} warm-up, allocator tuned: {tuned}"
     );
     println!(
         "# baseline      = reference Actor/Critic::forward, critic weight grads in the actor step"
@@ -102,11 +122,7 @@ fn main() {
             if !wanted.is_empty() && !wanted.iter().any(|w| w == name) {
                 continue;
             }
-            let mut d = Ddpg::new(
-                &PolicyConfig::default(),
-                burn::prelude::Device::flex(),
-                &mut Rng::new(1),
-            );
+            let mut d = Ddpg::new(&PolicyConfig::default(), device.clone(), &mut Rng::new(1));
             d.options = UpdateOptions {
                 fast_inputs: fast,
                 freeze_critic_in_actor: freeze,

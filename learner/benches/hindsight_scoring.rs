@@ -5,8 +5,10 @@
 //! inputs; prints both times, their ratio, the largest probability difference and how many
 //! accept/reject decisions differ.
 //!
-//! Run: `cargo bench -p imagine-learner --bench hindsight_scoring` (`cargo test --benches`
-//! runs a tiny smoke pass). Inputs: s_t of 1,536 transitions of real Playground episodes
+//! Run: `cargo bench -p imagine-learner --bench hindsight_scoring [-- --device D]`
+//! (`cargo test --benches` runs a tiny smoke pass); with `--device` it also times the same
+//! query on that device (the tensor path, what the learner runs off the CPU) against the
+//! CPU's. Inputs: s_t of 1,536 transitions of real Playground episodes
 //! (noisy random-ish policy), 58 goal rows = the encoder's embeddings of train goals, a reward
 //! network with fresh random weights whose second per-object layer is scaled by 6 so that
 //! both decisions are frequent (the accepted count is printed): a disagreement between the
@@ -97,4 +99,31 @@ fn main() {
         max_diff < 1e-5,
         "fused and tensor paths disagree by {max_diff}"
     );
+    // `--device D`: the same network on another device, scored by what the learner runs there.
+    let args: Vec<String> = std::env::args().collect();
+    if let Some(d) = args
+        .windows(2)
+        .find(|w| w[0] == "--device")
+        .map(|w| w[1].clone())
+    {
+        let spec: imagine_common::compute::DeviceSpec =
+            d.parse().unwrap_or_else(|e| panic!("--device: {e}"));
+        let dev = spec.open("--device").unwrap_or_else(|e| panic!("{e}"));
+        let on_dev = net.clone().to_device(&dev);
+        let (p, t) = time(&|| on_dev.score_pairs(&states, &goals, &pairs));
+        let diff = p
+            .iter()
+            .zip(&fused)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        let differ = p
+            .iter()
+            .zip(&fused)
+            .filter(|(a, b)| binary_reward(**a) != binary_reward(**b))
+            .count();
+        println!(
+            "on {spec}: {t:.1} ms; max |p - p_cpu| {diff:.2e}; decisions differing {differ} of {}",
+            pairs.len()
+        );
+    }
 }

@@ -84,9 +84,10 @@ impl Learner {
             .wait_for(&ports.listener, &what, self.deadlines.cycle, |woken| {
                 ports.greet(woken);
                 ports.episodes.drain(|m| {
-                    // A duplicate from a restarted actor, or an episode of an older cycle, is
-                    // not this cycle's; a malformed one is counted and dropped by `check`.
-                    if m.cycle == cycle && check.accept_with(m, crate::replay::storable) {
+                    // Every episode is checked first, even one of an older cycle (a malformed
+                    // message is counted and logged whatever its cycle field says); a duplicate
+                    // from a restarted actor, or an older cycle's episode, is then skipped.
+                    if check.accept_with(m, crate::replay::storable) && m.cycle == cycle {
                         got[m.slot as usize] = Some(Box::new(*m));
                     }
                 })?;

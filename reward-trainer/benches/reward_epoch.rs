@@ -1,5 +1,5 @@
 //! One reward-training epoch: 200 batches of 512 (goal, state) examples from a reward memory
-//! filled with scripted episodes, MA-R on the CPU (flex), Adam. Prints the method and the time
+//! filled with scripted episodes, MA-R on the CPU (flex; `-- --device D` for another), Adam. Prints the method and the time
 //! per epoch and per batch (median of several epochs after a warm-up).
 //!
 //! Run: `cargo bench -p imagine-reward-trainer --bench reward_epoch` (`cargo test --benches`
@@ -7,7 +7,6 @@
 
 use std::time::Instant;
 
-use burn::prelude::Device;
 use imagine_common::config::RewardConfig;
 use imagine_common::nets::RewardNetConfig;
 use imagine_env::grammar::{DescrId, catalog};
@@ -39,7 +38,18 @@ fn main() {
             }
         }
     }
-    let device = Device::flex().autodiff();
+    // `--device D` (cpu, cuda[:N], wgpu[:N], wgpu-cpu): where the reward function trains.
+    let args: Vec<String> = std::env::args().collect();
+    let spec: imagine_common::compute::DeviceSpec = args
+        .windows(2)
+        .find(|w| w[0] == "--device")
+        .map_or("cpu", |w| w[1].as_str())
+        .parse()
+        .unwrap_or_else(|e| panic!("--device: {e}"));
+    let device = spec
+        .open("--device")
+        .unwrap_or_else(|e| panic!("{e}"))
+        .autodiff();
     let model = imagine_common::nets::RewardModel::Modular(
         RewardNetConfig::new()
             .init(&device, &mut Rng::new(1))
@@ -66,7 +76,7 @@ fn main() {
     times.sort_by(f64::total_cmp);
     let med = times[times.len() / 2];
     println!(
-        "reward-training epoch benchmark (MA-R, flex CPU, RAYON_NUM_THREADS={})",
+        "reward-training epoch benchmark (MA-R on {spec}, RAYON_NUM_THREADS={})",
         std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into())
     );
     println!(
