@@ -234,3 +234,28 @@ mod tests {
         }
     }
 }
+
+/// wgpu's software adapter (`wgpu-cpu`, Mesa's lavapipe) for the parity tests, Mesa kept quiet
+/// ([`quiet_mesa`]). Panics with the open error.
+pub fn software_adapter_for_tests(key: &str) -> Device {
+    quiet_mesa();
+    DeviceSpec::WgpuCpu
+        .open(key)
+        .unwrap_or_else(|e| panic!("{e} (install mesa-vulkan-drivers and libvulkan1)"))
+}
+
+/// Give this process a private 0700 `XDG_RUNTIME_DIR`, once, before the first device opens
+/// (Mesa complains on every start without a valid one). For tests: call it before any thread
+/// that reads the environment exists.
+pub fn quiet_mesa() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("imagine-xdg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("a temporary directory");
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))
+            .expect("its mode set");
+        // SAFETY: called before any device (and so any thread reading the environment) exists.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+    });
+}

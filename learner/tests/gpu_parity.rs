@@ -20,14 +20,11 @@
 //! systematic error (which would be O(1) of the step).
 #![cfg(feature = "wgpu")]
 
-use std::sync::Once;
-
-use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
 
 use imagine_common::compute::{DeviceSpec, is_flex};
 use imagine_common::config::{Architecture, PolicyConfig, RewardConfig};
-use imagine_common::nets::EMBED_DIM;
+use imagine_common::nets::{EMBED_DIM, flat_params};
 use imagine_env::grammar::catalog;
 use imagine_env::rng::Rng;
 use imagine_learner::ddpg::synthetic::OwnedBatch;
@@ -40,45 +37,9 @@ const REL_TOL: f64 = 1e-4;
 /// Parameter error after one step, relative to the step (see the module comment).
 const STEP_TOL: f64 = 1e-3;
 
-/// Silence Mesa ("XDG_RUNTIME_DIR is invalid"): a private 0700 directory, set once before any
-/// device is opened.
-fn quiet_mesa() {
-    static ONCE: Once = Once::new();
-    ONCE.call_once(|| {
-        use std::os::unix::fs::PermissionsExt;
-        let dir = std::env::temp_dir().join(format!("imagine-xdg-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
-        // SAFETY: called before any device (and so any thread reading the environment) exists.
-        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
-    });
-}
-
 /// The software adapter, or a panic with the open error (lavapipe missing, …).
 fn wgpu_cpu() -> Device {
-    quiet_mesa();
-    DeviceSpec::WgpuCpu
-        .open("learner.device")
-        .unwrap_or_else(|e| panic!("{e} (install mesa-vulkan-drivers and libvulkan1)"))
-}
-
-/// Every float parameter of a module, flattened in visiting order.
-fn params<M: Module>(m: &M) -> Vec<f32> {
-    struct V(Vec<f32>);
-    impl ModuleVisitor for V {
-        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            self.0.extend(
-                p.val()
-                    .into_data()
-                    .convert::<f32>()
-                    .try_to_vec::<f32>()
-                    .unwrap(),
-            );
-        }
-    }
-    let mut v = V(Vec::new());
-    m.visit(&mut v);
-    v.0
+    imagine_common::compute::software_adapter_for_tests("learner.device")
 }
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -115,9 +76,9 @@ fn ddpg_parity(arch: Architecture) {
     // The device picks the implementation: fast paths on flex, the plain path elsewhere.
     assert_eq!(cpu.options, UpdateOptions::default());
     assert!(!gpu.options.fast_inputs && !gpu.options.concurrent_steps);
-    let (a0, c0) = (params(cpu.actor()), params(cpu.critic()));
-    assert_eq!(a0, params(gpu.actor()), "same initial actor");
-    assert_eq!(c0, params(gpu.critic()), "same initial critic");
+    let (a0, c0) = (flat_params(cpu.actor()), flat_params(cpu.critic()));
+    assert_eq!(a0, flat_params(gpu.actor()), "same initial actor");
+    assert_eq!(c0, flat_params(gpu.critic()), "same initial critic");
 
     // Six logical workers of 32 transitions (lavapipe is slow; the shapes are the run's).
     let mut rng = Rng::new(5);
@@ -142,8 +103,18 @@ fn ddpg_parity(arch: Architecture) {
         worst = worst.max(rel(a, b));
     }
     for (what, before, a, b) in [
-        ("actor", &a0, params(cpu.actor()), params(gpu.actor())),
-        ("critic", &c0, params(cpu.critic()), params(gpu.critic())),
+        (
+            "actor",
+            &a0,
+            flat_params(cpu.actor()),
+            flat_params(gpu.actor()),
+        ),
+        (
+            "critic",
+            &c0,
+            flat_params(cpu.critic()),
+            flat_params(gpu.critic()),
+        ),
     ] {
         let e = step_error(before, &a, &b);
         eprintln!(
@@ -194,7 +165,7 @@ fn hindsight_scoring_matches_flex() {
             .unwrap();
         cpu.try_load(&bytes).unwrap();
         gpu.try_load(&bytes).unwrap();
-        assert_eq!(params(&cpu.net), params(&gpu.net));
+        assert_eq!(flat_params(&cpu.net), flat_params(&gpu.net));
 
         // Goal embeddings of 40 catalog goals (the encoder's LSTM on both devices).
         let texts: Vec<&str> = catalog()
@@ -246,7 +217,7 @@ fn hindsight_scoring_matches_flex() {
 
 #[test]
 fn an_absent_device_is_one_line() {
-    quiet_mesa();
+    imagine_common::compute::quiet_mesa();
     // No machine this runs on has 200 discrete GPUs.
     let e = DeviceSpec::Wgpu(199).open("learner.device").unwrap_err();
     eprintln!("{e}");

@@ -14,13 +14,10 @@
 //! ≈ lr·sign(g), so a gradient that is pure rounding noise may flip one entry's step).
 #![cfg(feature = "wgpu")]
 
-use std::sync::Once;
-
-use burn::module::{Module, ModuleVisitor, Param};
 use burn::prelude::*;
 
-use imagine_common::compute::DeviceSpec;
 use imagine_common::config::{Architecture, RewardConfig};
+use imagine_common::nets::flat_params;
 use imagine_env::grammar::{DescrId, catalog};
 use imagine_env::playground::STATE_DIM;
 use imagine_env::rng::Rng;
@@ -33,39 +30,6 @@ use imagine_reward_trainer::trainer::RewardTrainer;
 const REL_TOL: f64 = 1e-4;
 /// Parameter error after one step, relative to the step (see the module comment).
 const STEP_TOL: f64 = 1e-3;
-
-/// Silence Mesa ("XDG_RUNTIME_DIR is invalid"): a private 0700 directory, set once before any
-/// device is opened.
-fn quiet_mesa() {
-    static ONCE: Once = Once::new();
-    ONCE.call_once(|| {
-        use std::os::unix::fs::PermissionsExt;
-        let dir = std::env::temp_dir().join(format!("imagine-xdg-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).unwrap();
-        // SAFETY: called before any device (and so any thread reading the environment) exists.
-        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
-    });
-}
-
-/// Every float parameter of a module, flattened in visiting order.
-fn params<M: Module>(m: &M) -> Vec<f32> {
-    struct V(Vec<f32>);
-    impl ModuleVisitor for V {
-        fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-            self.0.extend(
-                p.val()
-                    .into_data()
-                    .convert::<f32>()
-                    .try_to_vec::<f32>()
-                    .unwrap(),
-            );
-        }
-    }
-    let mut v = V(Vec::new());
-    m.visit(&mut v);
-    v.0
-}
 
 /// A reward memory of `episodes` scripted episodes' final states, labelled as the partner does.
 fn memory(episodes: usize, batch_goals: usize) -> RewardMemory {
@@ -95,10 +59,7 @@ fn memory(episodes: usize, batch_goals: usize) -> RewardMemory {
 
 #[test]
 fn reward_training_batch_matches_flex() {
-    quiet_mesa();
-    let wgpu = DeviceSpec::WgpuCpu
-        .open("reward.device")
-        .unwrap_or_else(|e| panic!("{e} (install mesa-vulkan-drivers and libvulkan1)"));
+    let wgpu = imagine_common::compute::software_adapter_for_tests("reward.device");
     let memory = memory(150, 128);
     let held_out_from = memory.next_id() - 30;
     for arch in [Architecture::Modular, Architecture::Flat] {
@@ -118,8 +79,8 @@ fn reward_training_batch_matches_flex() {
             RewardTrainer::new(model, cfg.clone(), device)
         };
         let (mut cpu, mut gpu) = (trainer(&Device::flex()), trainer(&wgpu));
-        let before = params(cpu.model());
-        assert_eq!(before, params(gpu.model()), "same initial parameters");
+        let before = flat_params(cpu.model());
+        assert_eq!(before, flat_params(gpu.model()), "same initial parameters");
         let r_cpu = cpu
             .update(&memory, held_out_from, &mut Rng::new(8), |_, _, _| {})
             .unwrap();
@@ -128,7 +89,7 @@ fn reward_training_batch_matches_flex() {
             .unwrap();
         let (l_cpu, l_gpu) = (r_cpu.losses[0], r_gpu.losses[0]);
         let rl = (l_cpu - l_gpu).abs() / l_cpu.abs();
-        let (a, b) = (params(cpu.model()), params(gpu.model()));
+        let (a, b) = (flat_params(cpu.model()), flat_params(gpu.model()));
         let norm =
             |f: &dyn Fn(usize) -> f64| (0..a.len()).map(|i| f(i).powi(2)).sum::<f64>().sqrt();
         let err = norm(&|i| b[i] as f64 - a[i] as f64);

@@ -182,3 +182,21 @@ pub fn all_finite<M: Module>(module: &M) -> bool {
     module.visit(&mut f);
     f.0
 }
+
+/// Every float parameter of `module`, flattened in visiting order (for comparing two copies of a
+/// network, e.g. across devices).
+pub fn flat_params<M: Module>(module: &M) -> Vec<f32> {
+    struct Flat(Vec<f32>);
+    impl burn::module::ModuleVisitor for Flat {
+        fn visit_float<const D: usize>(
+            &mut self,
+            p: &burn::module::Param<burn::tensor::Tensor<D>>,
+        ) {
+            let v = p.val().into_data().convert::<f32>();
+            self.0.extend(v.iter::<f32>());
+        }
+    }
+    let mut f = Flat(Vec::new());
+    module.visit(&mut f);
+    f.0
+}

@@ -38,8 +38,8 @@ pub use actor_critic::{Actor, ActorConfig, Critic, CriticConfig};
 pub use encoder::{EMBED_DIM, LanguageEncoder, LanguageEncoderConfig, LstmInit, goals_tensor};
 pub use flat::{FlatActor, FlatConfig, FlatCritic, FlatReward, FlatRewardConfig};
 pub use io::{
-    NetIoError, TrainingState, adam, all_finite, inference_copy, load_bytes, load_file, param_ids,
-    save_file, set_param_ids, to_bytes,
+    NetIoError, TrainingState, adam, all_finite, flat_params, inference_copy, load_bytes,
+    load_file, param_ids, save_file, set_param_ids, to_bytes,
 };
 pub use objects::{OBJ_INPUT_DIM, object_inputs, object_inputs_host, states_tensor};
 pub use or_net::{OrNet, OrNetConfig, OrPretrainConfig, pretrain_or};
