@@ -259,3 +259,16 @@ pub fn quiet_mesa() {
         unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
     });
 }
+
+/// The device a benchmark's `--device D` names (default `cpu`), opened; panics with the
+/// one-line reason on a bad value or a device that cannot be opened.
+pub fn bench_device(args: &[String]) -> (DeviceSpec, Device) {
+    let spec: DeviceSpec = args
+        .windows(2)
+        .find(|w| w[0] == "--device")
+        .map_or("cpu", |w| w[1].as_str())
+        .parse()
+        .unwrap_or_else(|e| panic!("--device: {e}"));
+    let device = spec.open("--device").unwrap_or_else(|e| panic!("{e}"));
+    (spec, device)
+}

@@ -67,12 +67,7 @@ fn main() {
     ];
     let mut wanted = get("--variant");
     // `--device D` (cpu, cuda[:N], wgpu[:N], wgpu-cpu): where the networks live.
-    let spec: imagine_common::compute::DeviceSpec = get("--device")
-        .last()
-        .map_or("cpu", |d| d.as_str())
-        .parse()
-        .unwrap_or_else(|e| panic!("--device: {e}"));
-    let device = spec.open("--device").unwrap_or_else(|e| panic!("{e}"));
+    let (spec, device) = imagine_common::compute::bench_device(&args);
     // The CPU variants are flex optimisations; elsewhere time what the learner runs there.
     if wanted.is_empty() {
         let on_cpu = imagine_common::compute::is_flex(&device);

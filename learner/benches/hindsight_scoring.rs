@@ -101,14 +101,8 @@ fn main() {
     );
     // `--device D`: the same network on another device, scored by what the learner runs there.
     let args: Vec<String> = std::env::args().collect();
-    if let Some(d) = args
-        .windows(2)
-        .find(|w| w[0] == "--device")
-        .map(|w| w[1].clone())
-    {
-        let spec: imagine_common::compute::DeviceSpec =
-            d.parse().unwrap_or_else(|e| panic!("--device: {e}"));
-        let dev = spec.open("--device").unwrap_or_else(|e| panic!("{e}"));
+    if args.iter().any(|a| a == "--device") {
+        let (spec, dev) = imagine_common::compute::bench_device(&args);
         let on_dev = net.clone().to_device(&dev);
         let (p, t) = time(&|| on_dev.score_pairs(&states, &goals, &pairs));
         let diff = p

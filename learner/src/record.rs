@@ -70,15 +70,7 @@ impl Recorder {
             .unwrap_or(0.0);
         // TensorBoard's step is the episode count at the end of each epoch.
         let last_step = (epochs_done * cfg.run.episodes_per_epoch()) as i64;
-        let tb =
-            match EventWriter::resume(&paths.tensorboard("learner"), "learner", |s| s <= last_step)
-            {
-                Ok(w) => Some(w),
-                Err(e) => {
-                    tracing::warn!("no TensorBoard events: {e}");
-                    None
-                }
-            };
+        let tb = EventWriter::resume_until(&paths.tensorboard("learner"), "learner", last_step);
         Ok(Recorder {
             epochs: CsvAppender::open(&csv)?,
             tb,

@@ -40,16 +40,8 @@ fn main() {
     }
     // `--device D` (cpu, cuda[:N], wgpu[:N], wgpu-cpu): where the reward function trains.
     let args: Vec<String> = std::env::args().collect();
-    let spec: imagine_common::compute::DeviceSpec = args
-        .windows(2)
-        .find(|w| w[0] == "--device")
-        .map_or("cpu", |w| w[1].as_str())
-        .parse()
-        .unwrap_or_else(|e| panic!("--device: {e}"));
-    let device = spec
-        .open("--device")
-        .unwrap_or_else(|e| panic!("{e}"))
-        .autodiff();
+    let (spec, device) = imagine_common::compute::bench_device(&args);
+    let device = device.autodiff();
     let model = imagine_common::nets::RewardModel::Modular(
         RewardNetConfig::new()
             .init(&device, &mut Rng::new(1))

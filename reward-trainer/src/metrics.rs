@@ -90,17 +90,11 @@ impl RewardMetrics {
         for f in [&main, &goals] {
             drop_rows_from(f, next_update)?;
         }
-        let tb = match EventWriter::resume(
+        let tb = EventWriter::resume_until(
             &paths.tensorboard("reward-trainer"),
             "reward-trainer",
-            |s| s <= last_step,
-        ) {
-            Ok(w) => Some(w),
-            Err(e) => {
-                tracing::warn!("no TensorBoard events: {e}");
-                None
-            }
-        };
+            last_step,
+        );
         Ok(RewardMetrics {
             main: CsvAppender::open(&main)?,
             goals: CsvAppender::open(&goals)?,

@@ -161,6 +161,18 @@ pub fn event_step(data: &[u8]) -> i64 {
 }
 
 impl EventWriter {
+    /// [`EventWriter::resume`] keeping the steps up to `last_step`, or `None` with a warning:
+    /// TensorBoard files are a convenience, and a role runs on without them.
+    pub fn resume_until(dir: &Path, role: &str, last_step: i64) -> Option<EventWriter> {
+        match EventWriter::resume(dir, role, |s| s <= last_step) {
+            Ok(w) => Some(w),
+            Err(e) => {
+                tracing::warn!("no TensorBoard events: {e}");
+                None
+            }
+        }
+    }
+
     /// Continue `role`'s event file in `dir` (or start one): existing files of the role keep
     /// only the events whose step satisfies `keep` (a resumed process writes the later ones
     /// again, so no point appears twice), rewritten atomically; new events are appended to the
