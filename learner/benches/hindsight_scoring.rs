@@ -3,7 +3,8 @@
 //! the learned MA-R reward function, by the fused host path (`RewardNet::score_pairs`, what the
 //! learner runs) and by the tensor path it replaced (`score_pairs_tensor`), on the same
 //! inputs; prints both times, their ratio, the largest probability difference and how many
-//! accept/reject decisions differ.
+//! accept/reject decisions differ; and the fused path on the same pairs split into six
+//! per-worker queries (what the learner ran before it merged them into one call).
 //!
 //! Run: `cargo bench -p imagine-learner --bench hindsight_scoring [-- --device D]`
 //! (`cargo test --benches` runs a tiny smoke pass); with `--device` it also times the same
@@ -70,6 +71,24 @@ fn main() {
     let (fused, t_fused) = time(&|| net.score_pairs(&states, &goals, &pairs));
     let (one, t_one) = time(&|| net.score_pairs_on(&states, &goals, &pairs, 1));
     assert_eq!(one, fused, "the thread count changed a value");
+    // The same pairs as six per-worker queries (one per 256 transitions), as the learner
+    // scored them before it merged the workers' queries into one call.
+    let per_worker = transitions.div_ceil(6);
+    let split: Vec<(Vec<f32>, Vec<(u32, u32)>)> = (0..transitions)
+        .step_by(per_worker)
+        .map(|a| {
+            let b = (a + per_worker).min(transitions);
+            let own = |&&(i, _): &&(u32, u32)| (a..b).contains(&(i as usize));
+            let shift = |&(i, j): &(u32, u32)| (i - a as u32, j);
+            (states[a * STATE_DIM..b * STATE_DIM].to_vec(), pairs.iter().filter(own).map(shift).collect())
+        })
+        .collect();
+    let (_, t_split) = time(&|| {
+        split
+            .iter()
+            .flat_map(|(s, p)| net.score_pairs(s, &goals, p))
+            .collect()
+    });
     let (tensor, t_tensor) = time(&|| net.score_pairs_tensor(&states, &goals, &pairs));
     let max_diff = fused
         .iter()
@@ -94,6 +113,12 @@ fn main() {
          ({accepted} accepted)",
         t_tensor / t_fused,
         pairs.len()
+    );
+    println!(
+        "as {} per-worker queries of {per_worker} transitions: {t_split:.1} ms on {threads} threads \
+         ({:.2}x the merged query's time)",
+        split.len(),
+        t_split / t_fused
     );
     assert!(
         max_diff < 1e-5,

@@ -404,6 +404,39 @@ pub fn relabel(
     plan.finish(&scores, cfg, rng)
 }
 
+/// Score several plans (one update's workers) with ONE `scorer` call: their queries
+/// concatenated, state and goal rows offset per plan, the scores split back in plan order.
+/// Each pair is scored on its own rows, so the scores are those of one call per plan; one
+/// call keeps the scorer's threads busy on one large query instead of six small ones.
+pub fn score_plans(plans: &[HindsightPlan], scorer: &mut impl RewardScorer) -> Vec<Vec<bool>> {
+    let total = |f: fn(&ScoreQuery) -> usize| plans.iter().map(|p| f(&p.query)).sum::<usize>();
+    let mut q = ScoreQuery {
+        states: Vec::with_capacity(total(|q| q.states.len())),
+        goals: Vec::with_capacity(total(|q| q.goals.len())),
+        pairs: Vec::with_capacity(total(|q| q.pairs.len())),
+    };
+    for p in plans {
+        let (s0, g0) = (q.n_states() as u32, q.n_goals() as u32);
+        q.states.extend_from_slice(&p.query.states);
+        q.goals.extend_from_slice(&p.query.goals);
+        q.pairs
+            .extend(p.query.pairs.iter().map(|&(i, j)| (s0 + i, g0 + j)));
+    }
+    let mut scores = vec![false; q.pairs.len()];
+    if !scores.is_empty() {
+        scorer.score(&q, &mut scores);
+    }
+    let mut rest = &scores[..];
+    plans
+        .iter()
+        .map(|p| {
+            let (mine, tail) = rest.split_at(p.query.pairs.len());
+            rest = tail;
+            mine.to_vec()
+        })
+        .collect()
+}
+
 /// Write the training batch: the rows (s_t, a_t, s_{t+1}, goal embedding, reward) of every
 /// transition of `batch` into `out`. Relabelled goals take their current cached embedding,
 /// original goals the embedding stored with the episode. No allocation.

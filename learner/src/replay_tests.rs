@@ -915,3 +915,55 @@ fn shards_are_send() {
     assert_send::<RelabelledBatch>();
     assert_send::<HindsightPlan>();
 }
+
+/// One update's six worker plans scored as one merged query give every plan the decisions of
+/// its own query, with the real (fused) reward scorer on real Playground states, in one call.
+#[test]
+fn merged_hindsight_query_scores_like_one_query_per_worker() {
+    let mut rng = Rng::new(41);
+    let workers = 6;
+    let mut shards: Vec<ReplayShard> = (0..workers).map(|_| ReplayShard::new(20)).collect();
+    for (w, sh) in shards.iter_mut().enumerate() {
+        for e in 0..8 {
+            let m = played_msg(&mut rng, (w * 8 + e) as i32 % 30);
+            sh.add_episode(&m, &[(e % 30) as u32]).unwrap();
+        }
+    }
+    let emb = embeddings(30, &mut rng);
+    let imagined: Vec<bool> = (0..30).map(|g| g >= 24).collect();
+    let memory = GoalMemory::new(emb.iter().map(|e| e.as_slice()).collect(), &imagined);
+    let cfg = HindsightConfig::default();
+    let plans: Vec<HindsightPlan> = (0..workers)
+        .map(|w| {
+            let refs = shards[w].sample(w as u16, 64, &mut rng);
+            HindsightPlan::new(&shards, &refs, &memory, true, &cfg, &mut rng)
+        })
+        .collect();
+    let reward = imagine_common::config::RewardConfig::default();
+    let mut scorer = crate::scorer::Scorer::new(&reward, burn::prelude::Device::flex()).unwrap();
+    let one_each: Vec<Vec<bool>> = plans
+        .iter()
+        .map(|p| {
+            let mut out = vec![false; p.query().pairs.len()];
+            scorer.score(p.query(), &mut out);
+            out
+        })
+        .collect();
+    let merged = score_plans(&plans, &mut scorer);
+    assert_eq!(merged, one_each);
+    let accepted: usize = merged.iter().flatten().filter(|&&s| s).count();
+    let pairs: usize = merged.iter().map(Vec::len).sum();
+    assert!(0 < accepted && accepted < pairs, "both decisions occur: {accepted} of {pairs}");
+    let mut calls = 0;
+    let scripted_scores = score_plans(&plans, &mut scripted(&mut calls, |s, g| verdict(s, g, 300)));
+    assert_eq!(calls, 1, "one scorer call for all workers");
+    for (p, s) in plans.iter().zip(&scripted_scores) {
+        let q = p.query();
+        let own: Vec<bool> = q
+            .pairs
+            .iter()
+            .map(|&(i, j)| verdict(q.state(i as usize), q.goal(j as usize), 300))
+            .collect();
+        assert_eq!(s, &own, "scores split back to their own plan");
+    }
+}

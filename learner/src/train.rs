@@ -15,7 +15,8 @@ use imagine_env::social_partner::Descriptions;
 
 use crate::ddpg::Transitions;
 use crate::hindsight::{
-    CycleEpisode, GoalMemory, cycle_reached_goals, materialise_training_batch, relabel,
+    CycleEpisode, GoalMemory, HindsightPlan, cycle_reached_goals, materialise_training_batch,
+    score_plans,
 };
 use crate::learner::Learner;
 
@@ -97,7 +98,8 @@ impl Learner {
     }
 
     /// One update: each worker samples its transitions from its own shard and relabels them
-    /// (hindsight), then one DDPG step on the sum of the workers' losses.
+    /// (hindsight: the workers' score queries go to the reward function as one call), then
+    /// one DDPG step on the sum of the workers' losses.
     pub(crate) fn update_once(&mut self) {
         let n = self.cfg.policy.batch_per_worker;
         let memory = GoalMemory::from_book(&self.book);
@@ -106,18 +108,18 @@ impl Learner {
         let mut rows = Transitions::new(workers, n);
         let mut pos = 0.0;
         let th = Instant::now();
-        for w in 0..workers {
-            let rng = &mut self.c.worker_rngs[w];
-            let refs = self.shards[w].sample(w as u16, n, rng);
-            let batch = relabel(
-                &self.shards,
-                &refs,
-                &memory,
-                active,
-                &self.cfg.hindsight,
-                &mut self.scorer,
-                rng,
-            );
+        // Each worker draws only from its own rng, so planning all workers before scoring
+        // draws the same numbers as planning, scoring and finishing one worker at a time.
+        let plans: Vec<HindsightPlan> = (0..workers)
+            .map(|w| {
+                let rng = &mut self.c.worker_rngs[w];
+                let refs = self.shards[w].sample(w as u16, n, rng);
+                HindsightPlan::new(&self.shards, &refs, &memory, active, &self.cfg.hindsight, rng)
+            })
+            .collect();
+        let scores = score_plans(&plans, &mut self.scorer);
+        for (w, (plan, scores)) in plans.iter().zip(&scores).enumerate() {
+            let batch = plan.finish(scores, &self.cfg.hindsight, &mut self.c.worker_rngs[w]);
             pos += batch.positive_ratio();
             materialise_training_batch(&self.shards, &batch, &memory, rows.worker_mut(w));
         }

@@ -193,7 +193,12 @@ pub(crate) fn blocks(v: &[f32]) -> Vec<[f32; B]> {
     out
 }
 
-/// Probabilities of every pair, split over `threads` scoped threads (1: this thread only).
+/// Probabilities of every pair, on `threads` threads (this one and `threads − 1` scoped
+/// helpers; 1: this thread only). The pairs go out in chunks of [`CHUNK_PAIRS`] to whichever
+/// thread is free, so a thread that the OS starts late or shares a core with (the learner's
+/// idle gemm pool, a fresh thread placed on its parent's core) delays the call by one chunk,
+/// not by half the query: with fixed halves, the same call took 15–29 ms in the learner against
+/// 14–15 ms alone. Each pair is scored on its own, so the values do not depend on the split.
 pub(crate) fn score(
     w: &FusedWeights,
     x: &FusedInputs,
@@ -201,19 +206,31 @@ pub(crate) fn score(
     threads: usize,
 ) -> Vec<f32> {
     let mut out = vec![0.0f32; pairs.len()];
-    let threads = threads.clamp(1, 16).min(pairs.len().div_ceil(1024).max(1));
-    if threads == 1 {
+    let threads = threads.clamp(1, 16).min(pairs.len().div_ceil(CHUNK_PAIRS));
+    if threads <= 1 {
         score_range_best(w, x, pairs, &mut out);
         return out;
     }
-    let per = pairs.len().div_ceil(threads);
-    std::thread::scope(|s| {
-        for (p, o) in pairs.chunks(per).zip(out.chunks_mut(per)) {
-            s.spawn(move || score_range_best(w, x, p, o));
+    let work = std::sync::Mutex::new(pairs.chunks(CHUNK_PAIRS).zip(out.chunks_mut(CHUNK_PAIRS)));
+    let drain = || {
+        loop {
+            // The lock is held only to take the next chunk, never while scoring.
+            let next = work.lock().unwrap_or_else(|e| e.into_inner()).next();
+            let Some((p, o)) = next else { break };
+            score_range_best(w, x, p, o);
         }
+    };
+    std::thread::scope(|s| {
+        for _ in 1..threads {
+            s.spawn(drain);
+        }
+        drain();
     });
     out
 }
+
+/// Pairs per unit of work of [`score`] (≈ 0.35 ms on one core; a query of one update has 38).
+const CHUNK_PAIRS: usize = 2048;
 
 #[cfg(test)]
 mod tests {

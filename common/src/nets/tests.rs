@@ -482,10 +482,13 @@ fn fast_pair_scoring_matches_the_reference() {
         );
     }
     // Pairs in any order and any number, split over threads, give the same values.
-    let shuffled: Vec<(u32, u32)> = pairs.iter().rev().copied().cycle().take(2500).collect();
-    let many = model.score_pairs(&states, &goals, &shuffled);
-    for (&(i, j), &p) in shuffled.iter().zip(&many) {
-        assert_eq!(p, fast[i as usize * 5 + j as usize]);
+    // 9,500 pairs are 5 chunks of work, shared by however many threads are asked for.
+    let shuffled: Vec<(u32, u32)> = pairs.iter().rev().copied().cycle().take(9500).collect();
+    for threads in [1, 2, 3, 7] {
+        let many = model.score_pairs_on(&states, &goals, &shuffled, threads);
+        for (&(i, j), &p) in shuffled.iter().zip(&many) {
+            assert_eq!(p, fast[i as usize * 5 + j as usize], "{threads} threads");
+        }
     }
     // A state that breaks the invariants falls back to the reference and still agrees.
     let mut odd = states.clone();
