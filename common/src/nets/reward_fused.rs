@@ -195,10 +195,11 @@ pub(crate) fn blocks(v: &[f32]) -> Vec<[f32; B]> {
 
 /// Probabilities of every pair, on `threads` threads (this one and `threads − 1` scoped
 /// helpers; 1: this thread only). The pairs go out in chunks of [`CHUNK_PAIRS`] to whichever
-/// thread is free, so a thread that the OS starts late or shares a core with (the learner's
-/// idle gemm pool, a fresh thread placed on its parent's core) delays the call by one chunk,
-/// not by half the query: with fixed halves, the same call took 15–29 ms in the learner against
-/// 14–15 ms alone. Each pair is scored on its own, so the values do not depend on the split.
+/// thread is free, so a thread that the OS starts late or runs on a busy core delays the call
+/// by about one chunk, not by half the query: with fixed halves, the same call took 15–29 ms
+/// inside the learner (median 20.4) against 14–15 ms alone; with chunks, median 15.4 (the
+/// cause of the delays was not pinned down). Each pair is scored on its own, so the values do
+/// not depend on the split.
 pub(crate) fn score(
     w: &FusedWeights,
     x: &FusedInputs,
@@ -229,7 +230,7 @@ pub(crate) fn score(
     out
 }
 
-/// Pairs per unit of work of [`score`] (≈ 0.35 ms on one core; a query of one update has 38).
+/// Pairs per unit of work of [`score`] (≈ 0.7 ms on one core; one update's query of 78,336 pairs has 39).
 const CHUNK_PAIRS: usize = 2048;
 
 #[cfg(test)]
