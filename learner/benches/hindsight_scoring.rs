@@ -74,32 +74,34 @@ fn main() {
     // The same pairs as six per-worker queries (one per 256 transitions), as the learner
     // scored them before it merged the workers' queries into one call.
     let per_worker = transitions.div_ceil(6);
-    let split: Vec<(Vec<f32>, Vec<(u32, u32)>)> = (0..transitions)
+    // Per worker: its states, its pairs (state rows shifted), and the merged query's values of
+    // those pairs, which its own query must reproduce.
+    let split: Vec<(Vec<f32>, Vec<(u32, u32)>, Vec<f32>)> = (0..transitions)
         .step_by(per_worker)
         .map(|a| {
             let b = (a + per_worker).min(transitions);
-            let own = |&&(i, _): &&(u32, u32)| (a..b).contains(&(i as usize));
-            let shift = |&(i, j): &(u32, u32)| (i - a as u32, j);
-            (states[a * STATE_DIM..b * STATE_DIM].to_vec(), pairs.iter().filter(own).map(shift).collect())
+            let own = |i: u32| (a..b).contains(&(i as usize));
+            let mine = || pairs.iter().zip(&fused).filter(|((i, _), _)| own(*i));
+            (
+                states[a * STATE_DIM..b * STATE_DIM].to_vec(),
+                mine().map(|(&(i, j), _)| (i - a as u32, j)).collect(),
+                mine().map(|(_, &p)| p).collect(),
+            )
         })
         .collect();
-    let (_, t_split) = time(&|| {
+    let (by_worker, t_split) = time(&|| {
         split
             .iter()
-            .flat_map(|(s, p)| net.score_pairs(s, &goals, p))
+            .flat_map(|(s, p, _)| net.score_pairs(s, &goals, p))
             .collect()
     });
+    let expected: Vec<f32> = split
+        .iter()
+        .flat_map(|(_, _, v)| v.iter().copied())
+        .collect();
+    assert_eq!(by_worker, expected, "per-worker queries changed a value");
     let (tensor, t_tensor) = time(&|| net.score_pairs_tensor(&states, &goals, &pairs));
-    let max_diff = fused
-        .iter()
-        .zip(&tensor)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
-    let differ = fused
-        .iter()
-        .zip(&tensor)
-        .filter(|(a, b)| binary_reward(**a) != binary_reward(**b))
-        .count();
+    let (max_diff, differ) = compare(&fused, &tensor);
     let accepted = fused.iter().filter(|p| binary_reward(**p)).count();
     println!("hindsight scoring benchmark (MA-R, one update's query)");
     println!(
@@ -130,19 +132,20 @@ fn main() {
         let (spec, dev) = imagine_common::compute::bench_device(&args);
         let on_dev = net.clone().to_device(&dev);
         let (p, t) = time(&|| on_dev.score_pairs(&states, &goals, &pairs));
-        let diff = p
-            .iter()
-            .zip(&fused)
-            .map(|(a, b)| (a - b).abs())
-            .fold(0.0f32, f32::max);
-        let differ = p
-            .iter()
-            .zip(&fused)
-            .filter(|(a, b)| binary_reward(**a) != binary_reward(**b))
-            .count();
+        let (diff, differ) = compare(&p, &fused);
         println!(
             "on {spec}: {t:.1} ms; max |p - p_cpu| {diff:.2e}; decisions differing {differ} of {}",
             pairs.len()
         );
     }
+}
+
+/// The largest probability difference of two scorings and how many decisions differ.
+fn compare(a: &[f32], b: &[f32]) -> (f32, usize) {
+    let pairs = || a.iter().zip(b);
+    let max_diff = pairs().map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    let differ = pairs()
+        .filter(|(x, y)| binary_reward(**x) != binary_reward(**y))
+        .count();
+    (max_diff, differ)
 }

@@ -23,11 +23,46 @@ struct Shape {
 }
 
 const SHAPES: [Shape; 5] = [
-    Shape { what: "per-object layer, forward x·W", m: 4608, k: 256, n: 252, lhs_t: false, rhs_t: false },
-    Shape { what: "per-object layer, weight grad xᵀ·dy", m: 256, k: 4608, n: 252, lhs_t: true, rhs_t: false },
-    Shape { what: "per-object layer, input grad dy·Wᵀ", m: 4608, k: 252, n: 256, lhs_t: false, rhs_t: true },
-    Shape { what: "critic first layer, forward", m: 1536, k: 261, n: 256, lhs_t: false, rhs_t: false },
-    Shape { what: "one shard's layer (B = 256 × 3)", m: 768, k: 256, n: 252, lhs_t: false, rhs_t: false },
+    Shape {
+        what: "per-object layer, forward x·W",
+        m: 4608,
+        k: 256,
+        n: 252,
+        lhs_t: false,
+        rhs_t: false,
+    },
+    Shape {
+        what: "per-object layer, weight grad xᵀ·dy",
+        m: 256,
+        k: 4608,
+        n: 252,
+        lhs_t: true,
+        rhs_t: false,
+    },
+    Shape {
+        what: "per-object layer, input grad dy·Wᵀ",
+        m: 4608,
+        k: 252,
+        n: 256,
+        lhs_t: false,
+        rhs_t: true,
+    },
+    Shape {
+        what: "critic first layer, forward",
+        m: 1536,
+        k: 261,
+        n: 256,
+        lhs_t: false,
+        rhs_t: false,
+    },
+    Shape {
+        what: "one shard's layer (B = 256 × 3)",
+        m: 768,
+        k: 256,
+        n: 252,
+        lhs_t: false,
+        rhs_t: false,
+    },
 ];
 const REPS: usize = 30;
 
@@ -54,16 +89,30 @@ fn flex_ms(s: &Shape, dev: &Device) -> f64 {
 fn mkl_ms(threads: usize) -> Result<Vec<f64>, String> {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/mkl_probe.py");
     let mut cmd = Command::new("python3");
-    cmd.arg(script).arg("--threads").arg(threads.to_string()).arg("--reps").arg(REPS.to_string());
+    cmd.arg(script)
+        .arg("--threads")
+        .arg(threads.to_string())
+        .arg("--reps")
+        .arg(REPS.to_string());
     for s in &SHAPES {
-        cmd.arg(format!("{}x{}x{}:{}{}", s.m, s.k, s.n, s.lhs_t as u8, s.rhs_t as u8));
+        cmd.arg(format!(
+            "{}x{}x{}:{}{}",
+            s.m, s.k, s.n, s.lhs_t as u8, s.rhs_t as u8
+        ));
     }
     let out = cmd.output().map_err(|e| format!("python3: {e}"))?;
     if !out.status.success() {
-        return Err(String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("").to_string());
+        return Err(String::from_utf8_lossy(&out.stderr)
+            .lines()
+            .last()
+            .unwrap_or("")
+            .to_string());
     }
     let text = String::from_utf8_lossy(&out.stdout);
-    let ms: Vec<f64> = text.lines().filter_map(|l| l.strip_prefix("ms ")?.parse().ok()).collect();
+    let ms: Vec<f64> = text
+        .lines()
+        .filter_map(|l| l.strip_prefix("ms ")?.parse().ok())
+        .collect();
     if ms.len() != SHAPES.len() {
         return Err(format!("unexpected output from {script}: {text}"));
     }
@@ -76,10 +125,17 @@ fn mkl_ms(threads: usize) -> Result<Vec<f64>, String> {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let threads: usize = args.iter().find_map(|a| a.parse().ok()).unwrap_or(1);
-    rayon::ThreadPoolBuilder::new().num_threads(threads).build_global().unwrap();
+    rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+        .unwrap();
     let tuned = imagine_learner::tune_allocator();
     #[cfg(target_arch = "x86_64")]
-    let simd = if std::arch::is_x86_feature_detected!("avx512f") { "avx512f" } else { "fma (AVX2)" };
+    let simd = if std::arch::is_x86_feature_detected!("avx512f") {
+        "avx512f"
+    } else {
+        "fma (AVX2)"
+    };
     #[cfg(not(target_arch = "x86_64"))]
     let simd = "the target's default";
     println!(
@@ -96,14 +152,25 @@ fn main() {
     if let Err(why) = &mkl {
         println!("# MKL not measured ({why}); `pip install torch` to compare in the same run");
     }
-    println!("{:>16}  {:<38} {:>9} {:>9} {:>9} {:>7}", "m×k×n", "product", "flex ms", "flex GF/s", "MKL GF/s", "flex/MKL");
+    println!(
+        "{:>16}  {:<38} {:>9} {:>9} {:>9} {:>7}",
+        "m×k×n", "product", "flex ms", "flex GF/s", "MKL GF/s", "flex/MKL"
+    );
     for (i, s) in SHAPES.iter().enumerate() {
         let gflop = 2.0 * (s.m * s.k * s.n) as f64 / 1e9;
         let dims = format!("{}×{}×{}", s.m, s.k, s.n);
         let (mkl_gf, ratio) = match &mkl {
-            Ok(ms) => (format!("{:.1}", gflop / ms[i] * 1e3), format!("{:.0} %", 100.0 * ms[i] / flex[i])),
+            Ok(ms) => (
+                format!("{:.1}", gflop / ms[i] * 1e3),
+                format!("{:.0} %", 100.0 * ms[i] / flex[i]),
+            ),
             Err(_) => ("-".into(), "-".into()),
         };
-        println!("{dims:>16}  {:<38} {:>9.3} {:>9.1} {mkl_gf:>9} {ratio:>7}", s.what, flex[i], gflop / flex[i] * 1e3);
+        println!(
+            "{dims:>16}  {:<38} {:>9.3} {:>9.1} {mkl_gf:>9} {ratio:>7}",
+            s.what,
+            flex[i],
+            gflop / flex[i] * 1e3
+        );
     }
 }

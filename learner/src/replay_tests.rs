@@ -953,7 +953,10 @@ fn merged_hindsight_query_scores_like_one_query_per_worker() {
     assert_eq!(merged, one_each);
     let accepted: usize = merged.iter().flatten().filter(|&&s| s).count();
     let pairs: usize = merged.iter().map(Vec::len).sum();
-    assert!(0 < accepted && accepted < pairs, "both decisions occur: {accepted} of {pairs}");
+    assert!(
+        0 < accepted && accepted < pairs,
+        "both decisions occur: {accepted} of {pairs}"
+    );
     let mut calls = 0;
     let scripted_scores = score_plans(&plans, &mut scripted(&mut calls, |s, g| verdict(s, g, 300)));
     assert_eq!(calls, 1, "one scorer call for all workers");

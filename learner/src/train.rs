@@ -114,7 +114,14 @@ impl Learner {
             .map(|w| {
                 let rng = &mut self.c.worker_rngs[w];
                 let refs = self.shards[w].sample(w as u16, n, rng);
-                HindsightPlan::new(&self.shards, &refs, &memory, active, &self.cfg.hindsight, rng)
+                HindsightPlan::new(
+                    &self.shards,
+                    &refs,
+                    &memory,
+                    active,
+                    &self.cfg.hindsight,
+                    rng,
+                )
             })
             .collect();
         let scores = score_plans(&plans, &mut self.scorer);
