@@ -1,6 +1,7 @@
 //! Bookkeeping time per update for 6 workers, network scoring excluded: sampling 6 × 256
-//! transitions, building the score query (s_t materialisation included), the positive/negative
-//! scan, and materialising the training batch; also the cost of storing an episode.
+//! transitions, building the score query (s_t materialisation included), merging the six
+//! workers' queries into one, the positive/negative scan, and materialising the training batch;
+//! also the cost of storing an episode. With the learner's allocator settings.
 //!
 //! Run: `cargo bench -p imagine-learner --bench hindsight_bookkeeping` (`cargo test --benches`
 //! runs a tiny smoke pass).
@@ -11,12 +12,15 @@ use imagine_common::config::HindsightConfig;
 use imagine_common::config::PolicyConfig;
 use imagine_common::wire::EMBED_DIM;
 use imagine_env::rng::Rng;
-use imagine_learner::hindsight::{GoalMemory, HindsightPlan, materialise_training_batch};
+use imagine_learner::hindsight::{
+    GoalMemory, HindsightPlan, ScoreQuery, materialise_training_batch, score_plans,
+};
 use imagine_learner::replay::{ReplayShard, noisy_playground_episodes};
 
 fn main() {
     let full = std::env::args().any(|a| a == "--bench");
     let (per_shard, iters) = if full { (4000, 50) } else { (50, 2) };
+    let tuned = imagine_learner::tune_allocator();
     let mut rng = Rng::new(23);
     let n_goals = 200;
     let emb: Vec<Vec<f32>> = (0..n_goals)
@@ -47,19 +51,33 @@ fn main() {
     let n = PolicyConfig::default().batch_per_worker;
     let mut rows = imagine_learner::ddpg::Transitions::new(1, n);
     let mut refs = Vec::with_capacity(n);
-    let (mut t_sample, mut t_plan, mut t_finish, mut t_mat) = (0.0, 0.0, 0.0, 0.0);
+    let (mut t_sample, mut t_plan, mut t_merge, mut t_finish, mut t_mat) =
+        (0.0, 0.0, 0.0, 0.0, 0.0);
+    // A stand-in verdict: every 7th pair positive (the network is not what is measured).
+    let mut stand_in = |q: &ScoreQuery, out: &mut [bool]| {
+        for (k, o) in out.iter_mut().enumerate().take(q.pairs.len()) {
+            *o = k % 7 == 0;
+        }
+    };
     for _ in 0..iters {
+        // As the learner's update: plan every worker, one merged scorer call, then finish each.
+        let mut plans = Vec::with_capacity(shards.len());
         for (w, sh) in shards.iter().enumerate() {
             let t = Instant::now();
             sh.sample_into(w as u16, n, &mut rng, &mut refs);
             t_sample += t.elapsed().as_secs_f64();
             let t = Instant::now();
-            let plan = HindsightPlan::new(&shards, &refs, &mem, true, &cfg, &mut rng);
+            plans.push(HindsightPlan::new(
+                &shards, &refs, &mem, true, &cfg, &mut rng,
+            ));
             t_plan += t.elapsed().as_secs_f64();
-            // A stand-in verdict: every 7th pair positive (the network is not what is measured).
-            let scores: Vec<bool> = (0..plan.query().pairs.len()).map(|k| k % 7 == 0).collect();
+        }
+        let t = Instant::now();
+        let scores = score_plans(&plans, &mut stand_in);
+        t_merge += t.elapsed().as_secs_f64();
+        for (plan, scores) in plans.iter().zip(&scores) {
             let t = Instant::now();
-            let out = plan.finish(&scores, &cfg, &mut rng);
+            let out = plan.finish(scores, &cfg, &mut rng);
             t_finish += t.elapsed().as_secs_f64();
             let t = Instant::now();
             materialise_training_batch(&shards, &out, &mem, rows.worker_mut(0));
@@ -70,16 +88,18 @@ fn main() {
     println!("hindsight bookkeeping benchmark (single thread, network scoring excluded)");
     println!(
         "method: 6 shards x {per_shard} episodes (real Playground episodes), {n_goals} goals (80 imagined), \
-         20 list entries per episode, 50 candidates; {iters} updates of 6 x 256, wall clock"
+         20 list entries per episode, 50 candidates; {iters} updates of 6 x 256, wall clock, allocator tuned: {tuned}"
     );
     println!(
-        "store {:.1} us/episode; per update: sample {:.2} ms, plan {:.2} ms, finish {:.2} ms, \
-         materialise {:.2} ms, total {:.2} ms",
+        "store {:.1} us/episode; per update: sample {:.2} ms, plan {:.2} ms, merge {:.2} ms \
+         (concatenating the 6 queries, splitting the scores), finish {:.2} ms, materialise {:.2} ms, \
+         total {:.2} ms",
         store * 1e6,
         per(t_sample),
         per(t_plan),
+        per(t_merge),
         per(t_finish),
         per(t_mat),
-        per(t_sample + t_plan + t_finish + t_mat)
+        per(t_sample + t_plan + t_merge + t_finish + t_mat)
     );
 }

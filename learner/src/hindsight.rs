@@ -397,11 +397,8 @@ pub fn relabel(
     rng: &mut Rng,
 ) -> RelabelledBatch {
     let plan = HindsightPlan::new(shards, batch, memory, imagination_active, cfg, rng);
-    let mut scores = vec![false; plan.query().pairs.len()];
-    if !scores.is_empty() {
-        scorer.score(plan.query(), &mut scores);
-    }
-    plan.finish(&scores, cfg, rng)
+    let scores = score_plans(std::slice::from_ref(&plan), scorer);
+    plan.finish(&scores[0], cfg, rng)
 }
 
 /// Score several plans (one update's workers) with ONE `scorer` call: their queries
