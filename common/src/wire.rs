@@ -244,7 +244,7 @@ pub enum BlobKind {
 /// Bumped whenever the layout of a checkpoint file changes (`BlobKind::Control` blobs). Messages
 /// between processes carry the build's [`WIRE_SCHEMA`] instead, so processes of different builds
 /// never read each other's messages, while checkpoints survive rebuilds that keep their layout.
-pub const CHECKPOINT_FORMAT: u32 = 3;
+pub const CHECKPOINT_FORMAT: u32 = 4;
 
 /// The schema number a blob of `kind` carries.
 fn schema_of(kind: BlobKind) -> u32 {
@@ -898,6 +898,8 @@ pub struct TrainerStatus {
     pub reward_update_seconds: f64,
     /// Epochs whose end-of-epoch work (the reward update when one is due) is done.
     pub epochs_done: u64,
+    /// Free-running: the epoch whose reward update is running in the background, if one is.
+    pub background_epoch: Option<u64>,
     /// Lock-step: for each slot of that cycle, the goals (catalog ids) the social partner's
     /// feedback lists the episode under in the modular buffer (empty when it was away).
     pub feedback: Vec<Vec<u16>>,

@@ -43,6 +43,8 @@ impl Learner {
                     self.refresh(ports).map_err(WaitError::Other)?;
                     Ok((self.status.epochs_done > epoch).then_some(()))
                 })?;
+        } else if epoch + 1 == self.cfg.run.epochs {
+            self.settle_reward_function(ports)?;
         }
         let t = Instant::now();
         let eval = self.evaluate(ports, epoch)?;
@@ -61,6 +63,36 @@ impl Learner {
             rss_mib = rss,
             peak_rss_mib = peak,
             "epoch done"
+        );
+        Ok(())
+    }
+
+    /// Free-running, before the last evaluation: wait until the reward-trainer has closed the
+    /// run's epochs and no reward update of them is still running, and load its newest model, so
+    /// the last row, the trainer's last checkpoint and the reward function the run ends with
+    /// hold every update the schedule made due (otherwise which ones made it depends on timing).
+    fn settle_reward_function(&mut self, ports: &Ports) -> Result<(), RoleError> {
+        let epochs = self.cfg.run.epochs;
+        let what = format!("the reward updates of the run's {epochs} epochs");
+        let deadline = self.deadlines.reward_update;
+        ports
+            .ipc
+            .wait_for(&ports.listener, &what, deadline, |woken| {
+                ports.greet(woken);
+                // The actors keep publishing meanwhile.
+                self.drain_free(ports)
+                    .map_err(|e| WaitError::Other(e.to_string()))?;
+                self.refresh(ports).map_err(WaitError::Other)?;
+                let s = &self.status;
+                let settled = s.epochs_done >= epochs
+                    && s.background_epoch.is_none_or(|e| e >= epochs)
+                    && self.reward_version >= Some(s.reward_version);
+                Ok(settled.then_some(()))
+            })?;
+        tracing::info!(
+            version = self.reward_version.unwrap_or(0),
+            updates = self.status.reward_updates,
+            "reward function settled for the last evaluation"
         );
         Ok(())
     }

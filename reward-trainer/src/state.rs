@@ -240,7 +240,11 @@ impl Trainer {
             return Ok(());
         }
         if self.cfg.run.schedule == Schedule::FreeRunning {
-            self.start_background(epoch, held_out_from);
+            // Episodes keep arriving until the learner's stop order, beyond the run's last
+            // epoch: an update for them would reach no one.
+            if epoch < self.cfg.run.epochs {
+                self.start_background(epoch, held_out_from);
+            }
             return Ok(());
         }
         let t = Instant::now();
@@ -275,6 +279,7 @@ impl Trainer {
             (trainer, report)
         });
         tracing::info!(epoch, "reward update started in the background");
+        self.status.background_epoch = Some(epoch);
         self.background = Some(Background {
             handle,
             epoch,
@@ -298,6 +303,7 @@ impl Trainer {
             held_out_from,
             started,
         } = self.background.take().expect("checked");
+        self.status.background_epoch = None;
         match handle.join() {
             Ok((trainer, report)) => {
                 self.trainer = trainer;
@@ -320,6 +326,7 @@ impl Trainer {
         match report {
             Ok(r) => {
                 self.reward_version += 1;
+                self.status.reward_version = self.reward_version;
                 self.refresh_embeddings();
                 self.status.reward_f1 = r.best_f1;
                 self.status.reward_f1_per_goal = r

@@ -48,16 +48,28 @@ fn free_running_smoke_run_trains_and_stops_cleanly() {
         "{published} published, {skipped} skipped"
     );
     assert!(learner.contains("training finished epochs=8"));
-    // A background reward update reached the learner. (Which versions it saw depends on timing;
-    // 8 epochs leave seconds for updates that take about one.)
-    let loaded = last_number(&learner, "reward model loaded version=").expect("model loaded");
-    assert!(
-        loaded >= 1.0,
-        "the learner only had the initial reward model"
-    );
+    // Before its last evaluation the learner waits for the reward updates of the run's epochs
+    // (due at epochs 0, 2, 4, 6; one falling due while another runs is skipped), so however the
+    // timing went, the run ends with the trainer's newest reward function.
     let trainer = log("reward-trainer-0.log");
     assert!(trainer.contains("reward update started in the background"));
-    assert!(trainer.contains("reward function updated"));
+    let updated = trainer.matches("reward function updated").count();
+    assert!(updated >= 1, "no background reward update finished");
+    let settled = learner
+        .lines()
+        .find(|l| l.contains("reward function settled"))
+        .expect("the learner did not wait for the reward updates");
+    let loaded = last_number(settled, "version=").unwrap();
+    assert_eq!(loaded, updated as f64, "{settled}");
+    assert_eq!(last_number(settled, "updates=").unwrap(), updated as f64);
+    // Updates for epochs beyond the run's last would reach no one: none is started.
+    for l in trainer
+        .lines()
+        .filter(|l| l.contains("started in the background"))
+    {
+        let e = last_number(l, "epoch=").unwrap();
+        assert!(e < 8.0, "{l}");
+    }
     // The checkpoint directory doubles as a `playground --checkpoint` directory: the policy of
     // the last epoch can be watched.
     let gif_dir = d.join("watch");
