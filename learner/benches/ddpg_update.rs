@@ -57,13 +57,16 @@ fn main() {
     if batches.is_empty() {
         batches = if full { vec![1536, 256] } else { vec![32] };
     }
+    // (name, packed inputs, frozen critic, concurrent steps, host kernels)
     let all = [
-        ("device-default", false, true, false),
-        ("baseline", false, false, false),
-        ("frozen-critic", false, true, false),
-        ("fast-inputs", true, false, false),
-        ("fast+frozen", true, true, false),
-        ("all+concurrent", true, true, true),
+        ("device-default", false, true, false, false),
+        ("baseline", false, false, false, false),
+        ("frozen-critic", false, true, false, false),
+        ("fast-inputs", true, false, false, false),
+        ("fast+frozen", true, true, false, false),
+        ("all+concurrent", true, true, true, false),
+        ("host", true, true, false, true),
+        ("host+concurrent", true, true, true, true),
     ];
     let mut wanted = get("--variant");
     // `--device D` (cpu, cuda[:N], wgpu[:N], wgpu-cpu): where the networks live.
@@ -94,6 +97,9 @@ fn main() {
         "# fast-inputs   = packed MA inputs (zero Δ one-hot/Δ RGB columns skipped, shared first-layer part once per sample)"
     );
     println!(
+        "# concurrent    = critic side on a second thread; host = forward/backward by hand around gemm (ddpg/host.rs), burn's Adam; the others: burn autodiff"
+    );
+    println!(
         "{:>5} {:<14} {:>9} {:>9} {:>9} {:>9} {:>8} {:>10} {:>10} {:>8}",
         "B",
         "variant",
@@ -113,7 +119,7 @@ fn main() {
             .map(|k| OwnedBatch::random((b - 256 * k).min(256), &mut rng))
             .collect();
         let views: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
-        for &(name, fast, freeze, concurrent) in &all {
+        for &(name, fast, freeze, concurrent, host) in &all {
             if !wanted.is_empty() && !wanted.iter().any(|w| w == name) {
                 continue;
             }
@@ -122,6 +128,7 @@ fn main() {
                 fast_inputs: fast,
                 freeze_critic_in_actor: freeze,
                 concurrent_steps: concurrent,
+                host_kernels: host,
             };
             let mut ph: [Vec<f64>; 6] = Default::default();
             let mut cpu0 = 0.0;

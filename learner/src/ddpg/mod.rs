@@ -15,9 +15,13 @@
 //! (`imagine_common::nets::packed`) when its precondition holds; and the critic side (targets +
 //! critic step) runs on a second thread while this one does the actor step.
 
+mod host;
+mod host_step;
 pub mod losses;
 mod state;
 pub mod synthetic;
+#[cfg(test)]
+mod host_tests;
 #[cfg(test)]
 mod tests;
 
@@ -28,6 +32,7 @@ use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 
 use imagine_common::config::PolicyConfig;
+use imagine_common::nets::packed::zero_blocks_are_zero;
 use imagine_common::nets::{ActorNet, CriticNet, EMBED_DIM, NetIoError, PolicyInputs, adam};
 use imagine_env::playground::{ACTION_DIM, STATE_DIM};
 use imagine_env::rng::Rng;
@@ -47,6 +52,9 @@ pub struct UpdateOptions {
     /// Run the critic side (targets + critic step) on a second thread, concurrently with the
     /// actor step.
     pub concurrent_steps: bool,
+    /// MA only: forward and backward written out around gemm calls on the host
+    /// ([`host`]), burn's Adam for the steps; implies the packed inputs and the frozen critic.
+    pub host_kernels: bool,
 }
 
 impl Default for UpdateOptions {
@@ -55,6 +63,7 @@ impl Default for UpdateOptions {
             freeze_critic_in_actor: true,
             fast_inputs: true,
             concurrent_steps: true,
+            host_kernels: true,
         }
     }
 }
@@ -73,6 +82,7 @@ impl UpdateOptions {
                 freeze_critic_in_actor: true,
                 fast_inputs: false,
                 concurrent_steps: false,
+                host_kernels: false,
             }
         }
     }
@@ -267,6 +277,9 @@ pub struct Ddpg {
     opt_critic: ModuleOptimizer,
     device: Device,
     plain: Device,
+    /// Host copies of the targets for the host kernels; they change only at the soft update
+    /// (once per cycle), which clears this.
+    host_targets: Option<std::sync::Arc<host_step::HostTargets>>,
 }
 
 /// One update's tensors on the training device.
@@ -357,6 +370,7 @@ impl Ddpg {
             opt_critic: adam(),
             device,
             plain,
+            host_targets: None,
         }
     }
 
@@ -423,6 +437,14 @@ impl Ddpg {
     /// step per network; both losses from the pre-update networks). Panics if a batch's slices
     /// disagree in length or there is no transition at all.
     pub fn update(&mut self, batches: &[Batch]) -> UpdateStats {
+        if self.options.host_kernels
+            && batches.iter().all(|b| {
+                zero_blocks_are_zero(b.states) && zero_blocks_are_zero(b.next_states)
+            })
+            && let Some(stats) = self.update_host(batches)
+        {
+            return stats;
+        }
         let t0 = Instant::now();
         let p = self.prepare_batches(batches);
         let t1 = Instant::now();
@@ -444,6 +466,7 @@ impl Ddpg {
             opt_critic,
             device,
             plain,
+            ..
         } = self;
         let (config, fast, plain, device, p) =
             (&*config, options.fast_inputs, &*plain, &*device, &p);
@@ -499,6 +522,7 @@ impl Ddpg {
 
     /// Polyak averaging of both targets: target ← polyak·target + (1−polyak)·main.
     pub fn soft_update(&mut self) {
+        self.host_targets = None;
         let p = self.config.polyak;
         let mut ca = Collect(Vec::new());
         self.actor.valid().visit(&mut ca);

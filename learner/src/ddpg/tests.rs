@@ -123,6 +123,7 @@ fn round_trip(d: &Ddpg) -> Ddpg {
 
 /// Target critic forced to output the constant `c` (last layer weight 0, bias c).
 fn constant_target_critic(d: &mut Ddpg, c: f32) {
+    d.host_targets = None;
     let dev = d.plain.clone();
     let CriticNet::Modular(critic) = &mut d.target_critic else {
         panic!("MA critic")
@@ -191,6 +192,7 @@ fn fast_path_equals_reference_networks() {
         d.options = UpdateOptions {
             fast_inputs: fast,
             freeze_critic_in_actor: freeze,
+            host_kernels: false,
             ..UpdateOptions::default()
         };
         let (p, y) = prepared(&d, &bs);
@@ -255,7 +257,9 @@ fn loss_and_gradient_are_sums_over_shards() {
 fn actor_and_critic_steps_are_independent() {
     let mut rng = Rng::new(5);
     let o = owned(32, &mut rng);
-    let d0 = ma(5);
+    let mut d0 = ma(5);
+    // The burn path (the host kernels are compared with it in host_tests.rs).
+    d0.options.host_kernels = false;
     // The actor loss gives no critic gradient (frozen copy), the critic loss no actor gradient.
     let bs = [o.batch()];
     let (p, y) = prepared(&d0, &bs);
