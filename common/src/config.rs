@@ -312,12 +312,19 @@ pub struct LearnerConfig {
     /// "wgpu" / "wgpu:N" (discrete GPU N through wgpu, `--features wgpu`) or "wgpu-cpu" (wgpu's
     /// software adapter, e.g. Mesa's lavapipe: for tests). The actors always run on the CPU.
     pub device: String,
+    /// On the CPU, compute the MA update with the host kernels (`learner/src/ddpg/host.rs`:
+    /// the same function as burn autodiff up to float rounding, ≈ 1.3× faster; ours). Default
+    /// false (burn autodiff, the reference): over 8 `learn-go` seeds the host kernels reached
+    /// the learning check later in 6 (README "Learning"), which is not explained yet. No effect
+    /// on other devices or for FA.
+    pub host_kernels: bool,
 }
 
 impl Default for LearnerConfig {
     fn default() -> Self {
         LearnerConfig {
             device: "cpu".into(),
+            host_kernels: false,
         }
     }
 }

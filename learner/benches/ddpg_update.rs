@@ -11,7 +11,8 @@
 //!
 //! One iteration = `Ddpg::update` (host prepare, target forward, actor step through the critic,
 //! critic step) + `soft_update` (Polyak on both targets; IMAGINE does it once per 50 updates,
-//! timed here every iteration as a separate phase).
+//! timed here every iteration as a separate phase). The `host` variants therefore copy the
+//! target networks to the host in every iteration, which the learner does once per cycle.
 
 use std::time::Instant;
 

@@ -127,7 +127,8 @@ impl Learner {
         let paths = RunPaths::new(run_dir);
         let device = learner_device(&cfg)?;
         let mut rng = Rng::derive(cfg.run.seed, 0x1EA);
-        let ddpg = Ddpg::new(&cfg.policy, device.clone(), &mut rng);
+        let mut ddpg = Ddpg::new(&cfg.policy, device.clone(), &mut rng);
+        ddpg.options.host_kernels &= cfg.learner.host_kernels;
         let workers = cfg.run.logical_workers;
         let c = Counters {
             epoch: 0,

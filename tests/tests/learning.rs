@@ -1,9 +1,10 @@
 //! Learning check: the policy, trained by the full system (actors, learner, reward-trainer over
 //! iceoryx2, with the learned reward function), reaches SR ≥ 0.8 on the 9 Go goals. The run uses
 //! the `learn-go` preset and stops as soon as an epoch's evaluation (3 episodes per train goal)
-//! gets there; it fails if the preset's 40 epochs or 15 minutes run out first. Measured on an idle
-//! 2-core machine: 0.815 at epoch 23 after 449 s (the run is deterministic for a given seed and
-//! machine, so the curve repeats; the time limit is the margin).
+//! gets there; it fails if the preset's 60 epochs or 15 minutes run out first. Measured on an idle
+//! 2-core Intel Xeon with AVX-512: 0.815 at epoch 23 after 144 s (the run is deterministic for a
+//! given seed, build and CPU, so the curve repeats there; over seeds 1–8 the epoch ranged from
+//! 11 to 32, README "Learning", so the epoch budget is the margin).
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

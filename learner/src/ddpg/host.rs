@@ -1,20 +1,28 @@
 //! The MA update computed on the host (issue 12, item 4): forward and backward of the packed
-//! actor and critic written out layer by layer around `gemm` calls, the gradients then handed
-//! to burn's Adam. Same function as the burn path with `fast_inputs` and the frozen critic
-//! (tested to 1e-4 of the largest gradient entry), with fewer passes over memory.
+//! actor and critic written out layer by layer around `gemm` calls (the crate burn's flex
+//! device multiplies with), the gradients then handed to burn's Adam. Same function as the
+//! burn path with `fast_inputs` and the frozen critic, tested against burn autodiff (every
+//! gradient within 1e-4 of its largest entry, `host_tests.rs`).
 //!
-//! Why: after the AVX-512 kernels, gemm's microkernels were 53 % of a B = 1536 update on the
-//! CPU and the rest was burn around them — a fresh tensor per op, copies to contiguous layout,
-//! zero-filled gradients, element-wise passes that could be fused (docs/ddpg.md §4). Here each
-//! layer is one gemm plus one fused pass (bias + ReLU on the way forward, the ReLU mask on the
-//! way back), the objects' sum and broadcast are loops, and the critic's per-object input
-//! (attention ⊙ object columns, and its product with the first layer) is computed once for the
-//! critic step and the actor step, which both go through the same pre-update critic.
+//! Why (docs/ddpg.md §5): with gemm's AVX-512 kernels its microkernels were 53 % of a B = 1536
+//! update and the rest was burn around them — a fresh tensor per op, copies to contiguous
+//! layout, zero-filled buffers, one pass over memory per element-wise op. Here:
+//! - the per-object layers run in blocks of [`BLOCK_ROWS`] rows, each gemm followed at once by
+//!   one fused pass (bias, ReLU and the sum over objects forward; the broadcast, the ReLU mask
+//!   and the sums backward) while its output is in L2, and the weight gradients accumulate over
+//!   the blocks, so no whole-batch array of per-object gradients exists;
+//! - gemm's outputs are not zero-filled first ([`Filling`]);
+//! - a ReLU mask is a bit mask, not a branch ([`keep`]);
+//! - the fused passes are compiled for AVX2 as well and chosen at run time (same operations,
+//!   so the same results);
+//! - the critic's attention and gated object columns are computed once for the critic step and
+//!   the actor step, which both go through the same pre-update critic.
 //!
 //! Layout: row-major `f32`; rows are samples, or (sample, object) pairs in sample-major order.
-//! A network's parameters are read from its burn module once per update ([`HostNet::of`]); the
-//! packed columns are those of [`imagine_common::nets::packed`] (Δ one-hot and Δ RGB skipped;
-//! their weight and attention gradients are zero, as on the burn path).
+//! A network's parameters are read from its burn module once per update ([`HostNet::actor`],
+//! [`HostNet::critic`]); the packed columns are those of [`imagine_common::nets::packed`]
+//! (Δ one-hot and Δ RGB skipped; their weight and attention gradients are zero, as on the burn
+//! path).
 
 use std::ops::Range;
 
@@ -319,7 +327,10 @@ impl HostNet {
             }
         }
         let cast_b = bias(l.cast);
-        let bc: Vec<f32> = ranges.iter().flat_map(|r| cast_b[r.clone()].to_vec()).collect();
+        let bc: Vec<f32> = ranges
+            .iter()
+            .flat_map(|r| cast_b[r.clone()].to_vec())
+            .collect();
         let l1 = weight(l.obj_l1);
         let mut w1 = Vec::with_capacity(n_in * h);
         for r in &ranges {
@@ -454,7 +465,11 @@ impl HostNet {
         let b = shared.len() / ns;
         let mut xs = Vec::with_capacity(b * ns);
         for (k, s) in shared.chunks_exact(ns).enumerate() {
-            xs.extend(s.iter().zip(&p.att[k * n_in..k * n_in + ns]).map(|(s, a)| s * a));
+            xs.extend(
+                s.iter()
+                    .zip(&p.att[k * n_in..k * n_in + ns])
+                    .map(|(s, a)| s * a),
+            );
         }
         // The shared part of the first layer once per sample, added to each object's row.
         let mut s = mm(&xs, b, ns, &self.w1s, h);
@@ -544,7 +559,11 @@ impl HostNet {
             let (dz2b, dz1b) = (&mut dz2[..nr * w], &mut dz1[..nr * h]);
             // The broadcast to the objects and the ReLU mask (and b2's sums) in one pass.
             let h2b = &f.h2[r0 * w..(r0 + nr) * w];
-            for (k, (g, hk)) in dz2b.chunks_exact_mut(w).zip(h2b.chunks_exact(w)).enumerate() {
+            for (k, (g, hk)) in dz2b
+                .chunks_exact_mut(w)
+                .zip(h2b.chunks_exact(w))
+                .enumerate()
+            {
                 let sk = (r0 + k) / N_OBJECTS;
                 for ((g, d), hv) in g.iter_mut().zip(&dt[sk * w..(sk + 1) * w]).zip(hk) {
                     *g = keep(*d, *hv);
@@ -561,7 +580,11 @@ impl HostNet {
             }
             gemm_into(dz1b, (nr, h, w), (dz2b, rm(w)), (&self.w2, tr(w)), false);
             // The ReLU mask and the sum over objects in one pass.
-            for (k, (g, hk)) in dz1b.chunks_exact_mut(h).zip(h1b.chunks_exact(h)).enumerate() {
+            for (k, (g, hk)) in dz1b
+                .chunks_exact_mut(h)
+                .zip(h1b.chunks_exact(h))
+                .enumerate()
+            {
                 let sk = (r0 + k) / N_OBJECTS;
                 for ((g, hv), a) in g.iter_mut().zip(hk).zip(&mut ds[sk * h..(sk + 1) * h]) {
                     *g = keep(*g, *hv);
@@ -673,7 +696,12 @@ impl HostNet {
             bc[full[p]] = *v;
         }
         let mut w1 = vec![0.0; n_full * h];
-        for (p, row) in g.w1s.chunks_exact(h).chain(g.w1o.chunks_exact(h)).enumerate() {
+        for (p, row) in g
+            .w1s
+            .chunks_exact(h)
+            .chain(g.w1o.chunks_exact(h))
+            .enumerate()
+        {
             w1[full[p] * h..(full[p] + 1) * h].copy_from_slice(row);
         }
         let mut gp = GradientsParams::new();
@@ -684,7 +712,10 @@ impl HostNet {
                 Tensor::<2>::from_data(TensorData::new(wv, [i, o]), device),
             );
             let bp = l.bias.as_ref().expect("IMAGINE layers have biases");
-            gp.register(bp.id, Tensor::<1>::from_data(TensorData::new(bv, [o]), device));
+            gp.register(
+                bp.id,
+                Tensor::<1>::from_data(TensorData::new(bv, [o]), device),
+            );
         };
         put(l.cast, wc, bc);
         put(l.obj_l1, w1, g.b1);
@@ -727,9 +758,57 @@ pub(crate) fn critic_grads(
 /// `[b, 6]` body/Δbody followed by the actions `[b, 3]` per row: the critic's shared inputs.
 pub(crate) fn with_actions(shared: &[f32], actions: &[f32]) -> Vec<f32> {
     let mut v = Vec::with_capacity(shared.len() + actions.len());
-    for (s, a) in shared.chunks_exact(N_SHARED).zip(actions.chunks_exact(ACTION_DIM)) {
+    for (s, a) in shared
+        .chunks_exact(N_SHARED)
+        .zip(actions.chunks_exact(ACTION_DIM))
+    {
         v.extend_from_slice(s);
         v.extend_from_slice(a);
     }
     v
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use imagine_common::nets::ActorConfig;
+    use imagine_common::nets::packed::{N_OBJ_COLS, pack_states};
+    use imagine_env::rng::Rng;
+
+    /// The AVX2 build of the fused passes computes the very same floats as the generic one.
+    #[test]
+    #[cfg(target_arch = "x86_64")]
+    fn avx2_build_gives_the_same_bits() {
+        if !avx2() {
+            eprintln!("no AVX2 on this CPU: nothing to compare");
+            return;
+        }
+        let mut rng = Rng::new(4);
+        // 200 samples: one full block and a partial one.
+        let o = crate::ddpg::synthetic::OwnedBatch::random(200, &mut rng);
+        let a = ActorConfig::new().init(&Device::flex(), &mut rng);
+        let net = HostNet::actor(&a);
+        let (shared, obj) = pack_states(&o.s);
+        assert_eq!(obj.len(), 200 * N_OBJECTS * N_OBJ_COLS);
+        let x = HostInputs {
+            obj: &obj,
+            goals: &o.g,
+        };
+        let p = net.obj_part(&x);
+        let generic = net.forward_impl(&p, &shared);
+        // SAFETY: avx2() checked the CPU.
+        let fast = unsafe { net.forward_avx2(&p, &shared) };
+        assert_eq!(
+            (&generic.h1, &generic.h2, &generic.out),
+            (&fast.h1, &fast.h2, &fast.out)
+        );
+        let dout: Vec<f32> = (0..200 * ACTION_DIM)
+            .map(|i| (i as f32 * 0.37).sin())
+            .collect();
+        let bg = net.backward_impl(&p, &generic, &dout, Some(&obj));
+        // SAFETY: as above.
+        let bf = unsafe { net.backward_avx2(&p, &generic, &dout, Some(&obj)) };
+        assert_eq!(bg.ds, bf.ds);
+        assert_eq!(bg.params, bf.params);
+    }
 }

@@ -109,7 +109,13 @@ pub(crate) fn critic_side(
         .collect();
     let g = net.param_grads(&hb.x(), &sa, part, &f, &dq);
     (
-        (mean_y, ms(s, s2), loss, sum_q / n as f64, ms(s2, Instant::now())),
+        (
+            mean_y,
+            ms(s, s2),
+            loss,
+            sum_q / n as f64,
+            ms(s2, Instant::now()),
+        ),
         g,
     )
 }
@@ -133,7 +139,10 @@ pub(crate) fn actor_side(
     let n = hb.w.len();
     let mut loss = 0.0f64;
     for i in 0..n {
-        let l2: f32 = pi[i * ACTION_DIM..(i + 1) * ACTION_DIM].iter().map(|p| p * p).sum();
+        let l2: f32 = pi[i * ACTION_DIM..(i + 1) * ACTION_DIM]
+            .iter()
+            .map(|p| p * p)
+            .sum();
         loss += (hb.w[i] * (c * l2 - fq.out[i])) as f64;
     }
     let dq: Vec<f32> = hb.w.iter().map(|w| -w).collect();

@@ -13,7 +13,10 @@ struct PerParam<'a>(&'a GradientsParams, Vec<Vec<f32>>);
 impl ModuleVisitor for PerParam<'_> {
     fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
         let n = p.val().dims().iter().product::<usize>();
-        let g = self.0.get::<D>(p.id).expect("a gradient for every parameter");
+        let g = self
+            .0
+            .get::<D>(p.id)
+            .expect("a gradient for every parameter");
         assert_eq!(g.dims(), p.val().dims());
         self.1
             .push(g.reshape([n]).into_data().try_to_vec::<f32>().unwrap());
@@ -46,7 +49,11 @@ fn assert_close(what: &str, got: &[Vec<f32>], want: &[Vec<f32>], tol: f32) {
     assert!(scale > 0.0, "{what}: all-zero reference gradient");
     for (k, (g, w)) in got.iter().zip(want).enumerate() {
         assert_eq!(g.len(), w.len(), "{what}: parameter {k}");
-        let d = g.iter().zip(w).map(|(a, b)| (a - b).abs()).fold(0.0, f32::max);
+        let d = g
+            .iter()
+            .zip(w)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
         assert!(
             d <= tol * scale,
             "{what}: parameter {k} differs by {d} (largest entry {scale})"
@@ -68,7 +75,10 @@ fn burn_path(seed: u64) -> Ddpg {
 /// networks by a burn-path update and a soft update.
 fn setup() -> (Ddpg, Vec<OwnedBatch>) {
     let mut rng = Rng::new(12);
-    let owned = vec![OwnedBatch::random(37, &mut rng), OwnedBatch::random(20, &mut rng)];
+    let owned = vec![
+        OwnedBatch::random(37, &mut rng),
+        OwnedBatch::random(20, &mut rng),
+    ];
     let mut d = burn_path(12);
     let views: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
     d.update(&views);
@@ -93,8 +103,14 @@ fn host_gradients_equal_autodiff() {
     let through = d.critic.clone().no_grad();
     let la = losses::actor_loss(&d.actor, &through, &p.x, p.w.clone(), d.config.action_l2);
     let (vc, va, mq) = (scalar(lc.clone()), scalar(la.clone()), scalar(q.mean()));
-    let want_c = per_param(&d.critic, &GradientsParams::from_grads(lc.backward(), &d.critic));
-    let want_a = per_param(&d.actor, &GradientsParams::from_grads(la.backward(), &d.actor));
+    let want_c = per_param(
+        &d.critic,
+        &GradientsParams::from_grads(lc.backward(), &d.critic),
+    );
+    let want_a = per_param(
+        &d.actor,
+        &GradientsParams::from_grads(la.backward(), &d.actor),
+    );
 
     let hb = HostBatch::new(&bs);
     let nets = d.host_nets(&hb).expect("MA");
@@ -148,9 +164,14 @@ fn host_update_steps_like_the_burn_path() {
                 .iter()
                 .zip(h)
                 .zip(b0)
-                .filter(|((x, y), z)| ((*x - *z) - (*y - *z)).abs() <= 1e-7 + 0.05 * (*x - *z).abs())
+                .filter(|((x, y), z)| {
+                    ((*x - *z) - (*y - *z)).abs() <= 1e-7 + 0.05 * (*x - *z).abs()
+                })
                 .count();
-            assert!(moved > 0 || b.len() < 100, "net {net} parameter {k}: the burn step moved nothing");
+            assert!(
+                moved > 0 || b.len() < 100,
+                "net {net} parameter {k}: the burn step moved nothing"
+            );
             assert!(
                 agree as f64 >= 0.98 * b.len() as f64,
                 "net {net} parameter {k}: {agree} of {} entries step like the burn path",
@@ -210,6 +231,74 @@ fn host_target_copies_follow_the_soft_update() {
     let after = mean(d.targets(&r, &s2, &g));
     let st = d.update(&bs);
     let tol = 1e-5 * after.abs().max(1.0);
-    assert!((before - after).abs() > 10.0 * tol, "the soft update moved y: {before} → {after}");
-    assert!((st.mean_target - after).abs() <= tol, "{} vs {after}", st.mean_target);
+    assert!(
+        (before - after).abs() > 10.0 * tol,
+        "the soft update moved y: {before} → {after}"
+    );
+    assert!(
+        (st.mean_target - after).abs() <= tol,
+        "{} vs {after}",
+        st.mean_target
+    );
+}
+
+#[test]
+fn host_and_burn_paths_follow_the_same_trajectory() {
+    let (d0, owned) = setup();
+    let bs: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
+    let (mut burn, mut host) = (d0.clone(), d0.clone());
+    host.options.host_kernels = true;
+    for k in 0..30 {
+        burn.update(&bs);
+        host.update(&bs);
+        if k % 10 == 9 {
+            burn.soft_update();
+            host.soft_update();
+        }
+    }
+    let flat = |v: Vec<Vec<f32>>| v.concat();
+    for (what, b, h, z) in [
+        (
+            "actor",
+            flat(params(&burn.actor)),
+            flat(params(&host.actor)),
+            flat(params(&d0.actor)),
+        ),
+        (
+            "critic",
+            flat(params(&burn.critic)),
+            flat(params(&host.critic)),
+            flat(params(&d0.critic)),
+        ),
+    ] {
+        let n = |f: &dyn Fn(usize) -> f32| {
+            (0..b.len())
+                .map(|i| (f(i) as f64).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let err = n(&|i| h[i] - b[i]);
+        let moved = n(&|i| b[i] - z[i]);
+        eprintln!("{what}: trajectories differ by {err:.3e}, moved {moved:.3e}");
+        assert!(err <= 0.05 * moved, "{what}: {err} vs {moved}");
+    }
+}
+
+#[test]
+fn the_burn_path_still_trains_after_host_updates() {
+    let (mut d, owned) = setup();
+    d.options.host_kernels = true;
+    let bs: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
+    d.update(&bs);
+    let mut o = OwnedBatch::random(16, &mut Rng::new(3));
+    o.s2[imagine_env::playground::OBS_DIM + imagine_env::playground::obj_offset(2) + 1] = 1.0;
+    let before = (params(&d.actor), params(&d.critic));
+    d.update(&[o.batch()]);
+    let after = (params(&d.actor), params(&d.critic));
+    for (k, (b, a)) in before.0.iter().zip(&after.0).enumerate() {
+        assert_ne!(b, a, "actor parameter {k} did not move on the burn path");
+    }
+    for (k, (b, a)) in before.1.iter().zip(&after.1).enumerate() {
+        assert_ne!(b, a, "critic parameter {k} did not move on the burn path");
+    }
 }

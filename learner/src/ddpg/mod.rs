@@ -12,16 +12,19 @@
 //! Speed (see docs/ddpg.md): the target networks live on the plain (non-autodiff) device; the
 //! critic used in the actor loss is a `no_grad` copy (the gradient still flows to the actions,
 //! but no critic weight gradients are computed); the MA networks take the packed fast path
-//! (`imagine_common::nets::packed`) when its precondition holds; and the critic side (targets +
-//! critic step) runs on a second thread while this one does the actor step.
+//! (`imagine_common::nets::packed`) when its precondition holds; the critic side (targets +
+//! critic step) runs on a second thread while this one does the actor step; and on the CPU the
+//! MA update can be computed by the host kernels of [`host`] (the same function written out
+//! around gemm calls, burn's Adam for the steps; the learner's `learner.host_kernels`, off by
+//! default), burn autodiff staying the reference and the path of every other device.
 
 mod host;
 mod host_step;
+#[cfg(test)]
+mod host_tests;
 pub mod losses;
 mod state;
 pub mod synthetic;
-#[cfg(test)]
-mod host_tests;
 #[cfg(test)]
 mod tests;
 
@@ -438,9 +441,9 @@ impl Ddpg {
     /// disagree in length or there is no transition at all.
     pub fn update(&mut self, batches: &[Batch]) -> UpdateStats {
         if self.options.host_kernels
-            && batches.iter().all(|b| {
-                zero_blocks_are_zero(b.states) && zero_blocks_are_zero(b.next_states)
-            })
+            && batches
+                .iter()
+                .all(|b| zero_blocks_are_zero(b.states) && zero_blocks_are_zero(b.next_states))
             && let Some(stats) = self.update_host(batches)
         {
             return stats;
