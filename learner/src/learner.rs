@@ -184,6 +184,10 @@ impl Learner {
             (l.ddpg, l.shards, l.c, l.stats) = (r.ddpg, r.shards, r.counters, r.stats);
             l.mark_boundary();
         }
+        tracing::info!(
+            host_kernels = l.ddpg.options.host_kernels,
+            "DDPG update path (learner.host_kernels; burn autodiff when false)"
+        );
         Ok(l)
     }
 

@@ -126,6 +126,11 @@ f1_type4,f1_type5,epochs_trained,best_epoch,seconds"
         "learner saw reward update 1"
     );
     assert!(learner.contains("training finished epochs=3"));
+    // The host kernels are opt-in (learner.host_kernels, README "Learning").
+    assert!(
+        learner.contains("host_kernels=false"),
+        "the default DDPG path is burn autodiff"
+    );
     // Nothing left behind.
     assert_nothing_left(&run);
     let _ = std::fs::remove_dir_all(d);
