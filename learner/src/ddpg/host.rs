@@ -262,6 +262,11 @@ pub(crate) struct HostNet {
     w: usize,
     h3: usize,
     out: usize,
+    p: PackedParams,
+}
+
+/// An MA network's parameters, or their gradients, in the packed layout.
+pub(crate) struct PackedParams {
     /// Attention cast, `[100, ns + no]`, and its bias.
     wc: Vec<f32>,
     bc: Vec<f32>,
@@ -277,6 +282,9 @@ pub(crate) struct HostNet {
     w4: Vec<f32>,
     b4: Vec<f32>,
 }
+
+/// Parameter gradients in the packed layout of a [`HostNet`].
+pub(crate) type Grads = PackedParams;
 
 /// The layers of an MA actor or critic.
 struct Layers<'a> {
@@ -345,17 +353,19 @@ impl HostNet {
             w,
             h3,
             out,
-            wc,
-            bc,
-            w1s: w1,
-            w1o,
-            b1: bias(l.obj_l1),
-            w2: weight(l.obj_l2),
-            b2: bias(l.obj_l2),
-            w3: weight(l.l3),
-            b3: bias(l.l3),
-            w4: weight(l.l4),
-            b4: bias(l.l4),
+            p: PackedParams {
+                wc,
+                bc,
+                w1s: w1,
+                w1o,
+                b1: bias(l.obj_l1),
+                w2: weight(l.obj_l2),
+                b2: bias(l.obj_l2),
+                w3: weight(l.l3),
+                b3: bias(l.l3),
+                w4: weight(l.l4),
+                b4: bias(l.l4),
+            },
             ranges,
         }
     }
@@ -399,21 +409,6 @@ pub(crate) struct Forward {
     pub out: Vec<f32>,
 }
 
-/// Parameter gradients in the packed layout of a [`HostNet`].
-pub(crate) struct Grads {
-    wc: Vec<f32>,
-    bc: Vec<f32>,
-    w1s: Vec<f32>,
-    w1o: Vec<f32>,
-    b1: Vec<f32>,
-    w2: Vec<f32>,
-    b2: Vec<f32>,
-    w3: Vec<f32>,
-    b3: Vec<f32>,
-    w4: Vec<f32>,
-    b4: Vec<f32>,
-}
-
 /// What a backward pass computes besides the gradient of the first layer's pre-activation.
 struct Back {
     /// Σ over objects of the first layer's pre-activation gradient, `[b, h]`.
@@ -427,9 +422,9 @@ impl HostNet {
     /// Attention and the gated object columns.
     pub(crate) fn obj_part(&self, x: &HostInputs) -> ObjPart {
         let (b, n_in, no) = (x.rows(), self.n_in(), self.no);
-        let mut att = mm(x.goals, b, EMBED_DIM, &self.wc, n_in);
+        let mut att = mm(x.goals, b, EMBED_DIM, &self.p.wc, n_in);
         for row in att.chunks_exact_mut(n_in) {
-            for (v, c) in row.iter_mut().zip(&self.bc) {
+            for (v, c) in row.iter_mut().zip(&self.p.bc) {
                 *v = sigmoid(*v + c);
             }
         }
@@ -472,15 +467,15 @@ impl HostNet {
             );
         }
         // The shared part of the first layer once per sample, added to each object's row.
-        let mut s = mm(&xs, b, ns, &self.w1s, h);
-        bias_add(&mut s, &self.b1);
+        let mut s = mm(&xs, b, ns, &self.p.w1s, h);
+        bias_add(&mut s, &self.p.b1);
         let rows = b * N_OBJECTS;
         let (mut h1, mut h2) = (Filling::new(rows * h), Filling::new(rows * w));
         let mut t = vec![0.0; b * w];
         for r0 in (0..rows).step_by(BLOCK_ROWS) {
             let nr = BLOCK_ROWS.min(rows - r0);
             let x = &p.xo[r0 * no..(r0 + nr) * no];
-            let h1b = h1.product(r0 * h, (nr, h, no), (x, rm(no)), (&self.w1o, rm(h)));
+            let h1b = h1.product(r0 * h, (nr, h, no), (x, rm(no)), (&self.p.w1o, rm(h)));
             for (k, row) in h1b.chunks_exact_mut(h).enumerate() {
                 let sk = (r0 + k) / N_OBJECTS;
                 for (v, c) in row.iter_mut().zip(&s[sk * h..(sk + 1) * h]) {
@@ -488,22 +483,22 @@ impl HostNet {
                 }
             }
             let h1b = &*h1b;
-            let h2b = h2.product(r0 * w, (nr, w, h), (h1b, rm(h)), (&self.w2, rm(w)));
+            let h2b = h2.product(r0 * w, (nr, w, h), (h1b, rm(h)), (&self.p.w2, rm(w)));
             // Bias, ReLU and the sum over objects in one pass.
             for (k, row) in h2b.chunks_exact_mut(w).enumerate() {
                 let sk = (r0 + k) / N_OBJECTS;
                 let tk = &mut t[sk * w..(sk + 1) * w];
-                for ((v, c), a) in row.iter_mut().zip(&self.b2).zip(tk) {
+                for ((v, c), a) in row.iter_mut().zip(&self.p.b2).zip(tk) {
                     *v = (*v + c).max(0.0);
                     *a += *v;
                 }
             }
         }
         let (h1, h2) = (h1.done(rows * h), h2.done(rows * w));
-        let mut h3 = mm(&t, b, w, &self.w3, self.h3);
-        bias_relu(&mut h3, &self.b3);
-        let mut out = mm(&h3, b, self.h3, &self.w4, self.out);
-        bias_add(&mut out, &self.b4);
+        let mut h3 = mm(&t, b, w, &self.p.w3, self.h3);
+        bias_relu(&mut h3, &self.p.b3);
+        let mut out = mm(&h3, b, self.h3, &self.p.w4, self.out);
+        bias_add(&mut out, &self.p.b4);
         Forward {
             xs,
             h1,
@@ -544,9 +539,9 @@ impl HostNet {
         let (no, h, w, h3, out) = (self.no, self.h, self.w, self.h3, self.out);
         let b = dout.len() / out;
         let rows = b * N_OBJECTS;
-        let mut dz3 = mm_nt(dout, b, out, &self.w4, h3);
+        let mut dz3 = mm_nt(dout, b, out, &self.p.w4, h3);
         relu_mask(&mut dz3, &f.h3);
-        let dt = mm_nt(&dz3, b, h3, &self.w3, w);
+        let dt = mm_nt(&dz3, b, h3, &self.p.w3, w);
         let mut ds = vec![0.0; b * h];
         let weights = obj.is_some();
         let (mut dw2, mut db2, mut dw1o) = (vec![0.0; h * w], vec![0.0; w], vec![0.0; no * h]);
@@ -578,7 +573,7 @@ impl HostNet {
             if weights {
                 gemm_into(&mut dw2, (h, w, nr), (h1b, tr(h)), (dz2b, rm(w)), true);
             }
-            gemm_into(dz1b, (nr, h, w), (dz2b, rm(w)), (&self.w2, tr(w)), false);
+            gemm_into(dz1b, (nr, h, w), (dz2b, rm(w)), (&self.p.w2, tr(w)), false);
             // The ReLU mask and the sum over objects in one pass.
             for (k, (g, hk)) in dz1b
                 .chunks_exact_mut(h)
@@ -596,7 +591,13 @@ impl HostNet {
                 gemm_into(&mut dw1o, (no, h, nr), (xob, tr(no)), (dz1b, rm(h)), true);
                 // d att_o = Σ over objects of d(x ⊙ att) ⊙ x.
                 let dxob = &mut dxo[..nr * no];
-                gemm_into(dxob, (nr, no, h), (dz1b, rm(h)), (&self.w1o, tr(h)), false);
+                gemm_into(
+                    dxob,
+                    (nr, no, h),
+                    (dz1b, rm(h)),
+                    (&self.p.w1o, tr(h)),
+                    false,
+                );
                 let ob = &obj[r0 * no..(r0 + nr) * no];
                 for (k, (g, o)) in dxob.chunks_exact(no).zip(ob.chunks_exact(no)).enumerate() {
                     let sk = (r0 + k) / N_OBJECTS;
@@ -626,7 +627,7 @@ impl HostNet {
         let (ns, n_in, h) = (self.ns, self.n_in(), self.h);
         let ds = self.backward(p, f, dout, None).ds;
         let b = ds.len() / h;
-        let mut dx = mm_nt(&ds, b, h, &self.w1s, ns);
+        let mut dx = mm_nt(&ds, b, h, &self.p.w1s, ns);
         for (k, row) in dx.chunks_exact_mut(ns).enumerate() {
             for (g, a) in row.iter_mut().zip(&p.att[k * n_in..k * n_in + ns]) {
                 *g *= a;
@@ -651,7 +652,7 @@ impl HostNet {
         let w1s = mm_tn(&f.xs, b, ns, &ds, h);
         let b1 = col_sums(&ds, h);
         // Attention: d att = d(x ⊙ att) ⊙ x, then through the sigmoid.
-        let dxs = mm_nt(&ds, b, h, &self.w1s, ns);
+        let dxs = mm_nt(&ds, b, h, &self.p.w1s, ns);
         let mut dzc = Vec::with_capacity(b * n_in);
         for k in 0..b {
             let a = &p.att[k * n_in..(k + 1) * n_in];

@@ -13,7 +13,7 @@ use imagine_common::nets::{ActorNet, CriticNet};
 use imagine_env::playground::ACTION_DIM;
 
 use super::host::{Grads, HostInputs, HostNet, ObjPart, actor_grads, critic_grads, with_actions};
-use super::{Batch, CriticSide, PhaseTimes, UpdateStats, both, concat, ms};
+use super::{Batch, CriticSide, UpdateStats, both, concat, ms};
 
 /// One update's transitions in the packed host layout.
 pub(crate) struct HostBatch {
@@ -265,20 +265,7 @@ impl super::Ddpg {
             *actor = opt_actor.step(config.lr_actor, actor.clone(), gp);
             (loss, ms(s, Instant::now()))
         };
-        let ((mean_y, tms, cl, mq, cms), (al, ams)) =
-            both(options.concurrent_steps, critic_step, actor_step);
-        Some(UpdateStats {
-            critic_loss: cl,
-            actor_loss: al,
-            mean_q: mq,
-            mean_target: mean_y,
-            times: PhaseTimes {
-                prepare_ms: ms(t0, t1),
-                target_ms: tms,
-                actor_ms: ams,
-                critic_ms: cms,
-                total_ms: ms(t0, Instant::now()),
-            },
-        })
+        let (cs, actor) = both(options.concurrent_steps, critic_step, actor_step);
+        Some(UpdateStats::of(cs, actor, t0, t1))
     }
 }

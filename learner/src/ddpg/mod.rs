@@ -236,6 +236,31 @@ pub struct UpdateStats {
     pub times: PhaseTimes,
 }
 
+impl UpdateStats {
+    /// From the critic side's and the actor side's results (actor loss, actor ms), the update
+    /// having started at `t0` and its preparation ended at `t1`.
+    fn of(
+        (mean_target, target_ms, critic_loss, mean_q, critic_ms): CriticSide,
+        (actor_loss, actor_ms): (f64, f64),
+        t0: Instant,
+        t1: Instant,
+    ) -> UpdateStats {
+        UpdateStats {
+            critic_loss,
+            actor_loss,
+            mean_q,
+            mean_target,
+            times: PhaseTimes {
+                prepare_ms: ms(t0, t1),
+                target_ms,
+                actor_ms,
+                critic_ms,
+                total_ms: ms(t0, Instant::now()),
+            },
+        }
+    }
+}
+
 /// All float parameters of a module, flattened, in visiting order.
 pub(crate) struct Collect(pub(crate) Vec<Tensor<1>>);
 
@@ -506,21 +531,8 @@ impl Ddpg {
             *actor = opt_actor.step(config.lr_actor, actor.clone(), g);
             (al, ms(s, Instant::now()))
         };
-        let ((y_mean, tms, cl, mq, cms), (al, ams)) =
-            both(options.concurrent_steps, critic_side, actor_side);
-        UpdateStats {
-            critic_loss: cl,
-            actor_loss: al,
-            mean_q: mq,
-            mean_target: y_mean,
-            times: PhaseTimes {
-                prepare_ms: ms(t0, t1),
-                target_ms: tms,
-                actor_ms: ams,
-                critic_ms: cms,
-                total_ms: ms(t0, Instant::now()),
-            },
-        }
+        let (cs, actor) = both(options.concurrent_steps, critic_side, actor_side);
+        UpdateStats::of(cs, actor, t0, t1)
     }
 
     /// Polyak averaging of both targets: target ← polyak·target + (1−polyak)·main.
