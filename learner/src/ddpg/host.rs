@@ -295,29 +295,41 @@ struct Layers<'a> {
     l4: &'a Linear,
 }
 
-impl HostNet {
-    /// The actor's parameters (packed columns [`ACTOR_COLS`]).
-    pub(crate) fn actor(a: &Actor) -> HostNet {
-        let l = Layers {
+impl<'a> Layers<'a> {
+    fn actor(a: &'a Actor) -> Layers<'a> {
+        Layers {
             cast: &a.cast,
             obj_l1: &a.obj_l1,
             obj_l2: &a.obj_l2,
             l3: &a.l3,
             l4: &a.l4,
-        };
-        HostNet::of(&l, ACTOR_COLS.to_vec(), N_SHARED)
+        }
     }
 
-    /// The critic's parameters (packed columns [`critic_ranges`]: body, Δbody, action first).
-    pub(crate) fn critic(c: &Critic) -> HostNet {
-        let l = Layers {
+    fn critic(c: &'a Critic) -> Layers<'a> {
+        Layers {
             cast: &c.cast,
             obj_l1: &c.obj_l1,
             obj_l2: &c.obj_l2,
             l3: &c.l3,
             l4: &c.l4,
-        };
-        HostNet::of(&l, critic_ranges().to_vec(), N_SHARED + ACTION_DIM)
+        }
+    }
+}
+
+impl HostNet {
+    /// The actor's parameters (packed columns [`ACTOR_COLS`]).
+    pub(crate) fn actor(a: &Actor) -> HostNet {
+        HostNet::of(&Layers::actor(a), ACTOR_COLS.to_vec(), N_SHARED)
+    }
+
+    /// The critic's parameters (packed columns [`critic_ranges`]: body, Δbody, action first).
+    pub(crate) fn critic(c: &Critic) -> HostNet {
+        HostNet::of(
+            &Layers::critic(c),
+            critic_ranges().to_vec(),
+            N_SHARED + ACTION_DIM,
+        )
     }
 
     fn of(l: &Layers, ranges: Vec<Range<usize>>, ns: usize) -> HostNet {
@@ -729,14 +741,7 @@ impl HostNet {
 
 /// Register actor gradients for `a`'s parameters.
 pub(crate) fn actor_grads(net: &HostNet, g: Grads, a: &Actor, device: &Device) -> GradientsParams {
-    let l = Layers {
-        cast: &a.cast,
-        obj_l1: &a.obj_l1,
-        obj_l2: &a.obj_l2,
-        l3: &a.l3,
-        l4: &a.l4,
-    };
-    net.register(g, &l, device)
+    net.register(g, &Layers::actor(a), device)
 }
 
 /// Register critic gradients for `c`'s parameters.
@@ -746,14 +751,7 @@ pub(crate) fn critic_grads(
     c: &Critic,
     device: &Device,
 ) -> GradientsParams {
-    let l = Layers {
-        cast: &c.cast,
-        obj_l1: &c.obj_l1,
-        obj_l2: &c.obj_l2,
-        l3: &c.l3,
-        l4: &c.l4,
-    };
-    net.register(g, &l, device)
+    net.register(g, &Layers::critic(c), device)
 }
 
 /// `[b, 6]` body/Δbody followed by the actions `[b, 3]` per row: the critic's shared inputs.
