@@ -315,8 +315,8 @@ pub struct LearnerConfig {
     /// On the CPU, compute the MA update with the host kernels (`learner/src/ddpg/host.rs`:
     /// the same function as burn autodiff up to float rounding, ≈ 1.3× faster; ours). Default
     /// false (burn autodiff, the reference): over 10 `learn-go` seeds the host kernels
-    /// reached the learning check later in 7 (README "Learning"), which is not explained yet. No effect
-    /// on other devices or for FA.
+    /// reached the learning check later in 7 (README "Learning"), which is not explained yet.
+    /// No effect on other devices or for FA.
     pub host_kernels: bool,
 }
 
