@@ -13,8 +13,8 @@
 //!   the blocks, so no whole-batch array of per-object gradients exists;
 //! - gemm's outputs are not zero-filled first ([`Filling`]);
 //! - a ReLU mask is a bit mask, not a branch ([`keep`]);
-//! - the fused passes are compiled for AVX2 as well and chosen at run time (same operations,
-//!   so the same results);
+//! - the fused passes are compiled for AVX-512 and AVX2 as well and chosen at run time (same
+//!   operations, so the same results);
 //! - the critic's attention and gated object columns are computed once for the critic step and
 //!   the actor step, which both go through the same pre-update critic.
 //!
@@ -183,6 +183,21 @@ fn keep(g: f32, h: f32) -> f32 {
     f32::from_bits(g.to_bits() & ((h > 0.0) as u32).wrapping_neg())
 }
 
+/// Adds object row `r` (of sample `r / N_OBJECTS`) to the per-sample sums `sums`, which hold
+/// the samples before it: the first object's row starts its sample's sum (no zero-filled
+/// whole-batch array to read back; the same additions in the same order).
+#[inline(always)]
+fn add_object_row(sums: &mut Vec<f32>, row: &[f32], r: usize) {
+    if r.is_multiple_of(N_OBJECTS) {
+        sums.extend_from_slice(row);
+    } else {
+        let n = sums.len();
+        for (a, v) in sums[n - row.len()..].iter_mut().zip(row) {
+            *a += v;
+        }
+    }
+}
+
 /// Column sums of a row-major matrix with `n` columns.
 #[inline(always)]
 fn col_sums(x: &[f32], n: usize) -> Vec<f32> {
@@ -223,11 +238,36 @@ fn relu_mask(g: &mut [f32], h: &[f32]) {
     }
 }
 
-/// Whether the CPU has AVX2 and FMA (checked once).
-#[cfg(target_arch = "x86_64")]
-fn avx2() -> bool {
-    static HAS: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *HAS.get_or_init(|| is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma"))
+/// Which build of the fused passes the CPU runs.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Simd {
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    Generic,
+}
+
+/// The widest build of the fused passes this CPU has (checked once).
+fn simd() -> Simd {
+    static HAS: std::sync::OnceLock<Simd> = std::sync::OnceLock::new();
+    *HAS.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            let f = || is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+            if f()
+                && is_x86_feature_detected!("avx512f")
+                && is_x86_feature_detected!("avx512bw")
+                && is_x86_feature_detected!("avx512vl")
+            {
+                return Simd::Avx512;
+            }
+            if f() {
+                return Simd::Avx2;
+            }
+        }
+        Simd::Generic
+    })
 }
 
 fn sigmoid(x: f32) -> f32 {
@@ -450,16 +490,25 @@ impl HostNet {
 
     /// The rest of the forward pass: `shared` `[b, ns]` (the critic's ends with the action).
     pub(crate) fn forward(&self, p: &ObjPart, shared: &[f32]) -> Forward {
-        #[cfg(target_arch = "x86_64")]
-        if avx2() {
-            // SAFETY: the CPU has AVX2 and FMA.
-            return unsafe { self.forward_avx2(p, shared) };
+        match simd() {
+            // SAFETY: simd() checked the CPU's features.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe { self.forward_avx512(p, shared) },
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => unsafe { self.forward_avx2(p, shared) },
+            Simd::Generic => self.forward_impl(p, shared),
         }
+    }
+
+    /// [`HostNet::forward`] compiled for AVX-512: the same operations (no contraction into
+    /// FMA), so the same results, in 16-wide instead of 4-wide vectors.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+    unsafe fn forward_avx512(&self, p: &ObjPart, shared: &[f32]) -> Forward {
         self.forward_impl(p, shared)
     }
 
-    /// [`HostNet::forward`] compiled for AVX2: the same operations (no contraction into FMA),
-    /// so the same results, in 8-wide instead of 4-wide vectors.
+    /// [`HostNet::forward`] compiled for AVX2 (same results, see `forward_avx512`).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn forward_avx2(&self, p: &ObjPart, shared: &[f32]) -> Forward {
@@ -483,7 +532,7 @@ impl HostNet {
         bias_add(&mut s, &self.p.b1);
         let rows = b * N_OBJECTS;
         let (mut h1, mut h2) = (Filling::new(rows * h), Filling::new(rows * w));
-        let mut t = vec![0.0; b * w];
+        let mut t = Vec::with_capacity(b * w);
         for r0 in (0..rows).step_by(BLOCK_ROWS) {
             let nr = BLOCK_ROWS.min(rows - r0);
             let x = &p.xo[r0 * no..(r0 + nr) * no];
@@ -498,15 +547,14 @@ impl HostNet {
             let h2b = h2.product(r0 * w, (nr, w, h), (h1b, rm(h)), (&self.p.w2, rm(w)));
             // Bias, ReLU and the sum over objects in one pass.
             for (k, row) in h2b.chunks_exact_mut(w).enumerate() {
-                let sk = (r0 + k) / N_OBJECTS;
-                let tk = &mut t[sk * w..(sk + 1) * w];
-                for ((v, c), a) in row.iter_mut().zip(&self.p.b2).zip(tk) {
+                for (v, c) in row.iter_mut().zip(&self.p.b2) {
                     *v = (*v + c).max(0.0);
-                    *a += *v;
                 }
+                add_object_row(&mut t, row, r0 + k);
             }
         }
         let (h1, h2) = (h1.done(rows * h), h2.done(rows * w));
+        assert_eq!(t.len(), b * w, "every sample summed");
         let mut h3 = mm(&t, b, w, &self.p.w3, self.h3);
         bias_relu(&mut h3, &self.p.b3);
         let mut out = mm(&h3, b, self.h3, &self.p.w4, self.out);
@@ -525,15 +573,30 @@ impl HostNet {
     /// the per-object layers; with `obj` (the object columns) also every parameter gradient
     /// but the attention's and the shared rows'.
     fn backward(&self, p: &ObjPart, f: &Forward, dout: &[f32], obj: Option<&[f32]>) -> Back {
-        #[cfg(target_arch = "x86_64")]
-        if avx2() {
-            // SAFETY: the CPU has AVX2 and FMA.
-            return unsafe { self.backward_avx2(p, f, dout, obj) };
+        match simd() {
+            // SAFETY: simd() checked the CPU's features.
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => unsafe { self.backward_avx512(p, f, dout, obj) },
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => unsafe { self.backward_avx2(p, f, dout, obj) },
+            Simd::Generic => self.backward_impl(p, f, dout, obj),
         }
+    }
+
+    /// [`HostNet::backward`] compiled for AVX-512 (same results, see `forward_avx512`).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,fma")]
+    unsafe fn backward_avx512(
+        &self,
+        p: &ObjPart,
+        f: &Forward,
+        dout: &[f32],
+        obj: Option<&[f32]>,
+    ) -> Back {
         self.backward_impl(p, f, dout, obj)
     }
 
-    /// [`HostNet::backward`] compiled for AVX2 (same results, see `forward_avx2`).
+    /// [`HostNet::backward`] compiled for AVX2 (same results, see `forward_avx512`).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     unsafe fn backward_avx2(
@@ -554,7 +617,7 @@ impl HostNet {
         let mut dz3 = mm_nt(dout, b, out, &self.p.w4, h3);
         relu_mask(&mut dz3, &f.h3);
         let dt = mm_nt(&dz3, b, h3, &self.p.w3, w);
-        let mut ds = vec![0.0; b * h];
+        let mut ds = Vec::with_capacity(b * h);
         let weights = obj.is_some();
         let (mut dw2, mut db2, mut dw1o) = (vec![0.0; h * w], vec![0.0; w], vec![0.0; no * h]);
         let mut datt = vec![0.0; if weights { b * no } else { 0 }];
@@ -592,11 +655,10 @@ impl HostNet {
                 .zip(h1b.chunks_exact(h))
                 .enumerate()
             {
-                let sk = (r0 + k) / N_OBJECTS;
-                for ((g, hv), a) in g.iter_mut().zip(hk).zip(&mut ds[sk * h..(sk + 1) * h]) {
+                for (g, hv) in g.iter_mut().zip(hk) {
                     *g = keep(*g, *hv);
-                    *a += *g;
                 }
+                add_object_row(&mut ds, g, r0 + k);
             }
             if let Some(obj) = obj {
                 let xob = &p.xo[r0 * no..(r0 + nr) * no];
@@ -619,6 +681,7 @@ impl HostNet {
                 }
             }
         }
+        assert_eq!(ds.len(), b * h, "every sample summed");
         let params = weights.then(|| {
             let head = [
                 mm_tn(&f.h3, b, h3, dout, out),
@@ -774,12 +837,14 @@ mod tests {
     use imagine_common::nets::packed::{N_OBJ_COLS, pack_states};
     use imagine_env::rng::Rng;
 
-    /// The AVX2 build of the fused passes computes the very same floats as the generic one.
+    /// The AVX-512 and AVX2 builds of the fused passes compute the very same floats as the
+    /// generic one.
     #[test]
     #[cfg(target_arch = "x86_64")]
-    fn avx2_build_gives_the_same_bits() {
-        if !avx2() {
-            eprintln!("no AVX2 on this CPU: nothing to compare");
+    fn simd_builds_give_the_same_bits() {
+        let has512 = simd() == Simd::Avx512;
+        if simd() == Simd::Generic {
+            eprintln!("neither AVX-512 nor AVX2 on this CPU: nothing to compare");
             return;
         }
         let mut rng = Rng::new(4);
@@ -795,19 +860,35 @@ mod tests {
         };
         let p = net.obj_part(&x);
         let generic = net.forward_impl(&p, &shared);
-        // SAFETY: avx2() checked the CPU.
-        let fast = unsafe { net.forward_avx2(&p, &shared) };
-        assert_eq!(
-            (&generic.h1, &generic.h2, &generic.out),
-            (&fast.h1, &fast.h2, &fast.out)
-        );
         let dout: Vec<f32> = (0..200 * ACTION_DIM)
             .map(|i| (i as f32 * 0.37).sin())
             .collect();
         let bg = net.backward_impl(&p, &generic, &dout, Some(&obj));
-        // SAFETY: as above.
-        let bf = unsafe { net.backward_avx2(&p, &generic, &dout, Some(&obj)) };
-        assert_eq!(bg.ds, bf.ds);
-        assert_eq!(bg.params, bf.params);
+        // SAFETY: simd() checked the CPU (AVX2 is part of both non-generic builds).
+        let mut builds = vec![unsafe {
+            (
+                net.forward_avx2(&p, &shared),
+                net.backward_avx2(&p, &generic, &dout, Some(&obj)),
+            )
+        }];
+        if has512 {
+            // SAFETY: as above, AVX-512 checked.
+            builds.push(unsafe {
+                (
+                    net.forward_avx512(&p, &shared),
+                    net.backward_avx512(&p, &generic, &dout, Some(&obj)),
+                )
+            });
+        } else {
+            eprintln!("no AVX-512 on this CPU: only the AVX2 build compared");
+        }
+        for (fast, bf) in builds {
+            assert_eq!(
+                (&generic.h1, &generic.h2, &generic.out),
+                (&fast.h1, &fast.h2, &fast.out)
+            );
+            assert_eq!(bg.ds, bf.ds);
+            assert_eq!(bg.params, bf.params);
+        }
     }
 }
