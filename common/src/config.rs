@@ -313,10 +313,10 @@ pub struct LearnerConfig {
     /// software adapter, e.g. Mesa's lavapipe: for tests). The actors always run on the CPU.
     pub device: String,
     /// On the CPU, compute the MA update with the host kernels (`learner/src/ddpg/host.rs`:
-    /// the same function as burn autodiff up to float rounding, ≈ 1.3× faster; ours). Default
-    /// false (burn autodiff, the reference): over 10 `learn-go` seeds the host kernels
-    /// reached the learning check later in 7 (README "Learning"), which is not explained yet.
-    /// No effect on other devices or for FA.
+    /// the same function as burn autodiff up to float rounding, ≈ 1.25× faster; ours). Default
+    /// true; false gives burn autodiff, the reference (over 20 paired `learn-go` seeds the two
+    /// reached the learning check equally fast, README "Learning"). No effect on other
+    /// devices or for FA.
     pub host_kernels: bool,
 }
 
@@ -324,7 +324,7 @@ impl Default for LearnerConfig {
     fn default() -> Self {
         LearnerConfig {
             device: "cpu".into(),
-            host_kernels: false,
+            host_kernels: true,
         }
     }
 }

@@ -2,9 +2,10 @@
 //! iceoryx2, with the learned reward function), reaches SR ≥ 0.8 on the 9 Go goals. The run uses
 //! the `learn-go` preset and stops as soon as an epoch's evaluation (3 episodes per train goal)
 //! gets there; it fails if the preset's 60 epochs or 15 minutes run out first. Measured on an idle
-//! 2-core Intel Xeon with AVX-512: 0.815 at epoch 23 after 144 s (the run is deterministic for a
-//! given seed, build and CPU, so the curve repeats there; over seeds 1–9 the epoch ranged from
-//! 11 to 39, README "Learning", so the epoch budget is the margin).
+//! 2-core Intel Xeon with AVX-512: 0.815 at epoch 36 after 252 s with the default host kernels
+//! (23 and 144 s with burn autodiff; the run is deterministic for a given seed, build and CPU, so
+//! the curve repeats there; over 20 seeds the epoch ranged from 11 to 39, README "Learning", so
+//! the epoch budget is the margin).
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

@@ -126,10 +126,10 @@ f1_type4,f1_type5,epochs_trained,best_epoch,seconds"
         "learner saw reward update 1"
     );
     assert!(learner.contains("training finished epochs=3"));
-    // The host kernels are opt-in (learner.host_kernels, README "Learning").
+    // The host kernels are the CPU default (learner.host_kernels, README "Learning").
     assert!(
-        learner.contains("host_kernels=false"),
-        "the default DDPG path is burn autodiff"
+        learner.contains("host_kernels=true"),
+        "the default DDPG path on the CPU is the host kernels"
     );
     // Nothing left behind.
     assert_nothing_left(&run);
