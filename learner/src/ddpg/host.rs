@@ -254,15 +254,14 @@ fn simd() -> Simd {
     *HAS.get_or_init(|| {
         #[cfg(target_arch = "x86_64")]
         {
-            let f = || is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
-            if f()
-                && is_x86_feature_detected!("avx512f")
+            let avx2 = is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma");
+            let avx512 = is_x86_feature_detected!("avx512f")
                 && is_x86_feature_detected!("avx512bw")
-                && is_x86_feature_detected!("avx512vl")
-            {
+                && is_x86_feature_detected!("avx512vl");
+            if avx2 && avx512 {
                 return Simd::Avx512;
             }
-            if f() {
+            if avx2 {
                 return Simd::Avx2;
             }
         }
