@@ -141,9 +141,8 @@ pub(crate) fn load(
             cfg.run.logical_workers
         )));
     }
-    let mut ddpg = Ddpg::from_state(&ck.ddpg, &cfg.policy, device)
+    let ddpg = Ddpg::from_state(&ck.ddpg, &cfg.policy, device)
         .map_err(|e| RoleError::Refused(format!("{}: {e}", file.display())))?;
-    ddpg.options.host_kernels &= cfg.learner.host_kernels;
     Ok(Some(Restored {
         counters: ck.counters,
         stats: ck.stats,

@@ -127,8 +127,7 @@ impl Learner {
         let paths = RunPaths::new(run_dir);
         let device = learner_device(&cfg)?;
         let mut rng = Rng::derive(cfg.run.seed, 0x1EA);
-        let mut ddpg = Ddpg::new(&cfg.policy, device.clone(), &mut rng);
-        ddpg.options.host_kernels &= cfg.learner.host_kernels;
+        let ddpg = Ddpg::new(&cfg.policy, device.clone(), &mut rng);
         let workers = cfg.run.logical_workers;
         let c = Counters {
             epoch: 0,
@@ -184,6 +183,8 @@ impl Learner {
             (l.ddpg, l.shards, l.c, l.stats) = (r.ddpg, r.shards, r.counters, r.stats);
             l.mark_boundary();
         }
+        // Fresh or restored, the update path follows this run's config.
+        l.ddpg.options.host_kernels &= l.cfg.learner.host_kernels;
         tracing::info!(
             host_kernels = l.ddpg.options.host_kernels,
             "DDPG update path (learner.host_kernels; burn autodiff when false)"

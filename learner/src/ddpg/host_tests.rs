@@ -280,7 +280,10 @@ fn host_and_burn_paths_follow_the_same_trajectory() {
         let err = n(&|i| h[i] - b[i]);
         let moved = n(&|i| b[i] - z[i]);
         eprintln!("{what}: trajectories differ by {err:.3e}, moved {moved:.3e}");
-        assert!(err <= 0.05 * moved, "{what}: {err} vs {moved}");
+        // Both paths round f32 sums in different orders; over these 30 updates that grew to
+        // 1.2e-6 of how far the parameters moved (2-core Xeon, 2026-12-15): 1e-4 leaves
+        // ~80x for other CPUs' kernels, far below any error in a derivative.
+        assert!(err <= 1e-4 * moved, "{what}: {err} vs {moved}");
     }
 }
 

@@ -15,7 +15,7 @@
 //! (`imagine_common::nets::packed`) when its precondition holds; the critic side (targets +
 //! critic step) runs on a second thread while this one does the actor step; and on the CPU the
 //! MA update can be computed by the host kernels of [`host`] (the same function written out
-//! around gemm calls, burn's Adam for the steps; the learner's `learner.host_kernels`, off by
+//! around gemm calls, burn's Adam for the steps; the learner's `learner.host_kernels`, on by
 //! default), burn autodiff staying the reference and the path of every other device.
 
 mod host;
