@@ -318,6 +318,14 @@ pub struct LearnerConfig {
     /// reached the learning check equally fast, README "Learning"). No effect on other
     /// devices or for FA.
     pub host_kernels: bool,
+    /// With the host kernels: each update's transitions split into this many consecutive
+    /// shards whose gradients are computed in parallel (one core each, as many at once as the
+    /// learner has cores) and added in shard order (ours; the authors' 6 MPI workers summed
+    /// theirs likewise). Default 6: one logical worker's 256 transitions per shard, measured
+    /// faster than one pass on 1 and 2 cores (README "Compute"). The update depends on this
+    /// value (float sums in another order) but never on the number of cores; 1 = one pass
+    /// over the batch with the two sides as two steps.
+    pub grad_shards: usize,
 }
 
 impl Default for LearnerConfig {
@@ -325,6 +333,7 @@ impl Default for LearnerConfig {
         LearnerConfig {
             device: "cpu".into(),
             host_kernels: true,
+            grad_shards: 6,
         }
     }
 }
@@ -634,6 +643,13 @@ impl Config {
             10_000_000,
             "episodes per shard",
         )?;
+        count(
+            "learner.grad_shards",
+            self.learner.grad_shards as u64,
+            1,
+            4096,
+            "gradient shards per update",
+        )?;
         for (key, spec) in [
             ("learner.device", self.learner.device_spec()),
             ("reward.device", self.reward.device_spec()),
@@ -804,6 +820,10 @@ mod tests {
             (
                 "[learner]\ndevice = \"tpu\"\n",
                 "learner.device: \"tpu\" is not a device (expected cpu, cuda[:N], wgpu[:N] or wgpu-cpu)",
+            ),
+            (
+                "[learner]\ngrad_shards = 0\n",
+                "learner.grad_shards: 0 is outside 1..=4096",
             ),
             (
                 "[reward]\ndevice = \"cuda:x\"\n",

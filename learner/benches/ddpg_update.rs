@@ -3,7 +3,9 @@
 //! `cargo bench -p imagine-learner --bench ddpg_update` runs the full benchmark (B = 1536 = 6 ×
 //! 256 and B = 256, every implementation variant, ≥ 10 timed iterations after warm-up); without
 //! `--bench` (e.g. `cargo test --benches`) it runs a tiny smoke pass. Options:
-//! `--threads N` (rayon threads, default 2), `--iters N`, `--warmup N`, `--variant NAME` (repeatable),
+//! `--threads N` (rayon threads, and the shard threads of `host+shards`; default 2),
+//! `--shards S` (gradient shards of the `host+shards` variant, default `learner.grad_shards`'s), `--shard-threads T`
+//! (threads computing them, default N), `--iters N`, `--warmup N`, `--variant NAME` (repeatable),
 //! `--batch B` (repeatable; B is split into shards of 256), `--device D` (`cpu` default,
 //! `cuda[:N]`, `wgpu[:N]`, `wgpu-cpu`; off the CPU only the variant the learner runs there,
 //! `device-default`: frozen critic, no packed inputs, one thread), `--no-tune-alloc` (keep glibc's
@@ -16,7 +18,7 @@
 
 use std::time::Instant;
 
-use imagine_common::config::PolicyConfig;
+use imagine_common::config::{LearnerConfig, PolicyConfig};
 use imagine_env::rng::Rng;
 use imagine_learner::ddpg::synthetic::OwnedBatch;
 use imagine_learner::{Batch, Ddpg, UpdateOptions};
@@ -58,16 +60,20 @@ fn main() {
     if batches.is_empty() {
         batches = if full { vec![1536, 256] } else { vec![32] };
     }
-    // (name, packed inputs, frozen critic, concurrent steps, host kernels)
+    // Gradient shards of the `host+shards` variant (`--shards S`, default the learner's).
+    let shards = num("--shards", LearnerConfig::default().grad_shards);
+    let shard_threads = num("--shard-threads", threads);
+    // (name, packed inputs, frozen critic, concurrent steps, host kernels, gradient shards)
     let all = [
-        ("device-default", false, true, false, false),
-        ("baseline", false, false, false, false),
-        ("frozen-critic", false, true, false, false),
-        ("fast-inputs", true, false, false, false),
-        ("fast+frozen", true, true, false, false),
-        ("all+concurrent", true, true, true, false),
-        ("host", true, true, false, true),
-        ("host+concurrent", true, true, true, true),
+        ("device-default", false, true, false, false, 1),
+        ("baseline", false, false, false, false, 1),
+        ("frozen-critic", false, true, false, false, 1),
+        ("fast-inputs", true, false, false, false, 1),
+        ("fast+frozen", true, true, false, false, 1),
+        ("all+concurrent", true, true, true, false, 1),
+        ("host", true, true, false, true, 1),
+        ("host+concurrent", true, true, true, true, 1),
+        ("host+shards", true, true, true, true, shards),
     ];
     let mut wanted = get("--variant");
     // `--device D` (cpu, cuda[:N], wgpu[:N], wgpu-cpu): where the networks live.
@@ -101,6 +107,9 @@ fn main() {
         "# concurrent    = critic side on a second thread; host = forward/backward by hand around gemm (ddpg/host.rs), burn's Adam; the others: burn autodiff"
     );
     println!(
+        "# host+shards   = host kernels on {shards} gradient shards computed by {shard_threads} threads (one gemm thread each), summed in shard order, then both Adam steps at once"
+    );
+    println!(
         "{:>5} {:<14} {:>9} {:>9} {:>9} {:>9} {:>8} {:>10} {:>10} {:>8}",
         "B",
         "variant",
@@ -120,7 +129,7 @@ fn main() {
             .map(|k| OwnedBatch::random((b - 256 * k).min(256), &mut rng))
             .collect();
         let views: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
-        for &(name, fast, freeze, concurrent, host) in &all {
+        for &(name, fast, freeze, concurrent, host, grad_shards) in &all {
             if !wanted.is_empty() && !wanted.iter().any(|w| w == name) {
                 continue;
             }
@@ -130,6 +139,8 @@ fn main() {
                 freeze_critic_in_actor: freeze,
                 concurrent_steps: concurrent,
                 host_kernels: host,
+                grad_shards,
+                shard_threads,
             };
             let mut ph: [Vec<f64>; 6] = Default::default();
             let mut cpu0 = 0.0;

@@ -184,10 +184,16 @@ impl Learner {
             l.mark_boundary();
         }
         // Fresh or restored, the update path follows this run's config.
-        l.ddpg.options.host_kernels &= l.cfg.learner.host_kernels;
+        let o = &mut l.ddpg.options;
+        o.host_kernels &= l.cfg.learner.host_kernels;
+        o.grad_shards = l.cfg.learner.grad_shards;
+        o.shard_threads = std::thread::available_parallelism().map_or(1, |n| n.get());
         tracing::info!(
-            host_kernels = l.ddpg.options.host_kernels,
-            "DDPG update path (learner.host_kernels; burn autodiff when false)"
+            host_kernels = o.host_kernels,
+            grad_shards = o.grad_shards,
+            shard_threads = o.shard_threads,
+            "DDPG update path (learner.host_kernels, burn autodiff when false; \
+             learner.grad_shards on the host kernels)"
         );
         Ok(l)
     }

@@ -58,10 +58,12 @@ fn refuse(e: RoleError) -> ExitCode {
     e.exit_code()
 }
 
-/// Each DDPG update runs its critic side and its actor step on two OS threads (concurrent
-/// steps), both calling gemm through the global rayon pool. On the 2-core machine a one-thread
-/// pool is fastest (182 vs 205 ms per update of 6 × 256, hindsight unchanged), so the pool gets
-/// half the cores. RAYON_NUM_THREADS overrides.
+/// Without gradient shards (`learner.grad_shards = 1`, or burn autodiff) each DDPG update runs
+/// its critic side and its actor step on two OS threads (concurrent steps), both calling gemm
+/// through the global rayon pool. On the 2-core machine a one-thread pool is fastest (182 vs
+/// 205 ms per update of 6 × 256, hindsight unchanged), so the pool gets half the cores. The
+/// sharded host path runs its shards on threads of its own, one per core, each shard's gemm on
+/// its thread. RAYON_NUM_THREADS overrides.
 fn gemm_threads() {
     if std::env::var_os("RAYON_NUM_THREADS").is_some() {
         return;

@@ -40,6 +40,20 @@ use imagine_env::playground::{ACTION_DIM, N_OBJECTS};
 /// update), and the backward pass needs no whole-batch array of per-object gradients.
 const BLOCK_ROWS: usize = 3 * 128;
 
+thread_local! {
+    /// Set while this thread computes a gradient shard ([`serial_gemm`]).
+    static SERIAL_GEMM: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// Run `f` with this thread's gemm calls on this thread alone (gemm splits only the output,
+/// never the inner dimension, so the results are the same either way).
+pub(crate) fn serial_gemm<R>(f: impl FnOnce() -> R) -> R {
+    let before = SERIAL_GEMM.replace(true);
+    let r = f();
+    SERIAL_GEMM.set(before);
+    r
+}
+
 /// C (`m × n`, row-major at `c`) = A·B, or C + A·B with `acc`; A is `m × k` with strides
 /// `(a_rs, a_cs)` (row, column), B is `k × n` with strides `(b_rs, b_cs)`.
 ///
@@ -60,8 +74,9 @@ unsafe fn gemm_raw(
     assert!(a.len() > (m - 1) * a_rs + (k - 1) * a_cs, "gemm lhs");
     assert!(b.len() > (k - 1) * b_rs + (n - 1) * b_cs, "gemm rhs");
     // Split over gemm's rayon threads only when the pool has several (the learner gives it half
-    // the cores; the other half runs the other step).
-    let par = if rayon::current_num_threads() > 1 {
+    // the cores; the other half runs the other step) and this thread is not one of the
+    // gradient shards' workers, which have a core each.
+    let par = if rayon::current_num_threads() > 1 && !SERIAL_GEMM.get() {
         gemm::Parallelism::Rayon(0)
     } else {
         gemm::Parallelism::None
@@ -324,6 +339,26 @@ pub(crate) struct PackedParams {
 
 /// Parameter gradients in the packed layout of a [`HostNet`].
 pub(crate) type Grads = PackedParams;
+
+impl PackedParams {
+    fn fields_mut(&mut self) -> [&mut Vec<f32>; 11] {
+        let p = self;
+        [
+            &mut p.wc, &mut p.bc, &mut p.w1s, &mut p.w1o, &mut p.b1, &mut p.w2, &mut p.b2,
+            &mut p.w3, &mut p.b3, &mut p.w4, &mut p.b4,
+        ]
+    }
+
+    /// self ← self + other, entry by entry (gradients of two shards of one batch).
+    pub(crate) fn add(&mut self, mut other: PackedParams) {
+        for (a, b) in self.fields_mut().into_iter().zip(other.fields_mut()) {
+            assert_eq!(a.len(), b.len(), "gradients of the same network");
+            for (x, y) in a.iter_mut().zip(b.iter()) {
+                *x += y;
+            }
+        }
+    }
+}
 
 /// The layers of an MA actor or critic.
 struct Layers<'a> {

@@ -113,10 +113,12 @@ fn host_gradients_equal_autodiff() {
     );
 
     let hb = HostBatch::new(&bs);
-    let nets = d.host_nets(&hb).expect("MA");
-    let critic = (&nets.critic, &nets.critic_part);
+    let nets = d.host_nets().expect("MA");
+    let part = nets.critic.obj_part(&hb.x());
+    let critic = (&nets.critic, &part);
     let targets = (&nets.targets.actor, &nets.targets.critic);
-    let ((hy, _, hc, hq, _), gc) = critic_side(targets, critic, &hb, &d.config);
+    let (sums, gc) = critic_side(targets, critic, &hb, &d.config);
+    let (hy, _, hc, hq, _) = sums.side(hb.len());
     let (ha, ga) = actor_side(&nets.actor, critic, &hb, &d.config);
     let (gpc, gpa) = d.host_grads(&nets, (gc, ga));
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-5 * b.abs().max(1.0);
@@ -209,8 +211,7 @@ fn host_path_falls_back_for_nonzero_delta_blocks_and_flat_networks() {
         ..PolicyConfig::default()
     };
     let mut fa = Ddpg::new(&cfg, Device::flex(), &mut Rng::new(1));
-    let o = OwnedBatch::random(8, &mut rng);
-    assert!(fa.host_nets(&HostBatch::new(&[o.batch()])).is_none());
+    assert!(fa.host_nets().is_none());
 }
 
 #[test]
@@ -303,5 +304,82 @@ fn the_burn_path_still_trains_after_host_updates() {
     }
     for (k, (b, a)) in before.1.iter().zip(&after.1).enumerate() {
         assert_ne!(b, a, "critic parameter {k} did not move on the burn path");
+    }
+}
+
+/// `n` host updates (a soft update after every fifth) with `grad_shards` shards computed by
+/// `threads` threads, from `d0`.
+fn sharded_run(d0: &Ddpg, bs: &[Batch], (shards, threads): (usize, usize), n: usize) -> Ddpg {
+    let mut d = d0.clone();
+    d.options.host_kernels = true;
+    d.options.grad_shards = shards;
+    d.options.shard_threads = threads;
+    for k in 0..n {
+        d.update(bs);
+        if k % 5 == 4 {
+            d.soft_update();
+        }
+    }
+    d
+}
+
+#[test]
+fn sharded_updates_do_not_depend_on_the_thread_count() {
+    let (d0, owned) = setup();
+    let bs: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
+    // 57 rows in 5 shards (11 or 12 rows, one shard across the two workers).
+    let one = sharded_run(&d0, &bs, (5, 1), 6);
+    for threads in [2, 3, 8] {
+        let many = sharded_run(&d0, &bs, (5, threads), 6);
+        assert_eq!(params(&many.actor), params(&one.actor), "{threads} threads");
+        assert_eq!(params(&many.critic), params(&one.critic), "{threads} threads");
+        assert_eq!(params(&many.target_critic), params(&one.target_critic));
+    }
+    // The statistics too, and more shards than rows is one row per shard.
+    let (mut a, mut b) = (one.clone(), one.clone());
+    a.options.shard_threads = 2;
+    let (sa, sb) = (a.update(&bs), b.update(&bs));
+    let figures = |s: UpdateStats| (s.critic_loss, s.actor_loss, s.mean_q, s.mean_target);
+    assert_eq!(figures(sa), figures(sb));
+    let mut c = one.clone();
+    c.options.grad_shards = 1000;
+    c.options.shard_threads = 2;
+    let sc = c.update(&bs);
+    assert!((sc.critic_loss - sb.critic_loss).abs() <= 1e-5 * sb.critic_loss.abs().max(1.0));
+}
+
+#[test]
+fn sharded_and_one_pass_updates_follow_the_same_trajectory() {
+    let (d0, owned) = setup();
+    let bs: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
+    let whole = sharded_run(&d0, &bs, (1, 1), 20);
+    let sharded = sharded_run(&d0, &bs, (4, 2), 20);
+    let flat = |v: Vec<Vec<f32>>| v.concat();
+    for (what, w, s, z) in [
+        (
+            "actor",
+            flat(params(&whole.actor)),
+            flat(params(&sharded.actor)),
+            flat(params(&d0.actor)),
+        ),
+        (
+            "critic",
+            flat(params(&whole.critic)),
+            flat(params(&sharded.critic)),
+            flat(params(&d0.critic)),
+        ),
+    ] {
+        let norm = |f: &dyn Fn(usize) -> f32| {
+            (0..w.len())
+                .map(|i| (f(i) as f64).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        };
+        let err = norm(&|i| s[i] - w[i]);
+        let moved = norm(&|i| w[i] - z[i]);
+        eprintln!("{what}: sharded and one pass differ by {err:.3e}, moved {moved:.3e}");
+        assert!(err > 0.0, "{what}: sums in another order should round differently");
+        // The same sums in another order, as between the host and burn paths (1e-4 there).
+        assert!(err <= 1e-4 * moved, "{what}: {err} vs {moved}");
     }
 }

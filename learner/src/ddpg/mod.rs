@@ -16,7 +16,8 @@
 //! critic step) runs on a second thread while this one does the actor step; and on the CPU the
 //! MA update can be computed by the host kernels of [`host`] (the same function written out
 //! around gemm calls, burn's Adam for the steps; the learner's `learner.host_kernels`, on by
-//! default), burn autodiff staying the reference and the path of every other device.
+//! default), burn autodiff staying the reference and the path of every other device; the host
+//! kernels split the batch into gradient shards computed on all cores (`learner.grad_shards`).
 
 mod host;
 mod host_step;
@@ -58,6 +59,13 @@ pub struct UpdateOptions {
     /// MA only: forward and backward written out around gemm calls on the host
     /// ([`host`]), burn's Adam for the steps; implies the packed inputs and the frozen critic.
     pub host_kernels: bool,
+    /// With the host kernels: split each update's transitions into this many consecutive
+    /// shards whose gradients are computed independently (each on one thread) and added in
+    /// shard order. 1 = one pass over the whole batch (the two sides as two steps). The
+    /// result depends on this count (float sums in another order), never on `shard_threads`.
+    pub grad_shards: usize,
+    /// Threads that compute the shards (1 = this thread alone).
+    pub shard_threads: usize,
 }
 
 impl Default for UpdateOptions {
@@ -67,6 +75,8 @@ impl Default for UpdateOptions {
             fast_inputs: true,
             concurrent_steps: true,
             host_kernels: true,
+            grad_shards: 1,
+            shard_threads: 1,
         }
     }
 }
@@ -86,6 +96,7 @@ impl UpdateOptions {
                 fast_inputs: false,
                 concurrent_steps: false,
                 host_kernels: false,
+                ..UpdateOptions::default()
             }
         }
     }
@@ -106,7 +117,7 @@ pub struct Batch<'a> {
     pub goals: &'a [f32],
 }
 
-impl Batch<'_> {
+impl<'a> Batch<'a> {
     /// Number of transitions; panics (a caller bug) if the slices disagree.
     pub fn len(&self) -> usize {
         let n = self.rewards.len();
@@ -120,6 +131,18 @@ impl Batch<'_> {
              [n × {ACTION_DIM}] actions, [n × {EMBED_DIM}] goals"
         );
         n
+    }
+
+    /// Rows `r` of this batch.
+    pub(crate) fn rows(&self, r: std::ops::Range<usize>) -> Batch<'a> {
+        let of = |d: usize| r.start * d..r.end * d;
+        Batch {
+            states: &self.states[of(STATE_DIM)],
+            actions: &self.actions[of(ACTION_DIM)],
+            rewards: &self.rewards[r.clone()],
+            next_states: &self.next_states[of(STATE_DIM)],
+            goals: &self.goals[of(EMBED_DIM)],
+        }
     }
 
     /// True when the batch has no transitions.
@@ -211,9 +234,10 @@ pub struct PhaseTimes {
     pub prepare_ms: f64,
     /// Target actor + target critic forward and the clamp.
     pub target_ms: f64,
-    /// Actor forward through the critic, backward, Adam step.
+    /// Actor forward through the critic, backward, Adam step (with gradient shards: the
+    /// shards' forward and backward added up, no Adam step).
     pub actor_ms: f64,
-    /// Critic forward, backward, Adam step.
+    /// Critic forward, backward, Adam step (with gradient shards, as `actor_ms`).
     pub critic_ms: f64,
     /// The whole update. With `concurrent_steps` the critic side and the actor step overlap,
     /// so this is less than the sum of the phases.
