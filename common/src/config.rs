@@ -321,10 +321,11 @@ pub struct LearnerConfig {
     /// With the host kernels: each update's transitions split into this many consecutive
     /// shards whose gradients are computed in parallel (one core each, as many at once as the
     /// learner has cores) and added in shard order (ours; the authors' 6 MPI workers summed
-    /// theirs likewise). Default 6: one logical worker's 256 transitions per shard, measured
-    /// faster than one pass on 1 and 2 cores (README "Compute"). The update depends on this
-    /// value (float sums in another order) but never on the number of cores; 1 = one pass
-    /// over the batch with the two sides as two steps.
+    /// theirs likewise). Default 1: one pass over the batch with the two sides as two
+    /// concurrent steps. 6 (one logical worker's 256 transitions each at the paper's settings)
+    /// was 5–10 % faster in the 2-core bench but not in the 2-core learner (README "The DDPG
+    /// update"); it is meant for machines with more cores. The update depends on this value
+    /// (float sums in another order) but never on the number of cores.
     pub grad_shards: usize,
 }
 
@@ -333,7 +334,7 @@ impl Default for LearnerConfig {
         LearnerConfig {
             device: "cpu".into(),
             host_kernels: true,
-            grad_shards: 6,
+            grad_shards: 1,
         }
     }
 }

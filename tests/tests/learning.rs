@@ -3,9 +3,10 @@
 //! the `learn-go` preset and stops as soon as an epoch's evaluation (3 episodes per train goal)
 //! gets there; it fails if the preset's 60 epochs or 15 minutes run out first. Measured on an idle
 //! 2-core Intel Xeon with AVX-512: 0.815 at epoch 36 after 252 s with the default host kernels
-//! (23 and 144 s with burn autodiff; the run is deterministic for a given seed, build and CPU, so
-//! the curve repeats there; over 20 seeds the epoch ranged from 11 to 39, README "Learning", so
-//! the epoch budget is the margin).
+//! (17 and 113 s with `learner.grad_shards = 6`, 23 and 144 s with burn autodiff; the run is
+//! deterministic for a given seed, build and CPU, so the curve repeats there; over 15–20 seeds
+//! per path the epoch ranged from 11 to 39, README "Learning", so the
+//! epoch budget is the margin).
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

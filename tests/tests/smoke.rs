@@ -131,10 +131,10 @@ f1_type4,f1_type5,epochs_trained,best_epoch,seconds"
         learner.contains("host_kernels=true"),
         "the default DDPG path on the CPU is the host kernels"
     );
-    // … on 6 gradient shards (learner.grad_shards, README "The DDPG update").
+    // … on the smoke preset's 6 gradient shards (learner.grad_shards, README "The DDPG update").
     assert!(
         learner.contains("grad_shards=6"),
-        "the host kernels split each update into the default 6 gradient shards"
+        "the host kernels split each update into the preset's 6 gradient shards"
     );
     // Nothing left behind.
     assert_nothing_left(&run);

@@ -5,13 +5,13 @@
 //! Playground transitions); otherwise the burn path runs.
 //!
 //! Gradient shards ([`super::UpdateOptions::grad_shards`], the learner's `learner.grad_shards`,
-//! default 6): the transitions are split into consecutive shards, each packed and computed
+//! default 1, i.e. none): the transitions are split into consecutive shards, each packed and computed
 //! (both sides, forward and backward) by one thread with its gemm calls on that thread, as
 //! many at once as there are shard threads; each network's shard gradients are then added in
 //! shard order and stepped by Adam. The paper's 6 MPI workers summed their gradients the same
 //! way. The order of the sums is fixed by the shard count, so the thread count changes the
 //! speed and never the bits (tested); a different shard count rounds differently (1e-6 of
-//! a 20-update trajectory, tested). Why the default is 6 and not the one pass: docs/ddpg.md §6.
+//! a 20-update trajectory, tested). What they gain and where: docs/ddpg.md §6.
 
 use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};
