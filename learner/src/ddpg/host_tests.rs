@@ -332,7 +332,11 @@ fn sharded_updates_do_not_depend_on_the_thread_count() {
     for threads in [2, 3, 8] {
         let many = sharded_run(&d0, &bs, (5, threads), 6);
         assert_eq!(params(&many.actor), params(&one.actor), "{threads} threads");
-        assert_eq!(params(&many.critic), params(&one.critic), "{threads} threads");
+        assert_eq!(
+            params(&many.critic),
+            params(&one.critic),
+            "{threads} threads"
+        );
         assert_eq!(params(&many.target_critic), params(&one.target_critic));
     }
     // The statistics too, and more shards than rows is one row per shard.
@@ -378,7 +382,10 @@ fn sharded_and_one_pass_updates_follow_the_same_trajectory() {
         let err = norm(&|i| s[i] - w[i]);
         let moved = norm(&|i| w[i] - z[i]);
         eprintln!("{what}: sharded and one pass differ by {err:.3e}, moved {moved:.3e}");
-        assert!(err > 0.0, "{what}: sums in another order should round differently");
+        assert!(
+            err > 0.0,
+            "{what}: sums in another order should round differently"
+        );
         // The same sums in another order, as between the host and burn paths (1e-4 there).
         assert!(err <= 1e-4 * moved, "{what}: {err} vs {moved}");
     }
