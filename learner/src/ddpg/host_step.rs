@@ -276,7 +276,7 @@ fn sharded(
     config: &PolicyConfig,
     (shards, threads): (usize, usize),
 ) -> Vec<ShardOut> {
-    let shards = shards.clamp(1, n);
+    let shards = shards.min(n).max(1);
     let outs: Vec<Mutex<Option<ShardOut>>> = (0..shards).map(|_| Mutex::new(None)).collect();
     let next = AtomicUsize::new(0);
     let work = || {
@@ -293,7 +293,7 @@ fn sharded(
         })
     };
     std::thread::scope(|sc| {
-        for _ in 1..threads.clamp(1, shards) {
+        for _ in 1..threads.min(shards) {
             sc.spawn(work);
         }
         work();
