@@ -17,7 +17,8 @@
 //! MA update can be computed by the host kernels of [`host`] (the same function written out
 //! around gemm calls, burn's Adam for the steps; the learner's `learner.host_kernels`, on by
 //! default), burn autodiff staying the reference and the path of every other device; the host
-//! kernels split the batch into gradient shards computed on all cores (`learner.grad_shards`).
+//! kernels can split the batch into gradient shards computed on all cores
+//! (`learner.grad_shards`, off by default).
 
 mod host;
 mod host_step;
