@@ -243,6 +243,32 @@ fn host_target_copies_follow_the_soft_update() {
     );
 }
 
+/// Per network (actor, critic): ‖got − want‖ and how far `want` moved from `start`, ‖want − start‖.
+fn trajectory_gap(want: &Ddpg, got: &Ddpg, start: &Ddpg) -> [(&'static str, f64, f64); 2] {
+    let norm = |a: &[f32], b: &[f32]| {
+        a.iter()
+            .zip(b)
+            .map(|(x, y)| ((x - y) as f64).powi(2))
+            .sum::<f64>()
+            .sqrt()
+    };
+    let gap = |w: Vec<Vec<f32>>, g: Vec<Vec<f32>>, z: Vec<Vec<f32>>| {
+        let (w, g, z) = (w.concat(), g.concat(), z.concat());
+        (norm(&g, &w), norm(&w, &z))
+    };
+    let (ea, ma) = gap(
+        params(&want.actor),
+        params(&got.actor),
+        params(&start.actor),
+    );
+    let (ec, mc) = gap(
+        params(&want.critic),
+        params(&got.critic),
+        params(&start.critic),
+    );
+    [("actor", ea, ma), ("critic", ec, mc)]
+}
+
 #[test]
 fn host_and_burn_paths_follow_the_same_trajectory() {
     let (d0, owned) = setup();
@@ -257,29 +283,7 @@ fn host_and_burn_paths_follow_the_same_trajectory() {
             host.soft_update();
         }
     }
-    let flat = |v: Vec<Vec<f32>>| v.concat();
-    for (what, b, h, z) in [
-        (
-            "actor",
-            flat(params(&burn.actor)),
-            flat(params(&host.actor)),
-            flat(params(&d0.actor)),
-        ),
-        (
-            "critic",
-            flat(params(&burn.critic)),
-            flat(params(&host.critic)),
-            flat(params(&d0.critic)),
-        ),
-    ] {
-        let n = |f: &dyn Fn(usize) -> f32| {
-            (0..b.len())
-                .map(|i| (f(i) as f64).powi(2))
-                .sum::<f64>()
-                .sqrt()
-        };
-        let err = n(&|i| h[i] - b[i]);
-        let moved = n(&|i| b[i] - z[i]);
+    for (what, err, moved) in trajectory_gap(&burn, &host, &d0) {
         eprintln!("{what}: trajectories differ by {err:.3e}, moved {moved:.3e}");
         // Both paths round f32 sums in different orders; over these 30 updates that grew to
         // 1.2e-6 of how far the parameters moved (2-core Xeon, 2026-12-15): 1e-4 leaves
@@ -358,29 +362,7 @@ fn sharded_and_one_pass_updates_follow_the_same_trajectory() {
     let bs: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
     let whole = sharded_run(&d0, &bs, (1, 1), 20);
     let sharded = sharded_run(&d0, &bs, (4, 2), 20);
-    let flat = |v: Vec<Vec<f32>>| v.concat();
-    for (what, w, s, z) in [
-        (
-            "actor",
-            flat(params(&whole.actor)),
-            flat(params(&sharded.actor)),
-            flat(params(&d0.actor)),
-        ),
-        (
-            "critic",
-            flat(params(&whole.critic)),
-            flat(params(&sharded.critic)),
-            flat(params(&d0.critic)),
-        ),
-    ] {
-        let norm = |f: &dyn Fn(usize) -> f32| {
-            (0..w.len())
-                .map(|i| (f(i) as f64).powi(2))
-                .sum::<f64>()
-                .sqrt()
-        };
-        let err = norm(&|i| s[i] - w[i]);
-        let moved = norm(&|i| w[i] - z[i]);
+    for (what, err, moved) in trajectory_gap(&whole, &sharded, &d0) {
         eprintln!("{what}: sharded and one pass differ by {err:.3e}, moved {moved:.3e}");
         assert!(
             err > 0.0,
