@@ -47,6 +47,45 @@ pub fn zero_blocks_are_zero(states: &[f32]) -> bool {
     })
 }
 
+/// Is every object's type block (the first [`N_TYPES`] of its features) exactly one-hot, in
+/// every state? Always true of Playground states; the learner's host kernels then read the
+/// block as a row index ([`split_types`]) instead of multiplying by it.
+pub fn types_are_one_hot(states: &[f32]) -> bool {
+    states.chunks_exact(STATE_DIM).all(|s| {
+        (0..N_OBJECTS).all(|i| {
+            let mut ones = 0;
+            for &v in &s[obj_offset(i)..obj_offset(i) + N_TYPES] {
+                if v == 1.0 {
+                    ones += 1;
+                } else if v != 0.0 {
+                    return false;
+                }
+            }
+            ones == 1
+        })
+    })
+}
+
+/// Packed object columns `[R, 43]` ([`pack_states`]) → (each row's type index, the other
+/// [`N_OBJ_COLS`] − [`N_TYPES`] columns `[R, 11]`), or None when a row's type block is not
+/// exactly one-hot. The type block comes first in the packed columns.
+pub fn split_types(obj: &[f32]) -> Option<(Vec<u32>, Vec<f32>)> {
+    let rows = obj.len() / N_OBJ_COLS;
+    let mut types = Vec::with_capacity(rows);
+    let mut dense = Vec::with_capacity(rows * (N_OBJ_COLS - N_TYPES));
+    for row in obj.chunks_exact(N_OBJ_COLS) {
+        let (t, rest) = row.split_at(N_TYPES);
+        let hot = t.iter().position(|&v| v == 1.0)?;
+        let others_zero = t.iter().enumerate().all(|(j, &v)| j == hot || v == 0.0);
+        if !others_zero {
+            return None;
+        }
+        types.push(hot as u32);
+        dense.extend_from_slice(rest);
+    }
+    Some((types, dense))
+}
+
 /// Row-major `[B, 240]` states → (body/Δbody `[B, 6]`, per-object columns `[B·3, 43]`).
 pub fn pack_states(states: &[f32]) -> (Vec<f32>, Vec<f32>) {
     let b = states.len() / STATE_DIM;
@@ -180,4 +219,60 @@ pub fn critic_ranges() -> [Range<usize>; 5] {
         ACTOR_COLS[1].clone(),
         ACTOR_COLS[2].clone(),
     ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two states whose objects have types 3, 0, 31 and 7, 7, 12, other entries 0.25 · column.
+    fn states() -> Vec<f32> {
+        let mut s = vec![0.0; 2 * STATE_DIM];
+        for (row, types) in s.chunks_exact_mut(STATE_DIM).zip([[3, 0, 31], [7, 7, 12]]) {
+            for (j, v) in row.iter_mut().enumerate() {
+                *v = 0.25 * j as f32;
+            }
+            for (i, t) in types.into_iter().enumerate() {
+                let o = obj_offset(i);
+                row[o..o + N_TYPES].fill(0.0);
+                row[o + t] = 1.0;
+                let d = OBS_DIM + o;
+                row[d..d + N_TYPES].fill(0.0);
+                row[d + OFF_RGB..d + OFF_GRASPED].fill(0.0);
+            }
+        }
+        s
+    }
+
+    #[test]
+    fn split_types_reads_the_one_hot_block_as_an_index() {
+        let s = states();
+        assert!(types_are_one_hot(&s) && zero_blocks_are_zero(&s));
+        let (_, obj) = pack_states(&s);
+        let (types, dense) = split_types(&obj).expect("one-hot");
+        assert_eq!(types, [3, 0, 31, 7, 7, 12]);
+        let rest: Vec<f32> = obj
+            .chunks_exact(N_OBJ_COLS)
+            .flat_map(|r| r[N_TYPES..].to_vec())
+            .collect();
+        assert_eq!(dense, rest);
+    }
+
+    #[test]
+    fn blocks_that_are_not_one_hot_are_refused() {
+        let o = obj_offset(2);
+        for (what, change) in [("two types", 1.0f32), ("a fraction", 0.5), ("no type", 0.0)] {
+            let mut s = states();
+            // Object 2 of the second state has type 12.
+            let t = STATE_DIM + o;
+            if change == 0.0 {
+                s[t + 12] = 0.0;
+            } else {
+                s[t + 4] = change;
+            }
+            assert!(!types_are_one_hot(&s), "{what}");
+            let (_, obj) = pack_states(&s);
+            assert!(split_types(&obj).is_none(), "{what}");
+        }
+    }
 }

@@ -16,7 +16,12 @@
 //! - the fused passes are compiled for AVX-512 and AVX2 as well and chosen at run time (same
 //!   operations, so the same results);
 //! - the critic's attention and gated object columns are computed once for the critic step and
-//!   the actor step, which both go through the same pre-update critic.
+//!   the actor step, which both go through the same pre-update critic;
+//! - the one-hot type block (32 of an object's 43 packed columns) is read as a row index: its
+//!   part of the first layer, att_type · W₁[type], is one scaled row added in the fused pass,
+//!   and backward one scaled row added to W₁[type]'s gradient and one dot product for the
+//!   attention gradient, instead of three products with k = 43 (−7.6 % of the update's
+//!   FLOPs; the same function, summed in another order).
 //!
 //! Layout: row-major `f32`; rows are samples, or (sample, object) pairs in sample-major order.
 //! A network's parameters are read from its burn module once per update ([`HostNet::actor`],
@@ -32,6 +37,7 @@ use burn::prelude::*;
 
 use imagine_common::nets::packed::{ACTOR_COLS, N_SHARED, critic_ranges};
 use imagine_common::nets::{Actor, Critic, EMBED_DIM};
+use imagine_env::grammar::N_TYPES;
 use imagine_env::playground::{ACTION_DIM, N_OBJECTS};
 
 /// Object rows of a block: the per-object layers run block by block so that each block's
@@ -213,6 +219,25 @@ fn add_object_row(sums: &mut Vec<f32>, row: &[f32], r: usize) {
     }
 }
 
+/// Σ a·b in 16 interleaved partial sums added up in a fixed order: the same bits in every
+/// build of the fused passes, and vectorisable (a single running sum is not).
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    const L: usize = 16;
+    let mut acc = [0.0f32; L];
+    let (ac, bc) = (a.chunks_exact(L), b.chunks_exact(L));
+    let (ar, br) = (ac.remainder(), bc.remainder());
+    for (x, y) in ac.zip(bc) {
+        for j in 0..L {
+            acc[j] += x[j] * y[j];
+        }
+    }
+    for (j, (x, y)) in ar.iter().zip(br).enumerate() {
+        acc[j] += x * y;
+    }
+    acc.iter().sum()
+}
+
 /// Column sums of a row-major matrix with `n` columns.
 #[inline(always)]
 fn col_sums(x: &[f32], n: usize) -> Vec<f32> {
@@ -311,6 +336,7 @@ pub(crate) struct HostNet {
     /// Full input width of the cast and first layer (84 actor, 87 critic).
     n_full: usize,
     ns: usize,
+    /// Object columns: the one-hot type block ([`N_TYPES`]) and the `no − N_TYPES` dense ones.
     no: usize,
     h: usize,
     w: usize,
@@ -324,7 +350,8 @@ pub(crate) struct PackedParams {
     /// Attention cast, `[100, ns + no]`, and its bias.
     wc: Vec<f32>,
     bc: Vec<f32>,
-    /// First per-object layer: shared rows `[ns, h]`, object rows `[no, h]`, bias `[h]`.
+    /// First per-object layer: shared rows `[ns, h]`, object rows `[no, h]` (the type rows
+    /// first), bias `[h]`.
     w1s: Vec<f32>,
     w1o: Vec<f32>,
     b1: Vec<f32>,
@@ -459,13 +486,21 @@ impl HostNet {
     fn n_in(&self) -> usize {
         self.ns + self.no
     }
+
+    /// Dense (not one-hot) object columns.
+    fn nd(&self) -> usize {
+        self.no - N_TYPES
+    }
 }
 
-/// The per-object packed inputs of `b` samples: object columns `[b·3, 43]` and goal embeddings
-/// `[b, 100]` (the shared columns are passed on their own: the critic's end with the action).
+/// The per-object packed inputs of `b` samples: each object row's type index `[b·3]`, its
+/// dense columns `[b·3, 11]` (the packed object columns after the one-hot block) and the goal
+/// embeddings `[b, 100]` (the shared columns are passed on their own: the critic's end with
+/// the action).
 #[derive(Clone, Copy)]
 pub(crate) struct HostInputs<'a> {
-    pub obj: &'a [f32],
+    pub types: &'a [u32],
+    pub dense: &'a [f32],
     pub goals: &'a [f32],
 }
 
@@ -475,11 +510,14 @@ impl HostInputs<'_> {
     }
 }
 
-/// What depends only on the goals and the object columns: attention `[b, n_in]` and the gated
-/// object columns `[b·3, no]`.
+/// What depends only on the goals and the object columns: attention `[b, n_in]`, the gated
+/// dense object columns `[b·3, no − 32]`, and per object row its type and the type column's
+/// attention (its gated one-hot entry).
 pub(crate) struct ObjPart {
     att: Vec<f32>,
     xo: Vec<f32>,
+    ty: Vec<u32>,
+    ta: Vec<f32>,
 }
 
 /// The activations a backward pass needs.
@@ -507,19 +545,34 @@ struct Back {
 impl HostNet {
     /// Attention and the gated object columns.
     pub(crate) fn obj_part(&self, x: &HostInputs) -> ObjPart {
-        let (b, n_in, no) = (x.rows(), self.n_in(), self.no);
+        let (b, n_in, nd) = (x.rows(), self.n_in(), self.nd());
         let mut att = mm(x.goals, b, EMBED_DIM, &self.p.wc, n_in);
         for row in att.chunks_exact_mut(n_in) {
             for (v, c) in row.iter_mut().zip(&self.p.bc) {
                 *v = sigmoid(*v + c);
             }
         }
-        let mut xo = Vec::with_capacity(b * N_OBJECTS * no);
-        for (k, src) in x.obj.chunks_exact(no).enumerate() {
+        let rows = b * N_OBJECTS;
+        assert_eq!(x.types.len(), rows, "a type per object row");
+        let (mut xo, mut ta) = (Vec::with_capacity(rows * nd), Vec::with_capacity(rows));
+        for (k, (src, &t)) in x.dense.chunks_exact(nd).zip(x.types).enumerate() {
             let a = &att[(k / N_OBJECTS) * n_in + self.ns..(k / N_OBJECTS + 1) * n_in];
-            xo.extend(src.iter().zip(a).map(|(s, a)| s * a));
+            ta.push(a[t as usize]);
+            xo.extend(src.iter().zip(&a[N_TYPES..]).map(|(s, a)| s * a));
         }
-        ObjPart { att, xo }
+        ObjPart {
+            att,
+            xo,
+            ty: x.types.to_vec(),
+            ta,
+        }
+    }
+
+    /// The first layer's rows of type `t`.
+    #[inline(always)]
+    fn w1_type(&self, t: u32) -> &[f32] {
+        let h = self.h;
+        &self.p.w1o[t as usize * h..(t as usize + 1) * h]
     }
 
     /// The rest of the forward pass: `shared` `[b, ns]` (the critic's ends with the action).
@@ -551,7 +604,7 @@ impl HostNet {
 
     #[inline(always)]
     fn forward_impl(&self, p: &ObjPart, shared: &[f32]) -> Forward {
-        let (ns, no, n_in, h, w) = (self.ns, self.no, self.n_in(), self.h, self.w);
+        let (ns, nd, n_in, h, w) = (self.ns, self.nd(), self.n_in(), self.h, self.w);
         let b = shared.len() / ns;
         let mut xs = Vec::with_capacity(b * ns);
         for (k, s) in shared.chunks_exact(ns).enumerate() {
@@ -569,12 +622,15 @@ impl HostNet {
         let mut t = Vec::with_capacity(b * w);
         for r0 in (0..rows).step_by(BLOCK_ROWS) {
             let nr = BLOCK_ROWS.min(rows - r0);
-            let x = &p.xo[r0 * no..(r0 + nr) * no];
-            let h1b = h1.product(r0 * h, (nr, h, no), (x, rm(no)), (&self.p.w1o, rm(h)));
+            let x = &p.xo[r0 * nd..(r0 + nr) * nd];
+            let w1d = &self.p.w1o[N_TYPES * h..];
+            let h1b = h1.product(r0 * h, (nr, h, nd), (x, rm(nd)), (w1d, rm(h)));
+            // The type's scaled row and the shared part, then ReLU, in one pass.
             for (k, row) in h1b.chunks_exact_mut(h).enumerate() {
-                let sk = (r0 + k) / N_OBJECTS;
-                for (v, c) in row.iter_mut().zip(&s[sk * h..(sk + 1) * h]) {
-                    *v = (*v + c).max(0.0);
+                let (r, sk) = (r0 + k, (r0 + k) / N_OBJECTS);
+                let (a, wt) = (p.ta[r], self.w1_type(p.ty[r]));
+                for ((v, c), wt) in row.iter_mut().zip(&s[sk * h..(sk + 1) * h]).zip(wt) {
+                    *v = (*v + a * wt + c).max(0.0);
                 }
             }
             let h1b = &*h1b;
@@ -604,8 +660,8 @@ impl HostNet {
     }
 
     /// Back from the output gradient `dout` `[b, out]` through the head and, block by block,
-    /// the per-object layers; with `obj` (the object columns) also every parameter gradient
-    /// but the attention's and the shared rows'.
+    /// the per-object layers; with `obj` (the dense object columns) also every parameter
+    /// gradient but the attention's and the shared rows'.
     fn backward(&self, p: &ObjPart, f: &Forward, dout: &[f32], obj: Option<&[f32]>) -> Back {
         match simd() {
             // SAFETY: simd() checked the CPU's features.
@@ -645,7 +701,7 @@ impl HostNet {
 
     #[inline(always)]
     fn backward_impl(&self, p: &ObjPart, f: &Forward, dout: &[f32], obj: Option<&[f32]>) -> Back {
-        let (no, h, w, h3, out) = (self.no, self.h, self.w, self.h3, self.out);
+        let (no, nd, h, w, h3, out) = (self.no, self.nd(), self.h, self.w, self.h3, self.out);
         let b = dout.len() / out;
         let rows = b * N_OBJECTS;
         let mut dz3 = mm_nt(dout, b, out, &self.p.w4, h3);
@@ -657,7 +713,7 @@ impl HostNet {
         let mut datt = vec![0.0; if weights { b * no } else { 0 }];
         let mut dz2 = vec![0.0; BLOCK_ROWS * w];
         let mut dz1 = vec![0.0; BLOCK_ROWS * h];
-        let mut dxo = vec![0.0; BLOCK_ROWS * no];
+        let mut dxo = vec![0.0; BLOCK_ROWS * nd];
         for r0 in (0..rows).step_by(BLOCK_ROWS) {
             let nr = BLOCK_ROWS.min(rows - r0);
             let (dz2b, dz1b) = (&mut dz2[..nr * w], &mut dz1[..nr * h]);
@@ -695,22 +751,31 @@ impl HostNet {
                 add_object_row(&mut ds, g, r0 + k);
             }
             if let Some(obj) = obj {
-                let xob = &p.xo[r0 * no..(r0 + nr) * no];
-                gemm_into(&mut dw1o, (no, h, nr), (xob, tr(no)), (dz1b, rm(h)), true);
-                // d att_o = Σ over objects of d(x ⊙ att) ⊙ x.
-                let dxob = &mut dxo[..nr * no];
-                gemm_into(
-                    dxob,
-                    (nr, no, h),
-                    (dz1b, rm(h)),
-                    (&self.p.w1o, tr(h)),
-                    false,
-                );
-                let ob = &obj[r0 * no..(r0 + nr) * no];
-                for (k, (g, o)) in dxob.chunks_exact(no).zip(ob.chunks_exact(no)).enumerate() {
-                    let sk = (r0 + k) / N_OBJECTS;
-                    for ((a, g), o) in datt[sk * no..(sk + 1) * no].iter_mut().zip(g).zip(o) {
+                let xob = &p.xo[r0 * nd..(r0 + nr) * nd];
+                let w1d = &self.p.w1o[N_TYPES * h..];
+                let dw1d = &mut dw1o[N_TYPES * h..];
+                gemm_into(dw1d, (nd, h, nr), (xob, tr(nd)), (dz1b, rm(h)), true);
+                // d att_o = Σ over objects of d(x ⊙ att) ⊙ x: dense columns by a product, the
+                // type column (x = 1) by a dot product; the other type columns get 0.
+                let dxob = &mut dxo[..nr * nd];
+                gemm_into(dxob, (nr, nd, h), (dz1b, rm(h)), (w1d, tr(h)), false);
+                let ob = &obj[r0 * nd..(r0 + nr) * nd];
+                for (k, ((g, o), dz)) in dxob
+                    .chunks_exact(nd)
+                    .zip(ob.chunks_exact(nd))
+                    .zip(dz1b.chunks_exact(h))
+                    .enumerate()
+                {
+                    let (r, sk) = (r0 + k, (r0 + k) / N_OBJECTS);
+                    let t = p.ty[r] as usize;
+                    let da = &mut datt[sk * no..(sk + 1) * no];
+                    da[t] += dot(dz, self.w1_type(p.ty[r]));
+                    for ((a, g), o) in da[N_TYPES..].iter_mut().zip(g).zip(o) {
                         *a += g * o;
+                    }
+                    let a = p.ta[r];
+                    for (gw, d) in dw1o[t * h..(t + 1) * h].iter_mut().zip(dz) {
+                        *gw += a * d;
                     }
                 }
             }
@@ -755,7 +820,7 @@ impl HostNet {
         dout: &[f32],
     ) -> Grads {
         let (ns, no, n_in, h) = (self.ns, self.no, self.n_in(), self.h);
-        let Back { ds, params } = self.backward(p, f, dout, Some(x.obj));
+        let Back { ds, params } = self.backward(p, f, dout, Some(x.dense));
         let ([w4, b4, w3, b3, w2, b2], w1o, datt_o) = params.expect("asked for");
         let b = ds.len() / h;
         let w1s = mm_tn(&f.xs, b, ns, &ds, h);
@@ -868,7 +933,7 @@ pub(crate) fn with_actions(shared: &[f32], actions: &[f32]) -> Vec<f32> {
 mod tests {
     use super::*;
     use imagine_common::nets::ActorConfig;
-    use imagine_common::nets::packed::{N_OBJ_COLS, pack_states};
+    use imagine_common::nets::packed::{N_OBJ_COLS, pack_states, split_types};
     use imagine_env::rng::Rng;
 
     /// The AVX-512 and AVX2 builds of the fused passes compute the very same floats as the
@@ -888,8 +953,10 @@ mod tests {
         let net = HostNet::actor(&a);
         let (shared, obj) = pack_states(&o.s);
         assert_eq!(obj.len(), 200 * N_OBJECTS * N_OBJ_COLS);
+        let (types, obj) = split_types(&obj).expect("synthetic types are one-hot");
         let x = HostInputs {
-            obj: &obj,
+            types: &types,
+            dense: &obj,
             goals: &o.g,
         };
         let p = net.obj_part(&x);

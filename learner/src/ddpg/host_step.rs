@@ -2,7 +2,8 @@
 //! as [`super::losses`] (target, critic, actor through the pre-update critic), differentiated
 //! by hand, then burn's Adam steps. Chosen by [`super::UpdateOptions::host_kernels`] on the CPU
 //! when every state and next state has zero Δ one-hot and Δ RGB blocks (always true of
-//! Playground transitions); otherwise the burn path runs.
+//! Playground transitions) and every object's type block is one-hot (also always true);
+//! otherwise the burn path runs.
 //!
 //! Gradient shards ([`super::UpdateOptions::grad_shards`], the learner's `learner.grad_shards`,
 //! default 1, i.e. none): the transitions are split into consecutive shards, each packed and computed
@@ -19,7 +20,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 use imagine_common::config::PolicyConfig;
-use imagine_common::nets::packed::{N_SHARED, pack_states};
+use imagine_common::nets::packed::{N_SHARED, pack_states, split_types};
 use imagine_common::nets::{ActorNet, CriticNet};
 use imagine_env::playground::ACTION_DIM;
 
@@ -28,11 +29,14 @@ use super::host::{
 };
 use super::{Batch, CriticSide, UpdateStats, both, concat, ms};
 
-/// One update's transitions in the packed host layout.
+/// One update's transitions in the packed host layout: per state the shared columns, each
+/// object row's type index and its dense columns ([`HostInputs`]).
 pub(crate) struct HostBatch {
     shared: Vec<f32>,
+    types: Vec<u32>,
     obj: Vec<f32>,
     shared2: Vec<f32>,
+    types2: Vec<u32>,
     obj2: Vec<f32>,
     actions: Vec<f32>,
     rewards: Vec<f32>,
@@ -49,7 +53,7 @@ impl HostBatch {
     }
 
     /// Pack transitions `r` of the workers' batches laid end to end, each row weighted 1/n_k
-    /// by the size of its worker's batch.
+    /// by the size of its worker's batch. The caller checked that the type blocks are one-hot.
     pub(crate) fn rows(batches: &[Batch], r: Range<usize>) -> HostBatch {
         let mut pieces = Vec::with_capacity(batches.len());
         let mut w = Vec::with_capacity(r.len());
@@ -63,12 +67,19 @@ impl HostBatch {
             }
             start += n;
         }
-        let (shared, obj) = pack_states(&concat(&pieces, |b| b.states));
-        let (shared2, obj2) = pack_states(&concat(&pieces, |b| b.next_states));
+        let pack = |states: Vec<f32>| {
+            let (shared, obj) = pack_states(&states);
+            let (types, dense) = split_types(&obj).expect("the caller checked the type blocks");
+            (shared, types, dense)
+        };
+        let (shared, types, obj) = pack(concat(&pieces, |b| b.states));
+        let (shared2, types2, obj2) = pack(concat(&pieces, |b| b.next_states));
         HostBatch {
             shared,
+            types,
             obj,
             shared2,
+            types2,
             obj2,
             actions: concat(&pieces, |b| b.actions),
             rewards: concat(&pieces, |b| b.rewards),
@@ -85,7 +96,8 @@ impl HostBatch {
 
     pub(crate) fn x(&self) -> HostInputs<'_> {
         HostInputs {
-            obj: &self.obj,
+            types: &self.types,
+            dense: &self.obj,
             goals: &self.goals,
         }
     }
@@ -100,7 +112,8 @@ fn tanh_all(v: &mut [f32]) {
 /// y = clamp(r + γ·Q'(s', π'(s', g), g), −clip, 0) with the target networks.
 fn targets(ta: &HostNet, tc: &HostNet, hb: &HostBatch, config: &PolicyConfig) -> Vec<f32> {
     let x2 = HostInputs {
-        obj: &hb.obj2,
+        types: &hb.types2,
+        dense: &hb.obj2,
         goals: &hb.goals,
     };
     let ap = ta.obj_part(&x2);

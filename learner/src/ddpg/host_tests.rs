@@ -193,12 +193,27 @@ fn host_update_steps_like_the_burn_path() {
 }
 
 #[test]
-fn host_path_falls_back_for_nonzero_delta_blocks_and_flat_networks() {
+fn host_path_falls_back_for_nonzero_delta_blocks_other_type_blocks_and_flat_networks() {
     let mut rng = Rng::new(13);
     let mut o = OwnedBatch::random(16, &mut rng);
     // A non-zero Δ one-hot entry: the packed layout would drop it, so the burn reference runs.
     o.s2[imagine_env::playground::OBS_DIM + imagine_env::playground::obj_offset(2) + 1] = 1.0;
     let d0 = burn_path(13);
+    let (mut burn, mut host) = (d0.clone(), d0.clone());
+    host.options.host_kernels = true;
+    burn.update(&[o.batch()]);
+    host.update(&[o.batch()]);
+    assert_eq!(params(&host.actor), params(&burn.actor));
+    assert_eq!(params(&host.critic), params(&burn.critic));
+    // A type block that is not one-hot (two types at once): the host kernels read the block
+    // as one row index, so the burn reference runs.
+    let mut o = OwnedBatch::random(16, &mut rng);
+    let t = imagine_env::playground::obj_offset(1);
+    let hot = o.s[t..t + imagine_env::grammar::N_TYPES]
+        .iter()
+        .position(|&v| v == 1.0)
+        .expect("synthetic types are one-hot");
+    o.s[t + (hot + 1) % imagine_env::grammar::N_TYPES] = 1.0;
     let (mut burn, mut host) = (d0.clone(), d0.clone());
     host.options.host_kernels = true;
     burn.update(&[o.batch()]);
@@ -275,20 +290,42 @@ fn host_and_burn_paths_follow_the_same_trajectory() {
     let bs: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
     let (mut burn, mut host) = (d0.clone(), d0.clone());
     host.options.host_kernels = true;
+    let mut worst_step = [0.0f64; 2];
     for k in 0..30 {
+        // Every step also from the burn path's own state: the host step next to it.
+        let before = burn.clone();
+        let mut shadow = burn.clone();
+        shadow.options.host_kernels = true;
         burn.update(&bs);
+        shadow.update(&bs);
+        for (w, (_, err, moved)) in worst_step
+            .iter_mut()
+            .zip(trajectory_gap(&burn, &shadow, &before))
+        {
+            *w = w.max(err / moved);
+        }
         host.update(&bs);
         if k % 10 == 9 {
             burn.soft_update();
             host.soft_update();
         }
     }
-    for (what, err, moved) in trajectory_gap(&burn, &host, &d0) {
-        eprintln!("{what}: trajectories differ by {err:.3e}, moved {moved:.3e}");
-        // Both paths round f32 sums in different orders; over these 30 updates that grew to
-        // 1.2e-6 of how far the parameters moved (2-core Xeon, 2026-12-15): 1e-4 leaves
-        // ~80x for other CPUs' kernels, far below any error in a derivative.
-        assert!(err <= 1e-4 * moved, "{what}: {err} vs {moved}");
+    for (w, (what, err, moved)) in worst_step
+        .into_iter()
+        .zip(trajectory_gap(&burn, &host, &d0))
+    {
+        eprintln!(
+            "{what}: one step differs by at most {w:.3e} of its size; 30 free steps by \
+             {err:.3e}, moved {moved:.3e}"
+        );
+        // One step from the same state: the paths sum f32 in different orders, ≤ 3.8e-6 of
+        // the step (2-core Xeon, 2026-12-16); 1e-4 is far below any error in a derivative.
+        assert!(w <= 1e-4, "{what}: a step differs by {w} of its size");
+        // Free trajectories can branch where a ReLU input or an Adam-normalised gradient
+        // entry near 0 rounds to the other side in one path: with these inputs the actor's
+        // branched once, at update 10, ending 3.4e-3 of the movement apart (no branch:
+        // ~1e-6). A wrong gradient term drifts by the order of the movement itself.
+        assert!(err <= 1e-2 * moved, "{what}: {err} vs {moved}");
     }
 }
 

@@ -37,7 +37,7 @@ use burn::optim::{GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 
 use imagine_common::config::PolicyConfig;
-use imagine_common::nets::packed::zero_blocks_are_zero;
+use imagine_common::nets::packed::{types_are_one_hot, zero_blocks_are_zero};
 use imagine_common::nets::{ActorNet, CriticNet, EMBED_DIM, NetIoError, PolicyInputs, adam};
 use imagine_env::playground::{ACTION_DIM, STATE_DIM};
 use imagine_env::rng::Rng;
@@ -365,6 +365,12 @@ fn scalar(t: Tensor<1>) -> f64 {
     t.into_data().try_to_vec::<f32>().expect("f32 tensor")[0] as f64
 }
 
+/// Can the host kernels take these states: zero Δ one-hot and Δ RGB blocks, one-hot types
+/// (both always true of Playground states)?
+fn host_ready(states: &[f32]) -> bool {
+    zero_blocks_are_zero(states) && types_are_one_hot(states)
+}
+
 fn ms(a: Instant, b: Instant) -> f64 {
     (b - a).as_secs_f64() * 1e3
 }
@@ -493,7 +499,7 @@ impl Ddpg {
         if self.options.host_kernels
             && batches
                 .iter()
-                .all(|b| zero_blocks_are_zero(b.states) && zero_blocks_are_zero(b.next_states))
+                .all(|b| [b.states, b.next_states].iter().all(|s| host_ready(s)))
             && let Some(stats) = self.update_host(batches)
         {
             return stats;

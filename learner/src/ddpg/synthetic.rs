@@ -1,5 +1,6 @@
-//! Synthetic transitions for the DDPG tests and benchmark: uniform values in [−1, 1], with the
-//! Δ one-hot and Δ RGB blocks zero as in real Playground states (so the fast input path applies).
+//! Synthetic transitions for the DDPG tests and benchmark: uniform values in [−1, 1], with a
+//! one-hot type block per object and the Δ one-hot and Δ RGB blocks zero, as in real
+//! Playground states (so the fast input paths apply).
 
 use imagine_common::nets::EMBED_DIM;
 use imagine_env::grammar::N_TYPES;
@@ -32,7 +33,11 @@ fn states(n: usize, rng: &mut Rng) -> Vec<f32> {
     let mut s = uniform(n * STATE_DIM, rng);
     for row in s.chunks_exact_mut(STATE_DIM) {
         for i in 0..N_OBJECTS {
-            let d = OBS_DIM + obj_offset(i);
+            let o = obj_offset(i);
+            let t = rng.below(N_TYPES);
+            row[o..o + N_TYPES].fill(0.0);
+            row[o + t] = 1.0;
+            let d = OBS_DIM + o;
             row[d..d + N_TYPES].fill(0.0);
             row[d + OFF_RGB..d + OFF_GRASPED].fill(0.0);
         }
