@@ -320,11 +320,11 @@ pub struct LearnerConfig {
     pub host_kernels: bool,
     /// With the host kernels: each update's transitions split into this many consecutive
     /// shards whose gradients are computed in parallel (one core each, as many at once as the
-    /// learner has cores) and added in shard order (ours; the authors' 6 MPI workers summed
-    /// theirs likewise). Default 1: one pass over the batch with the two sides as two
-    /// concurrent steps. 6 (one logical worker's 256 transitions each at the paper's settings)
-    /// was 5–10 % faster in the 2-core bench but not in the 2-core learner (README "The DDPG
-    /// update"); it is meant for machines with more cores. The update depends on this value
+    /// learner has cores) and added in shard order. Default 6: one logical worker's
+    /// transitions per shard, as the authors' 6 MPI workers each computed and then summed
+    /// theirs; 4–12 % faster than one pass in the 2-core learner on 2026-12-16 (README "The
+    /// DDPG update"). 1: one pass over the batch with the two sides as two concurrent steps
+    /// (faster for small batches: the shards' fixed costs). The update depends on this value
     /// (float sums in another order) but never on the number of cores.
     pub grad_shards: usize,
 }
@@ -334,7 +334,7 @@ impl Default for LearnerConfig {
         LearnerConfig {
             device: "cpu".into(),
             host_kernels: true,
-            grad_shards: 1,
+            grad_shards: 6,
         }
     }
 }

@@ -131,10 +131,11 @@ f1_type4,f1_type5,epochs_trained,best_epoch,seconds"
         learner.contains("host_kernels=true"),
         "the default DDPG path on the CPU is the host kernels"
     );
-    // … on the smoke preset's 6 gradient shards (learner.grad_shards, README "The DDPG update").
+    // … in one pass, as the smoke preset asks (learner.grad_shards, default 6: README "The
+    // DDPG update").
     assert!(
-        learner.contains("grad_shards=6"),
-        "the host kernels split each update into the preset's 6 gradient shards"
+        learner.contains("grad_shards=1"),
+        "the host kernels run the preset's one pass over each update's batch"
     );
     // Nothing left behind.
     assert_nothing_left(&run);

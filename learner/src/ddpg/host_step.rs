@@ -5,8 +5,8 @@
 //! Playground transitions) and every object's type block is one-hot (also always true);
 //! otherwise the burn path runs.
 //!
-//! Gradient shards ([`super::UpdateOptions::grad_shards`], the learner's `learner.grad_shards`,
-//! default 1, i.e. none): the transitions are split into consecutive shards, each packed and computed
+//! Gradient shards ([`super::UpdateOptions::grad_shards`], default 1, i.e. none; the learner's
+//! `learner.grad_shards`, default 6): the transitions are split into consecutive shards, each packed and computed
 //! (both sides, forward and backward) by one thread with its gemm calls on that thread, as
 //! many at once as there are shard threads; each network's shard gradients are then added in
 //! shard order and stepped by Adam. The paper's 6 MPI workers summed their gradients the same

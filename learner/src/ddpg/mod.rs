@@ -18,7 +18,7 @@
 //! around gemm calls, burn's Adam for the steps; the learner's `learner.host_kernels`, on by
 //! default), burn autodiff staying the reference and the path of every other device; the host
 //! kernels can split the batch into gradient shards computed on all cores
-//! (`learner.grad_shards`, off by default).
+//! (`learner.grad_shards`, 6 in the learner's config; `UpdateOptions` defaults to 1).
 
 mod host;
 mod host_step;
