@@ -199,12 +199,16 @@ fn host_path_falls_back_for_nonzero_delta_blocks_other_type_blocks_and_flat_netw
     // A non-zero Δ one-hot entry: the packed layout would drop it, so the burn reference runs.
     o.s2[imagine_env::playground::OBS_DIM + imagine_env::playground::obj_offset(2) + 1] = 1.0;
     let d0 = burn_path(13);
-    let (mut burn, mut host) = (d0.clone(), d0.clone());
-    host.options.host_kernels = true;
-    burn.update(&[o.batch()]);
-    host.update(&[o.batch()]);
-    assert_eq!(params(&host.actor), params(&burn.actor));
-    assert_eq!(params(&host.critic), params(&burn.critic));
+    // With the host kernels asked for, the update is the burn reference's, bit for bit.
+    let runs_burn = |o: &OwnedBatch| {
+        let (mut burn, mut host) = (d0.clone(), d0.clone());
+        host.options.host_kernels = true;
+        burn.update(&[o.batch()]);
+        host.update(&[o.batch()]);
+        assert_eq!(params(&host.actor), params(&burn.actor));
+        assert_eq!(params(&host.critic), params(&burn.critic));
+    };
+    runs_burn(&o);
     // A type block that is not one-hot (two types at once): the host kernels read the block
     // as one row index, so the burn reference runs.
     let mut o = OwnedBatch::random(16, &mut rng);
@@ -214,12 +218,7 @@ fn host_path_falls_back_for_nonzero_delta_blocks_other_type_blocks_and_flat_netw
         .position(|&v| v == 1.0)
         .expect("synthetic types are one-hot");
     o.s[t + (hot + 1) % imagine_env::grammar::N_TYPES] = 1.0;
-    let (mut burn, mut host) = (d0.clone(), d0.clone());
-    host.options.host_kernels = true;
-    burn.update(&[o.batch()]);
-    host.update(&[o.batch()]);
-    assert_eq!(params(&host.actor), params(&burn.actor));
-    assert_eq!(params(&host.critic), params(&burn.critic));
+    runs_burn(&o);
     // FA: no host nets.
     let cfg = PolicyConfig {
         arch: imagine_common::config::Architecture::Flat,
