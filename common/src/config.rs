@@ -322,7 +322,7 @@ pub struct LearnerConfig {
     /// shards whose gradients are computed in parallel (one core each, as many at once as the
     /// learner has cores) and added in shard order. Default 6: one logical worker's
     /// transitions per shard, as the authors' 6 MPI workers each computed and then summed
-    /// theirs; 4–12 % faster than one pass in the 2-core learner on 2026-12-16 (README "The
+    /// theirs; 4–10 % faster than one pass in the 2-core learner on 2026-12-16 (README "The
     /// DDPG update"). 1: one pass over the batch with the two sides as two concurrent steps
     /// (faster for small batches: the shards' fixed costs). The update depends on this value
     /// (float sums in another order) but never on the number of cores.
