@@ -102,7 +102,11 @@ impl Learner {
             .wait_for(&ports.listener, &what, self.deadlines.cycle, |woken| {
                 ports.greet(woken);
                 self.refresh(ports).map_err(WaitError::Other)?;
-                Ok(self.status.cycle.is_some_and(|c| c >= cycle).then_some(()))
+                // The next cycle's targets come from the book this status names, so that book
+                // must be here too (`trainer_news` reads the status first for this).
+                let ingested = self.status.cycle.is_some_and(|c| c >= cycle);
+                let book_here = self.book.version >= self.status.goal_book_version;
+                Ok((ingested && book_here).then_some(()))
             })?;
         self.stats.t_trainer += t1.elapsed().as_secs_f64();
         Ok(got.into_iter().map(|e| e.expect("all slots")).collect())

@@ -102,8 +102,23 @@ impl Ports {
     /// the last call. A message that does not decode or validate is logged, counted and
     /// dropped; [`BAD_MESSAGES`] of them in a row end the learner (a broken or foreign
     /// reward-trainer).
+    ///
+    /// The status is read first: the trainer sends its model and book before the status that
+    /// names them, so a status read here comes with its book and model (or newer ones). Read
+    /// the other way round, a trainer that published between the reads left a new status with
+    /// an old book, and a lock-step cycle could draw its targets from it (a lock-step run was
+    /// once seen to differ from its reruns from epoch 0 on; this race fits, but that run was
+    /// not reproduced).
     pub fn trainer_news(&self) -> Result<TrainerNews, String> {
         let ipc = |e: IpcError| e.to_string();
+        let (status, bad_status) = self
+            .status
+            .latest_valid(|b| {
+                let (_, s) =
+                    decode::<TrainerStatus>(BlobKind::Status, b).map_err(|e| e.to_string())?;
+                s.validate().map(|()| s)
+            })
+            .map_err(ipc)?;
         let (book, bad_books) = self
             .book
             .latest_valid(|b| {
@@ -116,14 +131,6 @@ impl Ports {
             .model
             .latest_valid(|b| {
                 decode::<Vec<u8>>(BlobKind::RewardModel, b).map_err(|e| e.to_string())
-            })
-            .map_err(ipc)?;
-        let (status, bad_status) = self
-            .status
-            .latest_valid(|b| {
-                let (_, s) =
-                    decode::<TrainerStatus>(BlobKind::Status, b).map_err(|e| e.to_string())?;
-                s.validate().map(|()| s)
             })
             .map_err(ipc)?;
         for (service, errors) in [
