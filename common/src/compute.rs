@@ -235,13 +235,24 @@ mod tests {
     }
 }
 
-/// wgpu's software adapter (`wgpu-cpu`, Mesa's lavapipe) for the parity tests, Mesa kept quiet
-/// ([`quiet_mesa`]). Panics with the open error.
-pub fn software_adapter_for_tests(key: &str) -> Device {
+/// The variable naming the device the parity tests compare flex with (default `wgpu-cpu`).
+pub const PARITY_DEVICE_VAR: &str = "IMAGINE_PARITY_DEVICE";
+
+/// The device the parity tests compare flex with: wgpu's software adapter (`wgpu-cpu`, Mesa's
+/// lavapipe) unless [`PARITY_DEVICE_VAR`] names another (`wgpu` on a machine with a GPU: the
+/// device check, deploy/device_check.sh), opened with Mesa kept quiet ([`quiet_mesa`]).
+/// Panics with the parse or open error.
+pub fn parity_device_for_tests(key: &str) -> (DeviceSpec, Device) {
     quiet_mesa();
-    DeviceSpec::WgpuCpu
-        .open(key)
-        .unwrap_or_else(|e| panic!("{e} (install mesa-vulkan-drivers and libvulkan1)"))
+    let name = std::env::var(PARITY_DEVICE_VAR).unwrap_or_else(|_| "wgpu-cpu".into());
+    let spec: DeviceSpec = name
+        .parse()
+        .unwrap_or_else(|e| panic!("{PARITY_DEVICE_VAR}: {e}"));
+    let device = spec.open(key).unwrap_or_else(|e| match spec {
+        DeviceSpec::WgpuCpu => panic!("{e} (install mesa-vulkan-drivers and libvulkan1)"),
+        _ => panic!("{e}"),
+    });
+    (spec, device)
 }
 
 /// Give this process a private 0700 `XDG_RUNTIME_DIR`, once, before the first device opens

@@ -87,7 +87,14 @@ fn flex_ms(s: &Shape, dev: &Device) -> f64 {
 
 /// PyTorch's milliseconds per shape, or why there are none.
 fn mkl_ms(threads: usize) -> Result<Vec<f64>, String> {
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/benches/mkl_probe.py");
+    // From the repository root first: a probe binary carried to another machine (the device
+    // check's kit, deploy/device_check.sh) finds the script there, not at its build path.
+    let here = "learner/benches/mkl_probe.py";
+    let script = if std::path::Path::new(here).is_file() {
+        here
+    } else {
+        concat!(env!("CARGO_MANIFEST_DIR"), "/benches/mkl_probe.py")
+    };
     let mut cmd = Command::new("python3");
     cmd.arg(script)
         .arg("--threads")

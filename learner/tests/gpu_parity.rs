@@ -4,7 +4,9 @@
 //! plain generic path that a GPU runs) from the same parameters and inputs.
 //!
 //! Run: `cargo test --release --features wgpu -p imagine-learner --test gpu_parity` (needs
-//! `libvulkan1` and `mesa-vulkan-drivers`; `.ci/gpu_parity.sh` installs them).
+//! `libvulkan1` and `mesa-vulkan-drivers`; `.ci/gpu_parity.sh` installs them). On a
+//! machine with a GPU, `IMAGINE_PARITY_DEVICE=wgpu` compares flex with it instead (the device
+//! check's `parity` phase, deploy/device_check.sh).
 //!
 //! Tolerance: both devices compute in f32 but sum in different orders (flex's blocked
 //! matmuls and the packed inputs, which drop zero columns and share the body part, vs
@@ -37,9 +39,10 @@ const REL_TOL: f64 = 1e-4;
 /// Parameter error after one step, relative to the step (see the module comment).
 const STEP_TOL: f64 = 1e-3;
 
-/// The software adapter, or a panic with the open error (lavapipe missing, …).
-fn wgpu_cpu() -> Device {
-    imagine_common::compute::software_adapter_for_tests("learner.device")
+/// The device compared with flex (the software adapter unless `IMAGINE_PARITY_DEVICE` names
+/// another), or a panic with the open error (lavapipe missing, …).
+fn other_device() -> (DeviceSpec, Device) {
+    imagine_common::compute::parity_device_for_tests("learner.device")
 }
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -65,7 +68,7 @@ fn step_error(before: &[f32], after_a: &[f32], after_b: &[f32]) -> f64 {
 }
 
 fn ddpg_parity(arch: Architecture) {
-    let wgpu = wgpu_cpu();
+    let (spec, wgpu) = other_device();
     let cfg = PolicyConfig {
         arch,
         ..PolicyConfig::default()
@@ -93,12 +96,12 @@ fn ddpg_parity(arch: Architecture) {
         ("mean target", s_cpu.mean_target, s_gpu.mean_target),
     ] {
         eprintln!(
-            "{arch:?} {what}: flex {a:.9} wgpu-cpu {b:.9} rel {:.2e}",
+            "{arch:?} {what}: flex {a:.9} {spec} {b:.9} rel {:.2e}",
             rel(a, b)
         );
         assert!(
             rel(a, b) <= REL_TOL,
-            "{arch:?} {what}: flex {a} vs wgpu-cpu {b}"
+            "{arch:?} {what}: flex {a} vs {spec} {b}"
         );
         worst = worst.max(rel(a, b));
     }
@@ -148,7 +151,7 @@ fn ddpg_update_matches_flex_flat() {
 
 #[test]
 fn hindsight_scoring_matches_flex() {
-    let wgpu = wgpu_cpu();
+    let (spec, wgpu) = other_device();
     for arch in [Architecture::Modular, Architecture::Flat] {
         let cfg = RewardConfig {
             arch,
@@ -178,7 +181,7 @@ fn hindsight_scoring_matches_flex() {
         let (e_cpu, e_gpu) = (e_cpu.concat(), e_gpu.concat());
         assert_eq!(e_cpu.len(), 40 * EMBED_DIM);
         let re = max_rel(&e_cpu, &e_gpu, 1e-2);
-        eprintln!("{arch:?} goal embeddings: max rel {re:.2e}");
+        eprintln!("{arch:?} goal embeddings on {spec}: max rel {re:.2e}");
         assert!(re <= REL_TOL, "{arch:?} embeddings: max rel {re}");
 
         // One hindsight query: 50 states × 40 goals, 600 pairs, the flex embeddings on both.

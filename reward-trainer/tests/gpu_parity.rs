@@ -4,7 +4,9 @@
 //! Mesa's lavapipe), from the same parameters, memory and batch.
 //!
 //! Run: `cargo test --release --features wgpu -p imagine-reward-trainer --test gpu_parity`
-//! (needs `libvulkan1` and `mesa-vulkan-drivers`; `.ci/gpu_parity.sh` installs them).
+//! (needs `libvulkan1` and `mesa-vulkan-drivers`; `.ci/gpu_parity.sh` installs them). On a
+//! machine with a GPU, `IMAGINE_PARITY_DEVICE=wgpu` compares flex with it instead (the device
+//! check's `parity` phase, deploy/device_check.sh).
 //!
 //! Tolerance: as in `learner/tests/gpu_parity.rs`: f32 on both devices with different
 //! summation orders (LSTM, matmuls, the BCE mean) gives rounding noise of ≈1e-7 relative;
@@ -59,7 +61,7 @@ fn memory(episodes: usize, batch_goals: usize) -> RewardMemory {
 
 #[test]
 fn reward_training_batch_matches_flex() {
-    let wgpu = imagine_common::compute::software_adapter_for_tests("reward.device");
+    let (spec, wgpu) = imagine_common::compute::parity_device_for_tests("reward.device");
     let memory = memory(150, 128);
     let held_out_from = memory.next_id() - 30;
     for arch in [Architecture::Modular, Architecture::Flat] {
@@ -98,7 +100,7 @@ fn reward_training_batch_matches_flex() {
             .map(|i| (a[i] - b[i]).abs() as f64 / (a[i].abs().max(b[i].abs()) as f64).max(1e-3))
             .fold(0.0, f64::max);
         eprintln!(
-            "{arch:?} reward batch: loss flex {l_cpu:.9} wgpu-cpu {l_gpu:.9} rel {rl:.2e}; \
+            "{arch:?} reward batch: loss flex {l_cpu:.9} {spec} {l_gpu:.9} rel {rl:.2e}; \
              params error/step {:.2e}, max rel entry {max_entry:.2e}; held-out F1 {} / {}",
             err / step,
             r_cpu.best_f1,
@@ -106,7 +108,7 @@ fn reward_training_batch_matches_flex() {
         );
         assert!(
             rl <= REL_TOL,
-            "{arch:?} loss: flex {l_cpu} vs wgpu-cpu {l_gpu}"
+            "{arch:?} loss: flex {l_cpu} vs {spec} {l_gpu}"
         );
         assert!(
             err / step <= STEP_TOL,
