@@ -147,22 +147,22 @@ impl Inbox {
             jobs,
             final_states,
         }) = &self.eval
+            && self.done_eval != Some((*incarnation, *id))
+            && v == *policy_version
         {
-            if self.done_eval != Some((*incarnation, *id)) && v == *policy_version {
-                self.done_eval = Some((*incarnation, *id));
-                let me = self.me;
-                let jobs = jobs
-                    .iter()
-                    .cloned()
-                    .enumerate()
-                    .filter(|(k, _)| *k as u32 % actors == me)
-                    .collect();
-                return Ok(Some(Work::Eval(EvalWork {
-                    id: *id,
-                    jobs,
-                    final_states: *final_states,
-                })));
-            }
+            self.done_eval = Some((*incarnation, *id));
+            let me = self.me;
+            let jobs = jobs
+                .iter()
+                .cloned()
+                .enumerate()
+                .filter(|(k, _)| *k as u32 % actors == me)
+                .collect();
+            return Ok(Some(Work::Eval(EvalWork {
+                id: *id,
+                jobs,
+                final_states: *final_states,
+            })));
         }
         if let Some(Order::Cycle {
             incarnation,
@@ -172,20 +172,20 @@ impl Inbox {
             slots,
             ..
         }) = &self.cycle
+            && self.done_cycle != Some((*incarnation, *cycle))
+            && v == *policy_version
         {
-            if self.done_cycle != Some((*incarnation, *cycle)) && v == *policy_version {
-                self.done_cycle = Some((*incarnation, *cycle));
-                let slots = slots
-                    .iter()
-                    .filter(|s| s.slot % actors == self.me)
-                    .cloned()
-                    .collect();
-                return Ok(Some(Work::Cycle(CycleWork {
-                    cycle: *cycle,
-                    policy_version: v,
-                    slots,
-                })));
-            }
+            self.done_cycle = Some((*incarnation, *cycle));
+            let slots = slots
+                .iter()
+                .filter(|s| s.slot % actors == self.me)
+                .cloned()
+                .collect();
+            return Ok(Some(Work::Cycle(CycleWork {
+                cycle: *cycle,
+                policy_version: v,
+                slots,
+            })));
         }
         Ok(self
             .free

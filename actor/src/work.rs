@@ -200,7 +200,7 @@ impl Worker {
             self.dropped += 1;
             // Every drop is counted; the log gets the 1st, 2nd, 4th, … and every 1000th, since a
             // free-running learner that is behind drops many.
-            if self.dropped.is_power_of_two() || self.dropped % 1000 == 0 {
+            if self.dropped.is_power_of_two() || self.dropped.is_multiple_of(1000) {
                 tracing::warn!(
                     cycle = l.cycle,
                     slot = l.slot,

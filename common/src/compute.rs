@@ -178,6 +178,55 @@ pub fn is_flex(device: &Device) -> bool {
     *device == Device::flex()
 }
 
+/// The variable naming the device the parity tests compare flex with (default `wgpu-cpu`).
+pub const PARITY_DEVICE_VAR: &str = "IMAGINE_PARITY_DEVICE";
+
+/// The device the parity tests compare flex with: wgpu's software adapter (`wgpu-cpu`, Mesa's
+/// lavapipe) unless [`PARITY_DEVICE_VAR`] names another (`wgpu` on a machine with a GPU: the
+/// device check, deploy/device_check.sh), opened with Mesa kept quiet ([`quiet_mesa`]).
+/// Panics with the parse or open error.
+pub fn parity_device_for_tests(key: &str) -> (DeviceSpec, Device) {
+    quiet_mesa();
+    let name = std::env::var(PARITY_DEVICE_VAR).unwrap_or_else(|_| "wgpu-cpu".into());
+    let spec: DeviceSpec = name
+        .parse()
+        .unwrap_or_else(|e| panic!("{PARITY_DEVICE_VAR}: {e}"));
+    let device = spec.open(key).unwrap_or_else(|e| match spec {
+        DeviceSpec::WgpuCpu => panic!("{e} (install mesa-vulkan-drivers and libvulkan1)"),
+        _ => panic!("{e}"),
+    });
+    (spec, device)
+}
+
+/// Give this process a private 0700 `XDG_RUNTIME_DIR`, once, before the first device opens
+/// (Mesa complains on every start without a valid one). For tests: call it before any thread
+/// that reads the environment exists.
+pub fn quiet_mesa() {
+    static ONCE: std::sync::Once = std::sync::Once::new();
+    ONCE.call_once(|| {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = std::env::temp_dir().join(format!("imagine-xdg-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("a temporary directory");
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))
+            .expect("its mode set");
+        // SAFETY: called before any device (and so any thread reading the environment) exists.
+        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
+    });
+}
+
+/// The device a benchmark's `--device D` names (default `cpu`), opened; panics with the
+/// one-line reason on a bad value or a device that cannot be opened.
+pub fn bench_device(args: &[String]) -> (DeviceSpec, Device) {
+    let spec: DeviceSpec = args
+        .windows(2)
+        .find(|w| w[0] == "--device")
+        .map_or("cpu", |w| w[1].as_str())
+        .parse()
+        .unwrap_or_else(|e| panic!("--device: {e}"));
+    let device = spec.open("--device").unwrap_or_else(|e| panic!("{e}"));
+    (spec, device)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -233,53 +282,4 @@ mod tests {
             );
         }
     }
-}
-
-/// The variable naming the device the parity tests compare flex with (default `wgpu-cpu`).
-pub const PARITY_DEVICE_VAR: &str = "IMAGINE_PARITY_DEVICE";
-
-/// The device the parity tests compare flex with: wgpu's software adapter (`wgpu-cpu`, Mesa's
-/// lavapipe) unless [`PARITY_DEVICE_VAR`] names another (`wgpu` on a machine with a GPU: the
-/// device check, deploy/device_check.sh), opened with Mesa kept quiet ([`quiet_mesa`]).
-/// Panics with the parse or open error.
-pub fn parity_device_for_tests(key: &str) -> (DeviceSpec, Device) {
-    quiet_mesa();
-    let name = std::env::var(PARITY_DEVICE_VAR).unwrap_or_else(|_| "wgpu-cpu".into());
-    let spec: DeviceSpec = name
-        .parse()
-        .unwrap_or_else(|e| panic!("{PARITY_DEVICE_VAR}: {e}"));
-    let device = spec.open(key).unwrap_or_else(|e| match spec {
-        DeviceSpec::WgpuCpu => panic!("{e} (install mesa-vulkan-drivers and libvulkan1)"),
-        _ => panic!("{e}"),
-    });
-    (spec, device)
-}
-
-/// Give this process a private 0700 `XDG_RUNTIME_DIR`, once, before the first device opens
-/// (Mesa complains on every start without a valid one). For tests: call it before any thread
-/// that reads the environment exists.
-pub fn quiet_mesa() {
-    static ONCE: std::sync::Once = std::sync::Once::new();
-    ONCE.call_once(|| {
-        use std::os::unix::fs::PermissionsExt;
-        let dir = std::env::temp_dir().join(format!("imagine-xdg-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("a temporary directory");
-        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700))
-            .expect("its mode set");
-        // SAFETY: called before any device (and so any thread reading the environment) exists.
-        unsafe { std::env::set_var("XDG_RUNTIME_DIR", &dir) };
-    });
-}
-
-/// The device a benchmark's `--device D` names (default `cpu`), opened; panics with the
-/// one-line reason on a bad value or a device that cannot be opened.
-pub fn bench_device(args: &[String]) -> (DeviceSpec, Device) {
-    let spec: DeviceSpec = args
-        .windows(2)
-        .find(|w| w[0] == "--device")
-        .map_or("cpu", |w| w[1].as_str())
-        .parse()
-        .unwrap_or_else(|e| panic!("--device: {e}"));
-    let device = spec.open("--device").unwrap_or_else(|e| panic!("{e}"));
-    (spec, device)
 }

@@ -932,7 +932,7 @@ pub mod bulk_f32 {
                 f.write_str("a byte string of little-endian f32")
             }
             fn visit_bytes<E: de::Error>(self, b: &[u8]) -> Result<Vec<f32>, E> {
-                if b.len() % 4 != 0 {
+                if !b.len().is_multiple_of(4) {
                     return Err(E::custom(format!("{} bytes are not whole f32s", b.len())));
                 }
                 Ok(bytemuck::pod_collect_to_vec(b))

@@ -76,7 +76,8 @@ fn main() {
     let per_worker = transitions.div_ceil(6);
     // Per worker: its states, its pairs (state rows shifted), and the merged query's values of
     // those pairs, which its own query must reproduce.
-    let split: Vec<(Vec<f32>, Vec<(u32, u32)>, Vec<f32>)> = (0..transitions)
+    type WorkerQuery = (Vec<f32>, Vec<(u32, u32)>, Vec<f32>);
+    let split: Vec<WorkerQuery> = (0..transitions)
         .step_by(per_worker)
         .map(|a| {
             let b = (a + per_worker).min(transitions);

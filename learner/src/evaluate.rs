@@ -103,8 +103,8 @@ impl Learner {
         let e = &self.cfg.eval;
         let last = epoch + 1 == self.cfg.run.epochs;
         (
-            (epoch + 1) % e.train_every == 0 || last,
-            (epoch + 1) % e.test_every == 0 || last,
+            (epoch + 1).is_multiple_of(e.train_every) || last,
+            (epoch + 1).is_multiple_of(e.test_every) || last,
         )
     }
 

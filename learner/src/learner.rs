@@ -2,10 +2,10 @@
 //!
 //! One lock-step epoch, top to bottom (spec §7.7, `lockstep.rs`): for each of the 50 cycles,
 //! draw the 12 targets → publish the order → wait for the 12 episodes and for the
-//! reward-trainer to have ingested them → store them (modular buffer) → 50 updates (from epoch
-//! 1) → soft target update → publish the new policy. Then: wait for the reward-trainer's
-//! end-of-epoch work (the reward update every second epoch) → evaluate on the actors → write
-//! the metrics row → checkpoint. The free-running schedule is in `free_running.rs`.
+//! reward-trainer to have ingested them → store them (modular buffer) → 50 updates (from
+//! epoch 1) → soft target update → publish the new policy. Then: wait for the
+//! reward-trainer's end-of-epoch work (the reward update every second epoch) → evaluate on
+//! the actors → write the metrics row → checkpoint. The free-running schedule is in `free_running.rs`.
 //!
 //! A stop (SIGTERM, SIGINT) is honoured at the next cycle boundary: the state of the last
 //! boundary is checkpointed and the process exits with status 3.
@@ -258,7 +258,7 @@ impl Learner {
         self.publish_policy(ports)?;
         self.c.cycle += 1;
         self.mark_boundary();
-        if self.c.cycle % self.cfg.run.cycles_per_epoch == 0 {
+        if self.c.cycle.is_multiple_of(self.cfg.run.cycles_per_epoch) {
             self.end_epoch(ports)?;
         }
         self.stop_if_requested(ports)

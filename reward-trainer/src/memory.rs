@@ -84,7 +84,7 @@ impl RewardMemory {
 
     /// The memory a [`MemorySnapshot`] describes; `Err` names what does not fit.
     pub fn from_snapshot(s: MemorySnapshot) -> Result<Self, String> {
-        if s.states.len() % STATE_DIM != 0 {
+        if !s.states.len().is_multiple_of(STATE_DIM) {
             return Err(format!(
                 "{} state floats is not a multiple of {STATE_DIM}",
                 s.states.len()

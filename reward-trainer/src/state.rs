@@ -236,7 +236,7 @@ impl Trainer {
         .min(self.memory.len() as u64);
         let held_out_from = self.memory.next_id() - k;
         self.states_at_last_update = self.memory.next_id();
-        if epoch % self.cfg.reward.update_every_epochs != 0 || self.memory.is_empty() {
+        if !epoch.is_multiple_of(self.cfg.reward.update_every_epochs) || self.memory.is_empty() {
             return Ok(());
         }
         if self.cfg.run.schedule == Schedule::FreeRunning {

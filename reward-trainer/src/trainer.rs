@@ -18,6 +18,9 @@ use imagine_env::rng::Rng;
 
 use crate::memory::{Example, RewardMemory, f1_per_goal};
 
+/// The best epoch of an update so far: its index, mean F1, parameters and per-goal F1 rows.
+type BestEpoch = (usize, f64, Vec<u8>, Vec<(DescrId, f64, usize)>);
+
 /// Mean binary cross-entropy of probabilities `p` against labels `y` (both `[B, 1]`).
 fn bce(p: Tensor<2>, y: Tensor<2>) -> Tensor<1> {
     let p = p.clamp(1e-7, 1.0 - 1e-7);
@@ -241,7 +244,8 @@ impl RewardTrainer {
         let held_out = memory.labelled_since(held_out_from);
         let goals: Vec<DescrId> = memory.goals().to_vec();
         let cached = self.embedding_map(&goals);
-        let mut best: Option<(usize, f64, Vec<u8>, Vec<(DescrId, f64, usize)>)> = None;
+        // (epoch, F1, parameters, per-goal F1) of the best epoch so far.
+        let mut best: Option<BestEpoch> = None;
         let (mut losses, mut f1s) = (Vec::new(), Vec::new());
         let mut since_best = 0;
         for epoch in 0..self.cfg.max_epochs {

@@ -38,18 +38,18 @@ fn policy_masters_the_go_goals() {
     let mut reached = None;
     while start.elapsed() < Duration::from_secs(15 * 60) {
         std::thread::sleep(Duration::from_secs(2));
-        if let Ok(text) = std::fs::read_to_string(dir.join("metrics/epochs.csv")) {
-            if !text.is_empty() {
-                let m = metrics(&dir);
-                let col = m[0].iter().position(|h| h == "sr_train_go").unwrap();
-                curve = m[1..].iter().map(|r| r[col].clone()).collect();
-                if let Some(e) = curve
-                    .iter()
-                    .position(|v| v.parse::<f64>().unwrap_or(0.0) >= 0.8)
-                {
-                    reached = Some(e);
-                    break;
-                }
+        if let Ok(text) = std::fs::read_to_string(dir.join("metrics/epochs.csv"))
+            && !text.is_empty()
+        {
+            let m = metrics(&dir);
+            let col = m[0].iter().position(|h| h == "sr_train_go").unwrap();
+            curve = m[1..].iter().map(|r| r[col].clone()).collect();
+            if let Some(e) = curve
+                .iter()
+                .position(|v| v.parse::<f64>().unwrap_or(0.0) >= 0.8)
+            {
+                reached = Some(e);
+                break;
             }
         }
         if child.try_wait().unwrap().is_some() {

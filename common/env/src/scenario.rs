@@ -128,13 +128,13 @@ impl Scenario {
         let acts = get(v, "actions", "")?
             .as_array()
             .ok_or_else(|| err("actions", "expected an array of [a0, a1, a2] actions"))?;
-        if let Some(n) = expect_steps {
-            if acts.len() != n {
-                return Err(err(
-                    "actions",
-                    format!("expected {n} actions, found {}", acts.len()),
-                ));
-            }
+        if let Some(n) = expect_steps
+            && acts.len() != n
+        {
+            return Err(err(
+                "actions",
+                format!("expected {n} actions, found {}", acts.len()),
+            ));
         }
         let actions = acts
             .iter()

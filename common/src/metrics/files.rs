@@ -25,15 +25,15 @@ impl<R: Serialize + Default> CsvAppender<R> {
     /// rows could not be read under the new header.
     pub fn open(path: &Path) -> Result<CsvAppender<R>, WriteError> {
         let header = header_of::<R>().join(",");
-        if let Ok(text) = std::fs::read_to_string(path) {
-            if text.lines().next().unwrap_or("") != header {
-                let secs = std::time::SystemTime::now()
-                    .duration_since(std::time::UNIX_EPOCH)
-                    .map_or(0, |d| d.as_secs());
-                let aside = path.with_extension(format!("{secs}.csv.old"));
-                tracing::warn!(from = %path.display(), to = %aside.display(), "another header; moved aside");
-                std::fs::rename(path, &aside).map_err(|e| WriteError::at(path, e))?;
-            }
+        if let Ok(text) = std::fs::read_to_string(path)
+            && text.lines().next().unwrap_or("") != header
+        {
+            let secs = std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs());
+            let aside = path.with_extension(format!("{secs}.csv.old"));
+            tracing::warn!(from = %path.display(), to = %aside.display(), "another header; moved aside");
+            std::fs::rename(path, &aside).map_err(|e| WriteError::at(path, e))?;
         }
         let fresh = !path.exists();
         let mut file = std::fs::OpenOptions::new()

@@ -42,6 +42,9 @@ pub enum CriticNet {
 /// A batch of states and goals prepared on a device for [`ActorNet::forward`] /
 /// [`CriticNet::forward`].
 #[derive(Clone, Debug)]
+// One value per batch, built and consumed in place: boxing the packed variant would only add
+// an allocation.
+#[allow(clippy::large_enum_variant)]
 pub enum PolicyInputs {
     /// MA fast path: packed columns (exact only when Δ one-hot and Δ RGB are zero).
     Packed(Packed),

@@ -14,6 +14,8 @@ use imagine_env::rng::Rng;
 
 /// A reward function: (state, goal embedding) → probability that the goal holds.
 #[derive(Module, Debug)]
+// A module: one per process, its variants' sizes are their parameter handles.
+#[allow(clippy::large_enum_variant)]
 pub enum RewardModel {
     /// MA-R: per-object network and the frozen OR network.
     Modular(RewardNet),

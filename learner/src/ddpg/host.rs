@@ -539,8 +539,12 @@ struct Back {
     ds: Vec<f32>,
     /// With parameter gradients: l4, l3, obj_l2 (weights, biases), the first layer's object
     /// rows, and the attention gradient of the object columns `[b, no]`.
-    params: Option<([Vec<f32>; 6], Vec<f32>, Vec<f32>)>,
+    params: Option<ParamGrads>,
 }
+
+/// A network's parameter gradients from [`HostNet`]'s backward pass: l4, l3, obj_l2 (weights,
+/// biases), the first layer's object rows, and the attention gradient of the object columns.
+type ParamGrads = ([Vec<f32>; 6], Vec<f32>, Vec<f32>);
 
 impl HostNet {
     /// Attention and the gated object columns.

@@ -214,7 +214,7 @@ impl Transitions {
     /// Every worker's batch.
     pub fn batches(&self) -> Vec<Batch<'_>> {
         let n = self.per_worker;
-        let workers = if n == 0 { 0 } else { self.rewards.len() / n };
+        let workers = self.rewards.len().checked_div(n).unwrap_or(0);
         let r = |w: usize, d: usize| w * n * d..(w + 1) * n * d;
         (0..workers)
             .map(|w| Batch {

@@ -283,8 +283,8 @@ pub fn sample_rgb(colour: Colour, rng: &mut Rng) -> [f64; 3] {
         .find(|b| b.colour == colour && b.light == light)
         .expect("every colour has two shades");
     let mut rgb = [0.0; 3];
-    for k in 0..3 {
-        rgb[k] = rng.range(b.lo[k], b.hi[k]);
+    for (k, c) in rgb.iter_mut().enumerate() {
+        *c = rng.range(b.lo[k], b.hi[k]);
     }
     if colour == Colour::Red && light {
         rgb[2] = rgb[1] + rng.range(-0.05, 0.05);
