@@ -238,7 +238,7 @@ info() {
     vulkaninfo --summary 2>/dev/null | grep -E 'deviceName|deviceType|driverName|apiVersion'
   fi
   command -v python3 >/dev/null &&
-    python3 -c 'import torch; print("torch", torch.__version__, "cuda" if torch.cuda.is_available() else "no cuda")' 2>&1
+    python3 -c 'import torch; print("torch", torch.__version__, "cuda" if torch.cuda.is_available() else "no cuda")' 2>&1 | tail -n 1
   return 0
 }
 
