@@ -82,7 +82,7 @@ for name, exe in found.items():
 EOF
   rm -f "$json"
   strip "$kit"/bin/* 2>/dev/null || echo "strip not found: the kit stays unstripped" >&2
-  cp learner/benches/torch_ddpg_imagine.py learner/benches/mkl_probe.py "$kit/bench/"
+  # Only what the repository lacks: the scripts under learner/benches/ travel with the tree.
   local baseline="${IMAGINE_TORCH_BASELINE:-$root/../shared/bench}/torch_ddpg.py"
   if [ -f "$baseline" ]; then
     cp "$baseline" "$kit/bench/"
@@ -310,7 +310,7 @@ torch_phase() {
   [ -f "$kit/bench/torch_ddpg.py" ] || { echo "no torch_ddpg.py in the kit"; return 1; }
   local t n=$(nproc) iters=10 rc=0
   [ "$quick" = 1 ] && iters=2
-  local py=(python3 "$kit/bench/torch_ddpg_imagine.py" --baseline-dir "$kit/bench" --iters "$iters")
+  local py=(python3 learner/benches/torch_ddpg_imagine.py --baseline-dir "$kit/bench" --iters "$iters")
   for t in 1 2 4 8 16; do
     [ "$t" -gt "$n" ] && break
     pin "$t" "${py[@]}" --threads "$t" --batch 1536 || rc=1
@@ -352,6 +352,8 @@ run() {
   [ -n "$out" ] || out="$root/runs/device-check-$(date +%Y%m%d-%H%M%S)"
   mkdir -p "$out" || die "cannot create $out"
   out=$(cd "$out" && pwd)
+  # The phases read the repository's scripts (learner/benches/) and presets from its root.
+  cd "$root" || exit 2
   : >"$out/device_check.log"
   : >"$out/status.tmp"
   : >"$out/sections.tmp"
