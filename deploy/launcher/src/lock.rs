@@ -98,7 +98,25 @@ mod tests {
         let after = std::fs::read_to_string(dir.path().join(LOCK_FILE)).unwrap();
         assert_eq!(after, text);
         drop(held);
-        RunLock::acquire(dir.path()).expect("free again after the holder is gone");
+        acquire_within(dir.path(), std::time::Duration::from_secs(10))
+            .expect("free again after the holder is gone");
+    }
+
+    /// Take the lock, retrying while it is held, up to `deadline`. The other tests of this
+    /// binary spawn processes from their own threads: a child between its fork and its exec
+    /// still shares this test's lock fd (O_CLOEXEC closes it only at the exec), so for that
+    /// instant a dropped lock is still held. CI met exactly that once; a lock that is never
+    /// freed still fails here, after the deadline.
+    fn acquire_within(dir: &Path, deadline: std::time::Duration) -> Result<RunLock, LockError> {
+        let start = std::time::Instant::now();
+        loop {
+            match RunLock::acquire(dir) {
+                Err(LockError::Held { .. }) if start.elapsed() < deadline => {
+                    std::thread::sleep(std::time::Duration::from_millis(5))
+                }
+                other => return other,
+            }
+        }
     }
 
     #[test]
