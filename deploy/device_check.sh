@@ -321,11 +321,15 @@ torch_phase() {
   return $rc
 }
 
-# flex's matmuls next to MKL's, on one thread and on all.
+# flex's matmuls next to MKL's, on one thread, on all, and one single-thread copy per core
+# (how the gradient shards use the cores).
 matmul() {
   local rc=0
   "$kit/bin/matmul_probe" 1 || rc=1
-  [ "$(nproc)" -gt 1 ] && { "$kit/bin/matmul_probe" "$(nproc)" || rc=1; }
+  if [ "$(nproc)" -gt 1 ]; then
+    "$kit/bin/matmul_probe" "$(nproc)" || rc=1
+    "$kit/bin/matmul_probe" "$(nproc)" --per-core || rc=1
+  fi
   return $rc
 }
 
@@ -387,7 +391,7 @@ run() {
           run_phase hindsight 120 "$kit/bin/hindsight_scoring" "${full[@]}"
         fi ;;
       reward) run_phase reward 120 "$kit/bin/reward_epoch" "${full[@]}" "${dev[@]}" ;;
-      matmul) run_phase matmul 90 matmul ;;
+      matmul) run_phase matmul 120 matmul ;;
     esac
   done
   {

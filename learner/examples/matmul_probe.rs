@@ -8,8 +8,16 @@
 //! `python3 -c 'import torch'` works, `learner/benches/mkl_probe.py` times the same products
 //! with PyTorch (MKL) at the same thread count, and the table prints flex as a share of MKL:
 //! the machine changes between sessions, so only the ratio measured together means anything.
+//!
+//! `-- T --per-core` times T copies of each product at once, one per thread, each a
+//! single-thread gemm (its own one-thread rayon pool): how the learner's gradient shards use
+//! T cores (`learner.grad_shards`), where gemm never splits one product across threads. Both
+//! sides run the same way (MKL: T Python threads, one MKL thread each), every call started
+//! together behind a barrier; the GFLOP/s column is the copies' sum. MKL's single product on T
+//! threads, what PyTorch does with T threads, is printed beside it.
 use burn::prelude::*;
 use std::process::Command;
+use std::sync::Barrier;
 use std::time::Instant;
 
 /// One product of the update: rows, inner size, columns, and which operand is transposed.
@@ -66,7 +74,36 @@ const SHAPES: [Shape; 5] = [
 ];
 const REPS: usize = 30;
 
+/// The summed GFLOP/s of `copies` single-thread products of shape `s` run at once, each
+/// call started together (so no copy is timed while the others are idle).
+fn flex_per_core_gflops(s: &Shape, copies: usize) -> f64 {
+    let gflop = 2.0 * (s.m * s.k * s.n) as f64 / 1e9;
+    let start = Barrier::new(copies);
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..copies)
+            .map(|_| {
+                scope.spawn(|| {
+                    let pool = rayon::ThreadPoolBuilder::new()
+                        .num_threads(1)
+                        .build()
+                        .expect("a one-thread rayon pool");
+                    pool.install(|| flex_ms_synced(s, &Device::flex(), &start))
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .map(|w| gflop / w.join().expect("a probe thread panicked") * 1e3)
+            .sum()
+    })
+}
+
 fn flex_ms(s: &Shape, dev: &Device) -> f64 {
+    flex_ms_synced(s, dev, &Barrier::new(1))
+}
+
+/// Min ms of [`REPS`] calls, each started behind `start` (a barrier of one when alone).
+fn flex_ms_synced(s: &Shape, dev: &Device, start: &Barrier) -> f64 {
     let operand = |rows, cols, t: bool| {
         let dims = if t { [cols, rows] } else { [rows, cols] };
         let x = Tensor::<2>::random(dims, burn::tensor::Distribution::Default, dev);
@@ -78,6 +115,7 @@ fn flex_ms(s: &Shape, dev: &Device) -> f64 {
     }
     (0..REPS)
         .map(|_| {
+            start.wait();
             let t = Instant::now();
             drop(a.clone().matmul(b.clone()));
             t.elapsed().as_secs_f64() * 1e3
@@ -85,8 +123,9 @@ fn flex_ms(s: &Shape, dev: &Device) -> f64 {
         .fold(f64::INFINITY, f64::min)
 }
 
-/// PyTorch's milliseconds per shape, or why there are none.
-fn mkl_ms(threads: usize) -> Result<Vec<f64>, String> {
+/// PyTorch's milliseconds per shape (one per copy when `copies` > 1: that many concurrent
+/// single-thread products), or why there are none.
+fn mkl_ms(threads: usize, copies: usize) -> Result<Vec<Vec<f64>>, String> {
     // From the repository root first: a probe binary carried to another machine (the device
     // check's kit, deploy/device_check.sh) finds the script there, not at its build path.
     let here = "learner/benches/mkl_probe.py";
@@ -100,7 +139,9 @@ fn mkl_ms(threads: usize) -> Result<Vec<f64>, String> {
         .arg("--threads")
         .arg(threads.to_string())
         .arg("--reps")
-        .arg(REPS.to_string());
+        .arg(REPS.to_string())
+        .arg("--copies")
+        .arg(copies.to_string());
     for s in &SHAPES {
         cmd.arg(format!(
             "{}x{}x{}:{}{}",
@@ -116,9 +157,16 @@ fn mkl_ms(threads: usize) -> Result<Vec<f64>, String> {
             .to_string());
     }
     let text = String::from_utf8_lossy(&out.stdout);
-    let ms: Vec<f64> = text
+    let ms: Vec<Vec<f64>> = text
         .lines()
-        .filter_map(|l| l.strip_prefix("ms ")?.parse().ok())
+        .filter_map(|l| {
+            let v: Vec<f64> = l
+                .strip_prefix("ms ")?
+                .split_whitespace()
+                .map(|x| x.parse().ok())
+                .collect::<Option<_>>()?;
+            (v.len() == copies).then_some(v)
+        })
         .collect();
     if ms.len() != SHAPES.len() {
         return Err(format!("unexpected output from {script}: {text}"));
@@ -132,8 +180,20 @@ fn mkl_ms(threads: usize) -> Result<Vec<f64>, String> {
 fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let threads: usize = args.iter().find_map(|a| a.parse().ok()).unwrap_or(1);
+    let per_core = args.iter().any(|a| a == "--per-core");
+    let no_torch = args.iter().any(|a| a == "--no-torch");
+    if let Some(bad) = args
+        .iter()
+        .find(|a| a.parse::<usize>().is_err() && *a != "--per-core" && *a != "--no-torch")
+    {
+        eprintln!(
+            "matmul_probe: unknown argument {bad} (expected THREADS, --per-core, --no-torch)"
+        );
+        std::process::exit(2);
+    }
+    // Per core, each copy has its own one-thread pool; the global one then stays unused.
     rayon::ThreadPoolBuilder::new()
-        .num_threads(threads)
+        .num_threads(if per_core { 1 } else { threads })
         .build_global()
         .unwrap();
     let tuned = imagine_learner::tune_allocator();
@@ -145,39 +205,81 @@ fn main() {
     };
     #[cfg(not(target_arch = "x86_64"))]
     let simd = "the target's default";
+    let how = if per_core {
+        format!(
+            "{threads} concurrent single-thread copies (one per core, as the gradient shards run)"
+        )
+    } else {
+        format!("{threads} thread(s)")
+    };
     println!(
-        "# matmul probe: burn 0.22.1 flex (gemm 0.19, kernels: {simd}), {threads} thread(s), \
+        "# matmul probe: burn 0.22.1 flex (gemm 0.19, kernels: {simd}), {how}, \
          min of {REPS} calls, allocator tuned: {tuned}"
     );
     let dev = Device::flex();
-    let flex: Vec<f64> = SHAPES.iter().map(|s| flex_ms(s, &dev)).collect();
-    let mkl = if args.iter().any(|a| a == "--no-torch") {
-        Err("--no-torch".to_string())
-    } else {
-        mkl_ms(threads)
+    let gflop = |s: &Shape| 2.0 * (s.m * s.k * s.n) as f64 / 1e9;
+    // flex's GFLOP/s per shape (summed over the copies per core).
+    let flex: Vec<f64> = SHAPES
+        .iter()
+        .map(|s| {
+            if per_core {
+                flex_per_core_gflops(s, threads)
+            } else {
+                gflop(s) / flex_ms(s, &dev) * 1e3
+            }
+        })
+        .collect();
+    let measure = |copies| {
+        if no_torch {
+            Err("--no-torch".to_string())
+        } else {
+            mkl_ms(if copies > 1 { 1 } else { threads }, copies)
+        }
     };
+    // MKL the same way, and (per core) MKL's one product on all the threads.
+    let mkl = measure(if per_core { threads } else { 1 });
+    let mkl_threaded = if per_core { Some(measure(1)) } else { None };
     if let Err(why) = &mkl {
         println!("# MKL not measured ({why}); `pip install torch` to compare in the same run");
     }
-    println!(
-        "{:>16}  {:<38} {:>9} {:>9} {:>9} {:>7}",
-        "m×k×n", "product", "flex ms", "flex GF/s", "MKL GF/s", "flex/MKL"
+    let sum_gf = |s: &Shape, ms: &[f64]| ms.iter().map(|m| gflop(s) / m * 1e3).sum::<f64>();
+    let cell = |r: &Result<Vec<Vec<f64>>, String>, i: usize| match r {
+        Ok(ms) => {
+            let gf = sum_gf(&SHAPES[i], &ms[i]);
+            (format!("{gf:.1}"), format!("{:.0} %", 100.0 * flex[i] / gf))
+        }
+        Err(_) => ("-".into(), "-".into()),
+    };
+    print!("{:>16}  {:<38}", "m×k×n", "product");
+    if !per_core {
+        print!(" {:>9}", "flex ms");
+    }
+    print!(
+        " {:>9} {:>9} {:>8}",
+        if per_core { "flex ΣGF/s" } else { "flex GF/s" },
+        if per_core { "MKL ΣGF/s" } else { "MKL GF/s" },
+        "flex/MKL"
     );
-    for (i, s) in SHAPES.iter().enumerate() {
-        let gflop = 2.0 * (s.m * s.k * s.n) as f64 / 1e9;
-        let dims = format!("{}×{}×{}", s.m, s.k, s.n);
-        let (mkl_gf, ratio) = match &mkl {
-            Ok(ms) => (
-                format!("{:.1}", gflop / ms[i] * 1e3),
-                format!("{:.0} %", 100.0 * ms[i] / flex[i]),
-            ),
-            Err(_) => ("-".into(), "-".into()),
-        };
-        println!(
-            "{dims:>16}  {:<38} {:>9.3} {:>9.1} {mkl_gf:>9} {ratio:>7}",
-            s.what,
-            flex[i],
-            gflop / flex[i] * 1e3
+    if per_core {
+        print!(
+            " {:>14} {:>9}",
+            format!("MKL {threads} threads"),
+            "flex/that"
         );
+    }
+    println!();
+    for (i, s) in SHAPES.iter().enumerate() {
+        let dims = format!("{}×{}×{}", s.m, s.k, s.n);
+        let (mkl_gf, ratio) = cell(&mkl, i);
+        print!("{dims:>16}  {:<38}", s.what);
+        if !per_core {
+            print!(" {:>9.3}", gflop(s) / flex[i] * 1e3);
+        }
+        print!(" {:>9.1} {mkl_gf:>9} {ratio:>8}", flex[i]);
+        if let Some(r) = &mkl_threaded {
+            let (gf, ratio) = cell(r, i);
+            print!(" {gf:>14} {ratio:>9}");
+        }
+        println!();
     }
 }
