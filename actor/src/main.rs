@@ -11,7 +11,7 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use imagine_common::config::{Config, Deadlines};
-use imagine_common::exit::RoleError;
+use imagine_common::exit::{RoleError, role_main};
 use imagine_common::ipc::{Ipc, Wake, hello};
 
 use inbox::{Inbox, Work};
@@ -37,22 +37,9 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     let name = format!("actor-{}", args.actor);
-    let _log = match imagine_common::logging::init(&args.run_dir, &name) {
-        Ok(g) => g,
-        Err(e) => {
-            return fail(
-                &name,
-                RoleError::Refused(format!("{}: {e}", args.run_dir.display())),
-            );
-        }
-    };
-    let result = Config::load(&args.config)
-        .map_err(|e| RoleError::Refused(e.to_string()))
-        .and_then(|cfg| run(&args, cfg));
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => fail(&name, e),
-    }
+    role_main("imagine-actor", &name, &args.run_dir, &args.config, |cfg| {
+        run(&args, cfg)
+    })
 }
 
 /// Until the learner's stop order: take the next piece of work (waiting for it unless
@@ -80,16 +67,4 @@ fn run(args: &Args, cfg: Config) -> Result<(), RoleError> {
         "stop order received; actor stopped"
     );
     Ok(())
-}
-
-/// Log why the actor ends early, print it on stderr, exit with its status.
-fn fail(name: &str, e: RoleError) -> ExitCode {
-    match &e {
-        RoleError::Stopped => tracing::info!("{name} stopped by a signal"),
-        e => {
-            tracing::error!("{name} failed: {e}");
-            eprintln!("imagine-actor: {e}");
-        }
-    }
-    e.exit_code()
 }

@@ -5,8 +5,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use imagine_common::config::Config;
-use imagine_common::exit::RoleError;
+use imagine_common::exit::role_main;
 use imagine_learner::learner::Learner;
 
 #[derive(Parser)]
@@ -25,37 +24,16 @@ struct Args {
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let _log = match imagine_common::logging::init(&args.run_dir, "learner-0") {
-        Ok(g) => g,
-        Err(e) => {
-            return refuse(RoleError::Refused(format!(
-                "{}: {e}",
-                args.run_dir.display()
-            )));
-        }
-    };
-    let cfg = match Config::load(&args.config) {
-        Ok(c) => c,
-        Err(e) => return refuse(RoleError::Refused(e.to_string())),
-    };
-    gemm_threads();
-    let result = Learner::new(cfg, &args.run_dir).and_then(|mut l| l.run(&args.run_id));
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => refuse(e),
-    }
-}
-
-/// Log why the learner ends early, print it on stderr, and exit with its status.
-fn refuse(e: RoleError) -> ExitCode {
-    match &e {
-        RoleError::Stopped => tracing::info!("learner stopped by a signal"),
-        e => {
-            tracing::error!("learner failed: {e}");
-            eprintln!("imagine-learner: {e}");
-        }
-    }
-    e.exit_code()
+    role_main(
+        "imagine-learner",
+        "learner-0",
+        &args.run_dir,
+        &args.config,
+        |cfg| {
+            gemm_threads();
+            Learner::new(cfg, &args.run_dir)?.run(&args.run_id)
+        },
+    )
 }
 
 /// Without gradient shards (`learner.grad_shards = 1`, or burn autodiff) each DDPG update runs

@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use imagine_common::config::Architecture;
-use imagine_common::exit::RoleError;
+use imagine_common::exit::role_main;
 use imagine_reward_trainer::offline::{OfflineConfig, run};
 
 #[derive(Parser)]
@@ -113,29 +113,13 @@ fn main() -> ExitCode {
 /// The process of a run: logs to `<run-dir>/logs/reward-trainer-0.log`, exit status per
 /// docs/processes.md.
 fn serve_main(run_id: &str, run_dir: &Path, config: &Path) -> ExitCode {
-    let _log = match imagine_common::logging::init(run_dir, "reward-trainer-0") {
-        Ok(g) => g,
-        Err(e) => return fail(RoleError::Refused(format!("{}: {e}", run_dir.display()))),
-    };
-    let result = imagine_common::config::Config::load(config)
-        .map_err(|e| RoleError::Refused(e.to_string()))
-        .and_then(|cfg| imagine_reward_trainer::serve::serve(cfg, run_id, run_dir));
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => fail(e),
-    }
-}
-
-/// Log why the process ends early, print it on stderr, exit with its status.
-fn fail(e: RoleError) -> ExitCode {
-    match &e {
-        RoleError::Stopped => tracing::info!("reward-trainer stopped by a signal"),
-        e => {
-            tracing::error!("reward-trainer failed: {e}");
-            eprintln!("imagine-reward-trainer: {e}");
-        }
-    }
-    e.exit_code()
+    role_main(
+        "imagine-reward-trainer",
+        "reward-trainer-0",
+        run_dir,
+        config,
+        |cfg| imagine_reward_trainer::serve::serve(cfg, run_id, run_dir),
+    )
 }
 
 /// The offline benchmark: train on scripted episodes, write the JSON report.
