@@ -6,13 +6,13 @@
 mod inbox;
 mod work;
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
 use imagine_common::config::{Config, Deadlines};
-use imagine_common::exit::{RoleError, role_main};
+use imagine_common::exit::RoleError;
 use imagine_common::ipc::{Ipc, Wake, hello};
+use imagine_common::role::{RoleArgs, role_main};
 
 use inbox::{Inbox, Work};
 use work::Worker;
@@ -20,15 +20,8 @@ use work::Worker;
 #[derive(Parser)]
 #[command(name = "imagine-actor", version, about = "IMAGINE actor process")]
 struct Args {
-    /// Run id (namespaces shared memory).
-    #[arg(long)]
-    run_id: String,
-    /// Run directory (logs go to <run-dir>/logs/actor-<k>.log).
-    #[arg(long)]
-    run_dir: PathBuf,
-    /// The run's resolved config.toml.
-    #[arg(long)]
-    config: PathBuf,
+    #[command(flatten)]
+    role: RoleArgs,
     /// This actor's index (0-based).
     #[arg(long)]
     actor: u32,
@@ -37,20 +30,18 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     let name = format!("actor-{}", args.actor);
-    role_main("imagine-actor", &name, &args.run_dir, &args.config, |cfg| {
-        run(&args, cfg)
-    })
+    role_main("imagine-actor", &name, &args.role, |cfg| run(&args, cfg))
 }
 
 /// Until the learner's stop order: take the next piece of work (waiting for it unless
 /// free-running), do it, publish it.
 fn run(args: &Args, cfg: Config) -> Result<(), RoleError> {
-    let ipc = Ipc::open(&args.run_id, &format!("actor-{}", args.actor))?;
+    let ipc = Ipc::open(&args.role.run_id, &format!("actor-{}", args.actor))?;
     let mut inbox = Inbox::open(&ipc, &cfg, args.actor)?;
     let mut worker = Worker::open(&ipc, &cfg, args.actor)?;
     let listener = ipc.listener(Wake::Actors)?;
     let deadline = Deadlines::of(&cfg).between_cycles;
-    tracing::info!(actor = args.actor, run = %args.run_id, "actor started");
+    tracing::info!(actor = args.actor, run = %args.role.run_id, "actor started");
     // The learner delivers its orders' and policy's history to us and wakes us.
     hello(&worker.wake_learner);
     loop {

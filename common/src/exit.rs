@@ -1,10 +1,8 @@
 //! How a role process ends, as its exit status (the contract with the launcher,
 //! docs/processes.md): 0 finished, 1 crash, 2 refused, 3 stopped, 4 deadline, 5 disk.
 
-use std::path::Path;
 use std::process::ExitCode;
 
-use crate::config::Config;
 use crate::durable::WriteError;
 use crate::ipc::{IpcError, WaitError};
 
@@ -50,46 +48,6 @@ impl RoleError {
     pub fn crash(e: impl std::fmt::Display) -> RoleError {
         RoleError::Crash(e.to_string())
     }
-}
-
-/// What every role process's `main` does around its work: log to `<run_dir>/logs/<name>.log`,
-/// load the run's resolved config, run `work` on it, and end with the contract's status. An
-/// early end is logged; unless a stop signal caused it, it is also printed on stderr as
-/// `<binary>: <why>`, the line the launcher reports.
-pub fn role_main(
-    binary: &str,
-    name: &str,
-    run_dir: &Path,
-    config: &Path,
-    work: impl FnOnce(Config) -> Result<(), RoleError>,
-) -> ExitCode {
-    // Kept to the end: dropping it flushes the log.
-    let _log = match crate::logging::init(run_dir, name) {
-        Ok(g) => g,
-        Err(e) => {
-            let why = RoleError::Refused(format!("{}: {e}", run_dir.display()));
-            return end_early(binary, name, why);
-        }
-    };
-    let result = Config::load(config)
-        .map_err(|e| RoleError::Refused(e.to_string()))
-        .and_then(work);
-    match result {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => end_early(binary, name, e),
-    }
-}
-
-/// Log why the role ends early, print it on stderr unless it was stopped, give its status.
-fn end_early(binary: &str, name: &str, e: RoleError) -> ExitCode {
-    match &e {
-        RoleError::Stopped => tracing::info!("{name} stopped by a signal"),
-        e => {
-            tracing::error!("{name} failed: {e}");
-            eprintln!("{binary}: {e}");
-        }
-    }
-    e.exit_code()
 }
 
 impl From<WaitError> for RoleError {

@@ -12,5 +12,6 @@ pub mod ipc;
 pub mod logging;
 pub mod metrics;
 pub mod nets;
+pub mod role;
 pub mod run_dir;
 pub mod wire;

@@ -1,39 +1,26 @@
 //! `imagine-learner`: the learner process of a run (its loop is in `learner.rs`,
 //! `lockstep.rs` and `free_running.rs`). Exit status: docs/processes.md.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use imagine_common::exit::role_main;
+use imagine_common::role::{RoleArgs, role_main};
 use imagine_learner::learner::Learner;
 
 #[derive(Parser)]
 #[command(name = "imagine-learner", version, about = "IMAGINE learner process")]
 struct Args {
-    /// Run id (namespaces shared memory).
-    #[arg(long)]
-    run_id: String,
-    /// Run directory (logs, metrics, checkpoints).
-    #[arg(long)]
-    run_dir: PathBuf,
-    /// The run's resolved config.toml.
-    #[arg(long)]
-    config: PathBuf,
+    #[command(flatten)]
+    role: RoleArgs,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    role_main(
-        "imagine-learner",
-        "learner-0",
-        &args.run_dir,
-        &args.config,
-        |cfg| {
-            gemm_threads();
-            Learner::new(cfg, &args.run_dir)?.run(&args.run_id)
-        },
-    )
+    let role = &args.role;
+    role_main("imagine-learner", "learner-0", role, |cfg| {
+        gemm_threads();
+        Learner::new(cfg, &role.run_dir)?.run(&role.run_id)
+    })
 }
 
 /// Without gradient shards (`learner.grad_shards = 1`, or burn autodiff) each DDPG update runs

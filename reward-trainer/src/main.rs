@@ -8,7 +8,7 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use imagine_common::config::Architecture;
-use imagine_common::exit::role_main;
+use imagine_common::role::{RoleArgs, role_main};
 use imagine_reward_trainer::offline::{OfflineConfig, run};
 
 #[derive(Parser)]
@@ -26,17 +26,7 @@ struct Cli {
 enum Command {
     /// Serve a run: ingest episodes over iceoryx2, keep goals and reward data, imagine goals,
     /// retrain every second epoch, publish the goal book and the reward model.
-    Serve {
-        /// Run id (namespaces shared memory).
-        #[arg(long)]
-        run_id: String,
-        /// Run directory (logs go to <run-dir>/logs/reward-trainer-0.log).
-        #[arg(long)]
-        run_dir: PathBuf,
-        /// The run's resolved config.toml.
-        #[arg(long)]
-        config: PathBuf,
-    },
+    Serve(RoleArgs),
     /// Collect scripted episodes, train the reward function on train goals, report F1 per goal
     /// on states of held-out episodes.
     Offline {
@@ -75,11 +65,7 @@ enum Command {
 
 fn main() -> ExitCode {
     match Cli::parse().command {
-        Command::Serve {
-            run_id,
-            run_dir,
-            config,
-        } => serve_main(&run_id, &run_dir, &config),
+        Command::Serve(role) => serve_main(&role),
         Command::Offline {
             episodes,
             seed,
@@ -112,14 +98,10 @@ fn main() -> ExitCode {
 
 /// The process of a run: logs to `<run-dir>/logs/reward-trainer-0.log`, exit status per
 /// docs/processes.md.
-fn serve_main(run_id: &str, run_dir: &Path, config: &Path) -> ExitCode {
-    role_main(
-        "imagine-reward-trainer",
-        "reward-trainer-0",
-        run_dir,
-        config,
-        |cfg| imagine_reward_trainer::serve::serve(cfg, run_id, run_dir),
-    )
+fn serve_main(role: &RoleArgs) -> ExitCode {
+    role_main("imagine-reward-trainer", "reward-trainer-0", role, |cfg| {
+        imagine_reward_trainer::serve::serve(cfg, &role.run_id, &role.run_dir)
+    })
 }
 
 /// The offline benchmark: train on scripted episodes, write the JSON report.
