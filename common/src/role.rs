@@ -100,6 +100,9 @@ mod tests {
         assert_eq!(code, ExitCode::from(2));
         assert!(!ran, "the work ran without a config");
         let log = std::fs::read_to_string(dir.path().join("logs/tester-0.log")).unwrap();
-        assert!(log.contains("tester-0 failed") && log.contains("missing.toml"), "{log}");
+        assert!(
+            log.contains("tester-0 failed") && log.contains("missing.toml"),
+            "{log}"
+        );
     }
 }
