@@ -74,10 +74,16 @@ const SHAPES: [Shape; 5] = [
 ];
 const REPS: usize = 30;
 
+impl Shape {
+    /// The product's floating-point operations, in GFLOP (a multiply-add is two).
+    fn gflop(&self) -> f64 {
+        2.0 * (self.m * self.k * self.n) as f64 / 1e9
+    }
+}
+
 /// The summed GFLOP/s of `copies` single-thread products of shape `s` run at once, each
 /// call started together (so no copy is timed while the others are idle).
 fn flex_per_core_gflops(s: &Shape, copies: usize) -> f64 {
-    let gflop = 2.0 * (s.m * s.k * s.n) as f64 / 1e9;
     let start = Barrier::new(copies);
     std::thread::scope(|scope| {
         let workers: Vec<_> = (0..copies)
@@ -93,7 +99,7 @@ fn flex_per_core_gflops(s: &Shape, copies: usize) -> f64 {
             .collect();
         workers
             .into_iter()
-            .map(|w| gflop / w.join().expect("a probe thread panicked") * 1e3)
+            .map(|w| s.gflop() / w.join().expect("a probe thread panicked") * 1e3)
             .sum()
     })
 }
@@ -217,7 +223,6 @@ fn main() {
          min of {REPS} calls, allocator tuned: {tuned}"
     );
     let dev = Device::flex();
-    let gflop = |s: &Shape| 2.0 * (s.m * s.k * s.n) as f64 / 1e9;
     // flex's GFLOP/s per shape (summed over the copies per core).
     let flex: Vec<f64> = SHAPES
         .iter()
@@ -225,7 +230,7 @@ fn main() {
             if per_core {
                 flex_per_core_gflops(s, threads)
             } else {
-                gflop(s) / flex_ms(s, &dev) * 1e3
+                s.gflop() / flex_ms(s, &dev) * 1e3
             }
         })
         .collect();
@@ -242,7 +247,7 @@ fn main() {
     if let Err(why) = &mkl {
         println!("# MKL not measured ({why}); `pip install torch` to compare in the same run");
     }
-    let sum_gf = |s: &Shape, ms: &[f64]| ms.iter().map(|m| gflop(s) / m * 1e3).sum::<f64>();
+    let sum_gf = |s: &Shape, ms: &[f64]| ms.iter().map(|m| s.gflop() / m * 1e3).sum::<f64>();
     let cell = |r: &Result<Vec<Vec<f64>>, String>, i: usize| match r {
         Ok(ms) => {
             let gf = sum_gf(&SHAPES[i], &ms[i]);
@@ -273,7 +278,7 @@ fn main() {
         let (mkl_gf, ratio) = cell(&mkl, i);
         print!("{dims:>16}  {:<38}", s.what);
         if !per_core {
-            print!(" {:>9.3}", gflop(s) / flex[i] * 1e3);
+            print!(" {:>9.3}", s.gflop() / flex[i] * 1e3);
         }
         print!(" {:>9.1} {mkl_gf:>9} {ratio:>8}", flex[i]);
         if let Some(r) = &mkl_threaded {
