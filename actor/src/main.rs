@@ -30,13 +30,15 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     let name = format!("actor-{}", args.actor);
-    role_main("imagine-actor", &name, &args.role, |cfg| run(&args, cfg))
+    role_main("imagine-actor", &name, &args.role, |cfg| {
+        run(&args, &name, cfg)
+    })
 }
 
 /// Until the learner's stop order: take the next piece of work (waiting for it unless
 /// free-running), do it, publish it.
-fn run(args: &Args, cfg: Config) -> Result<(), RoleError> {
-    let ipc = Ipc::open(&args.role.run_id, &format!("actor-{}", args.actor))?;
+fn run(args: &Args, name: &str, cfg: Config) -> Result<(), RoleError> {
+    let ipc = Ipc::open(&args.role.run_id, name)?;
     let mut inbox = Inbox::open(&ipc, &cfg, args.actor)?;
     let mut worker = Worker::open(&ipc, &cfg, args.actor)?;
     let listener = ipc.listener(Wake::Actors)?;

@@ -19,7 +19,6 @@ p.add_argument("--reps", type=int, default=30)
 p.add_argument("--copies", type=int, default=1)
 p.add_argument("products", nargs="+")
 a = p.parse_args()
-torch.set_num_threads(a.threads)
 blas = "mkl" if torch.backends.mkl.is_available() else "not mkl"
 copies = f", {a.copies} concurrent copies" if a.copies > 1 else ""
 print(f"info torch {torch.__version__}, BLAS {blas}, {torch.backends.cpu.get_cpu_capability()}, {a.threads} thread(s){copies}")
