@@ -123,9 +123,10 @@ pub fn stop_after_epochs(run_id: &str, args: &[&str], epochs: usize) -> std::pro
     out
 }
 
-/// Files in /dev/shm that belong to `run_id`.
+/// Files in /dev/shm that belong to `run_id` (in the tests' runs directory).
 pub fn shm_files(run_id: &str) -> Vec<String> {
-    let prefix = imagine_common::wire::Services::new(run_id)
+    let dir = repo_root().join("runs").join(run_id);
+    let prefix = imagine_common::wire::Services::new(run_id, &dir)
         .expect("valid run id")
         .shm_prefix();
     std::fs::read_dir("/dev/shm")

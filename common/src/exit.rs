@@ -4,7 +4,7 @@
 use std::process::ExitCode;
 
 use crate::durable::WriteError;
-use crate::ipc::{IpcError, WaitError};
+use crate::ipc::{IpcError, OpenError, WaitError};
 
 /// Everything the launcher needs to know about why a role stopped early.
 #[derive(Debug, thiserror::Error)]
@@ -74,5 +74,14 @@ impl From<WriteError> for RoleError {
 impl From<IpcError> for RoleError {
     fn from(e: IpcError) -> RoleError {
         RoleError::Crash(e.to_string())
+    }
+}
+
+impl From<OpenError> for RoleError {
+    fn from(e: OpenError) -> RoleError {
+        match e {
+            OpenError::Refused(m) => RoleError::Refused(m),
+            OpenError::Ipc(e) => RoleError::Crash(e.to_string()),
+        }
     }
 }

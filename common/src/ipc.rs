@@ -2,10 +2,13 @@
 //! services of the run with one fixed set of settings (so every process opens them
 //! compatibly), and a wake-up event per role so nobody busy-waits.
 //!
-//! Every process of run `R` uses the iceoryx2 file prefix `im<tag>_` and the root directory
-//! `/tmp/iox2im/<tag>/`, where the tag is a hash of `R` (`Services::shm_prefix`, `ipc_root`;
-//! `imagine-config --ipc-paths R` prints them): two runs never see each other, and removing
-//! those files clears a crashed run's stale state. Dead nodes are cleaned when a process starts.
+//! Every process of the run in directory `D` uses the iceoryx2 file prefix `im<tag>_` and the
+//! root directory `<runtime dir>/<tag>/`, where the tag is a hash of `D`'s canonical path
+//! (`Services::shm_prefix`, `ipc_root`; `imagine-config --ipc-paths D` prints them): two runs
+//! never see each other, even with one id in two runs directories, and removing those files
+//! clears a crashed run's stale state. The root holds a file naming `D`
+//! ([`crate::wire::IPC_OWNER_FILE`]); a run whose tag collides with another's finds the other
+//! directory there and is refused. Dead nodes are cleaned when a process starts.
 
 use std::time::Duration;
 
@@ -24,6 +27,18 @@ use crate::wire::{EpisodeMsg, Services};
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("{0}")]
 pub struct IpcError(pub String);
+
+/// Why a process could not join its run.
+#[derive(Debug, thiserror::Error)]
+pub enum OpenError {
+    /// The run's names are not usable: a bad run id or directory, or names that collide with
+    /// another run directory's. Starting again would meet it again.
+    #[error("{0}")]
+    Refused(String),
+    /// Shared memory failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+}
 
 fn err<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> IpcError + '_ {
     move |e| IpcError(format!("{what}: {e:?}"))
@@ -223,9 +238,10 @@ pub struct Ipc {
 }
 
 impl Ipc {
-    /// Join run `run_id` as node `name` (e.g. "actor-3"); cleans up dead nodes of the run.
-    pub fn open(run_id: &str, name: &str) -> Result<Ipc, IpcError> {
-        let services = Services::new(run_id).map_err(IpcError)?;
+    /// Join run `run_id` in `run_dir` as node `name` (e.g. "actor-3"); cleans up dead nodes of
+    /// the run. Refused when the run's iceoryx2 root belongs to another run directory.
+    pub fn open(run_id: &str, run_dir: &std::path::Path, name: &str) -> Result<Ipc, OpenError> {
+        let services = Services::new(run_id, run_dir).map_err(OpenError::Refused)?;
         // Our logs go through tracing; iceoryx2's own notices (e.g. "no config file") are noise.
         set_log_level(LogLevel::Error);
         let mut cfg = Config::global_config().clone();
@@ -235,6 +251,7 @@ impl Ipc {
         ensure_private_dir(&runtime)?;
         let root = services.ipc_root();
         ensure_private_dir(std::path::Path::new(&root))?;
+        claim_root(&services)?;
         cfg.global
             .set_root_path(&Path::new(root.as_bytes()).map_err(err("root path"))?);
         let node = NodeBuilder::new()
@@ -578,10 +595,46 @@ pub fn ensure_private_dir(dir: &std::path::Path) -> Result<(), IpcError> {
     check_private_dir(dir, unsafe { libc::getuid() }).map_err(IpcError)
 }
 
+/// Write the run directory into the run's iceoryx2 root if nobody has, else check that it is
+/// this run's: a tag collision between two run directories is an error naming both.
+fn claim_root(services: &Services) -> Result<(), OpenError> {
+    use std::io::Write;
+    use std::os::unix::ffi::OsStrExt;
+    let owner = std::path::Path::new(&services.ipc_root()).join(crate::wire::IPC_OWNER_FILE);
+    let ours = services.run_dir().as_os_str().as_bytes();
+    match std::fs::OpenOptions::new()
+        .write(true)
+        .create_new(true)
+        .open(&owner)
+    {
+        // Processes of one run race to create it; each writes the same bytes.
+        Ok(mut f) => f
+            .write_all(ours)
+            .map_err(|e| IpcError(format!("{}: {e}", owner.display())).into()),
+        Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+            let theirs =
+                std::fs::read(&owner).map_err(|e| IpcError(format!("{}: {e}", owner.display())))?;
+            // Empty: another process of this run created it and is writing it now.
+            if theirs.is_empty() || theirs == ours {
+                Ok(())
+            } else {
+                Err(OpenError::Refused(format!(
+                    "the shared-memory names of {} collide with those of the run in {} \
+                     ({}); use another run id",
+                    services.run_dir().display(),
+                    String::from_utf8_lossy(&theirs),
+                    owner.display()
+                )))
+            }
+        }
+        Err(e) => Err(IpcError(format!("{}: {e}", owner.display())).into()),
+    }
+}
+
 /// Remove every shared-memory file and the iceoryx2 root directory of a run (after all its
 /// processes have exited, or to clear a crashed run's stale state). Returns the files removed.
-pub fn remove_run_files(run_id: &str) -> std::io::Result<usize> {
-    let services = Services::new(run_id).map_err(std::io::Error::other)?;
+pub fn remove_run_files(run_id: &str, run_dir: &std::path::Path) -> std::io::Result<usize> {
+    let services = Services::new(run_id, run_dir).map_err(std::io::Error::other)?;
     let prefix = services.shm_prefix();
     let mut n = 0;
     if let Ok(dir) = std::fs::read_dir("/dev/shm") {
@@ -617,9 +670,14 @@ mod tests {
     #[test]
     fn blobs_and_episodes_cross_between_nodes_of_one_run_only() {
         let run = format!("ipctest{}", std::process::id());
-        let a = Ipc::open(&run, "a").unwrap();
-        let b = Ipc::open(&run, "b").unwrap();
-        let other = Ipc::open(&format!("{run}x"), "c").unwrap();
+        // The same run id in two runs directories: two runs that must not meet.
+        let d = tempfile::tempdir().unwrap();
+        let (dir, other_dir) = (d.path().join("a").join(&run), d.path().join("b").join(&run));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::create_dir_all(&other_dir).unwrap();
+        let a = Ipc::open(&run, &dir, "a").unwrap();
+        let b = Ipc::open(&run, &dir, "b").unwrap();
+        let other = Ipc::open(&run, &other_dir, "c").unwrap();
         let pub_ = a.blob_publisher(BlobService::Policy).unwrap();
         let msg = encode(BlobKind::Policy, 3, &vec![1u8, 2, 3]);
         pub_.send(&msg).unwrap();
@@ -667,16 +725,47 @@ mod tests {
         drop((
             pub_, sub, foreign, listener, notifier, esub, epub, a, b, other,
         ));
-        remove_run_files(&run).unwrap();
-        remove_run_files(&format!("{run}x")).unwrap();
-        let left = std::fs::read_dir("/dev/shm")
-            .unwrap()
-            .flatten()
-            .filter(|e| {
-                let n = e.file_name().to_string_lossy().into_owned();
-                n.starts_with(&Services::new(&run).unwrap().shm_prefix())
-            })
-            .count();
-        assert_eq!(left, 0);
+        remove_run_files(&run, &dir).unwrap();
+        remove_run_files(&run, &other_dir).unwrap();
+        for dir in [&dir, &other_dir] {
+            let prefix = Services::new(&run, dir).unwrap().shm_prefix();
+            let left = std::fs::read_dir("/dev/shm")
+                .unwrap()
+                .flatten()
+                .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
+                .count();
+            assert_eq!(left, 0);
+        }
+    }
+
+    #[test]
+    fn a_root_owned_by_another_run_directory_is_refused_naming_it() {
+        let run = format!("ipcowner{}", std::process::id());
+        let d = tempfile::tempdir().unwrap();
+        let dir = d.path().join(&run);
+        std::fs::create_dir_all(&dir).unwrap();
+        let s = Services::new(&run, &dir).unwrap();
+        // What a run whose directory hashes to the same tag would have left.
+        ensure_private_dir(&runtime_dir()).unwrap();
+        ensure_private_dir(std::path::Path::new(&s.ipc_root())).unwrap();
+        let owner = std::path::Path::new(&s.ipc_root()).join(crate::wire::IPC_OWNER_FILE);
+        std::fs::write(&owner, "/elsewhere/runs/x").unwrap();
+        let e = Ipc::open(&run, &dir, "a").err().expect("refused");
+        let ours = dir.canonicalize().unwrap().display().to_string();
+        assert!(matches!(e, OpenError::Refused(_)), "{e}");
+        assert!(
+            e.to_string().contains("/elsewhere/runs/x") && e.to_string().contains(&ours),
+            "{e}"
+        );
+        // Its own name is accepted, again and again.
+        std::fs::write(
+            &owner,
+            dir.canonicalize().unwrap().as_os_str().as_encoded_bytes(),
+        )
+        .unwrap();
+        let a = Ipc::open(&run, &dir, "a").unwrap();
+        drop(a);
+        remove_run_files(&run, &dir).unwrap();
+        assert!(!owner.exists());
     }
 }

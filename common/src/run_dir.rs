@@ -3,6 +3,23 @@
 
 use std::path::{Path, PathBuf};
 
+/// A run id names a directory and the run's iceoryx2 services: 1–64 letters, digits, `-` or
+/// `_`, not starting with `-` (it would read as an option on every command line it is on).
+pub fn check_run_id(id: &str) -> Result<(), String> {
+    let alphabet = id
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if id.is_empty() || id.len() > 64 || !alphabet {
+        return Err(format!(
+            "run id {id:?}: use 1–64 letters, digits, '-' or '_'"
+        ));
+    }
+    if id.starts_with('-') {
+        return Err(format!("run id {id:?}: must not start with '-'"));
+    }
+    Ok(())
+}
+
 /// The files of the run in one directory (`runs/<id>/`).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct RunPaths {

@@ -542,44 +542,58 @@ impl EvalResult {
     }
 }
 
-/// Service names of one run: everything lives under `imagine/<run-id>/`, so two runs never
-/// see each other's messages.
+/// Service names of one run: everything lives under `imagine/<run-id>/`, in files and a root
+/// directory tagged by the run **directory**, so two runs never see each other's messages, not
+/// even two runs of one id in two runs directories.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Services {
     run_id: String,
+    run_dir: std::path::PathBuf,
 }
 
+/// The file in a run's iceoryx2 root that names the run directory owning it: a second run
+/// whose directory hashes to the same tag finds it and is refused (docs/processes.md).
+pub const IPC_OWNER_FILE: &str = "run-dir";
+
 impl Services {
-    /// The names for `run_id` (letters, digits, `-` and `_` only).
-    pub fn new(run_id: &str) -> Result<Services, String> {
-        if run_id.is_empty()
-            || run_id.len() > 64
-            || !run_id
-                .chars()
-                .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
-        {
-            return Err(format!(
-                "run id {run_id:?}: use 1–64 letters, digits, '-' or '_'"
-            ));
-        }
+    /// The names of run `run_id` (letters, digits, `-` and `_` only, not starting with `-`)
+    /// whose directory is `run_dir` (the tag is taken from its canonical path, so the directory
+    /// or at least its parent must exist).
+    pub fn new(run_id: &str, run_dir: &std::path::Path) -> Result<Services, String> {
+        crate::run_dir::check_run_id(run_id)?;
+        let canonical =
+            run_dir
+                .canonicalize()
+                .or_else(|e| match (run_dir.parent(), run_dir.file_name()) {
+                    (Some(p), Some(name)) => p.canonicalize().map(|p| p.join(name)),
+                    _ => Err(e),
+                });
+        let run_dir = canonical.map_err(|e| format!("run directory {}: {e}", run_dir.display()))?;
         Ok(Services {
             run_id: run_id.to_string(),
+            run_dir,
         })
     }
     /// The run id.
     pub fn run_id(&self) -> &str {
         &self.run_id
     }
+    /// The run directory, canonical.
+    pub fn run_dir(&self) -> &std::path::Path {
+        &self.run_dir
+    }
     /// Full name of a service.
     pub fn name(&self, service: &str) -> String {
         format!("imagine/{}/{service}", self.run_id)
     }
-    /// A short, stable tag of the run id: iceoryx2 builds Unix-socket paths from the root and
-    /// the prefix, and those are limited to 108 bytes, so the run id itself cannot be used.
+    /// A short, stable tag of the run directory: iceoryx2 builds Unix-socket paths from the
+    /// root and the prefix, and those are limited to 108 bytes, so the path itself cannot be
+    /// used. 40 bits of FNV-1a: two directories that collide are caught by the owner file.
     fn tag(&self) -> String {
+        use std::os::unix::ffi::OsStrExt;
         let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in self.run_id.bytes() {
-            h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+        for b in self.run_dir.as_os_str().as_bytes() {
+            h = (h ^ *b as u64).wrapping_mul(0x0000_0100_0000_01b3);
         }
         format!("{:010x}", h & 0xff_ffff_ffff)
     }
@@ -702,19 +716,32 @@ mod tests {
     }
 
     #[test]
-    fn run_ids_are_checked_and_namespace_everything() {
-        let s = Services::new("smoke-1").unwrap();
-        assert_eq!(s.name("episodes"), "imagine/smoke-1/episodes");
-        assert!(Services::new("a/b").is_err());
-        assert!(Services::new("").is_err());
-        assert_ne!(
-            Services::new("a").unwrap().shm_prefix(),
-            Services::new("b").unwrap().shm_prefix()
-        );
-        // Socket paths stay short whatever the run id's length.
-        let long = Services::new(&"x".repeat(64)).unwrap();
+    fn run_ids_are_checked_and_names_follow_the_run_directory() {
+        let d = tempfile::tempdir().unwrap();
+        let (a, b) = (d.path().join("a"), d.path().join("b"));
+        std::fs::create_dir_all(a.join("r")).unwrap();
+        std::fs::create_dir_all(b.join("r")).unwrap();
+        let s = Services::new("r", &a.join("r")).unwrap();
+        assert_eq!(s.name("episodes"), "imagine/r/episodes");
+        for bad in ["a/b", "", "-x", "--help"] {
+            assert!(Services::new(bad, &a).is_err(), "{bad:?}");
+        }
+        // One id in two runs directories: two sets of names.
+        let t = Services::new("r", &b.join("r")).unwrap();
+        assert_ne!(s.shm_prefix(), t.shm_prefix());
+        assert_ne!(s.ipc_root(), t.ipc_root());
+        // The same directory however it is spelled.
+        let u = Services::new("r", &a.join("../a/r")).unwrap();
+        assert_eq!(s.shm_prefix(), u.shm_prefix());
+        // A run directory not made yet has the names it will have.
+        let v = Services::new("n", &a.join("n")).unwrap();
+        std::fs::create_dir(a.join("n")).unwrap();
+        assert_eq!(v, Services::new("n", &a.join("n")).unwrap());
+        // Without even a parent there is nothing to name.
+        assert!(Services::new("r", &a.join("absent/r")).is_err());
+        // Socket paths stay short whatever the run id's and the directory's length.
         // (The runtime directory is at most 24 bytes, see `ipc::runtime_dir`.)
-        assert!(long.ipc_root().len() + long.shm_prefix().len() <= 24 + 12 + 13);
+        assert!(s.ipc_root().len() + s.shm_prefix().len() <= 24 + 12 + 13);
     }
 }
 

@@ -129,7 +129,7 @@ fn start(cfg: Config, run_id: &str, paths: &RunPaths) -> Result<(Trainer, u64, P
     } else {
         t.resume_lock_step(paths)?
     };
-    let ports = Ports::open(Ipc::open(run_id, "reward-trainer")?)?;
+    let ports = Ports::open(Ipc::open(run_id, paths.root(), "reward-trainer")?)?;
     ports.publish(&t, true)?;
     tracing::info!(
         run = run_id,

@@ -162,7 +162,7 @@ fn a_nan_in_the_config_is_refused_before_anything_starts() {
 /// Publish malformed episodes, a malformed order and a malformed goal book into run `run`
 /// until `dir` holds 6 epoch rows.
 fn inject_garbage(run: &str, dir: &Path) -> u64 {
-    let ipc = Ipc::open(run, "injector").expect("join the run");
+    let ipc = Ipc::open(run, dir, "injector").expect("join the run");
     let episodes = ipc.episode_publisher().unwrap();
     let orders = ipc.blob_publisher(BlobService::Orders).unwrap();
     let books = ipc.blob_publisher(BlobService::GoalBook).unwrap();

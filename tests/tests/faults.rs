@@ -161,7 +161,9 @@ fn killed_learner_or_reward_trainer_resumes_and_changes_nothing() {
 fn stale_shared_memory_does_not_block_a_restart() {
     let run = format!("e2e-stale-{}", std::process::id());
     // Fake a crashed run: files under the run's prefix and root.
-    let s = imagine_common::wire::Services::new(&run).unwrap();
+    let dir = imagine_e2e::repo_root().join("runs").join(&run);
+    std::fs::create_dir_all(&dir).unwrap();
+    let s = imagine_common::wire::Services::new(&run, &dir).unwrap();
     std::fs::write(format!("/dev/shm/{}stale_node", s.shm_prefix()), b"x").unwrap();
     std::fs::create_dir_all(format!("{}nodes", s.ipc_root())).unwrap();
     let out = imagine_e2e::launch(&run, &["--preset", "smoke", "--actors", "1"]);

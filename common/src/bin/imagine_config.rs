@@ -35,15 +35,18 @@ struct Args {
     /// Where to write the resolved config.
     #[arg(long, required_unless_present = "ipc_paths")]
     out: Option<PathBuf>,
-    /// Print the shared-memory prefix and the iceoryx2 root of run RUN_ID, then exit.
-    #[arg(long, value_name = "RUN_ID")]
-    ipc_paths: Option<String>,
+    /// Print the shared-memory prefix and the iceoryx2 root of the run in directory RUN_DIR
+    /// (its last component is the run id), then exit.
+    #[arg(long, value_name = "RUN_DIR")]
+    ipc_paths: Option<PathBuf>,
 }
 
 fn main() -> ExitCode {
     let a = Args::parse();
-    if let Some(run) = &a.ipc_paths {
-        return match imagine_common::wire::Services::new(run) {
+    if let Some(dir) = &a.ipc_paths {
+        let id = dir.file_name().map(|n| n.to_string_lossy().into_owned());
+        let services = imagine_common::wire::Services::new(id.as_deref().unwrap_or(""), dir);
+        return match services {
             Ok(s) => {
                 println!("{} {}", s.shm_prefix(), s.ipc_root());
                 ExitCode::SUCCESS

@@ -20,6 +20,9 @@ pub fn uid() -> u32 {
     unsafe { libc::getuid() }
 }
 
+/// The file in a run's iceoryx2 root that names the run directory owning it.
+pub const IPC_OWNER_FILE: &str = "run-dir";
+
 /// The run's shared-memory prefix and iceoryx2 root, as `imagine-config --ipc-paths` prints them.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct IpcPaths {
@@ -30,11 +33,11 @@ pub struct IpcPaths {
 }
 
 impl IpcPaths {
-    /// Ask `imagine-config --ipc-paths RUN_ID`.
-    pub fn query(tool: &Path, run_id: &str) -> Result<IpcPaths, String> {
+    /// Ask `imagine-config --ipc-paths RUN_DIR`.
+    pub fn query(tool: &Path, run_dir: &Path) -> Result<IpcPaths, String> {
         let out = Command::new(tool)
             .arg("--ipc-paths")
-            .arg(run_id)
+            .arg(run_dir)
             .output()
             .map_err(|e| format!("cannot run {}: {e}", tool.display()))?;
         if !out.status.success() {
@@ -42,7 +45,7 @@ impl IpcPaths {
             return Err(err.lines().last().unwrap_or("failed").to_string());
         }
         IpcPaths::parse(&String::from_utf8_lossy(&out.stdout))
-            .map_err(|e| format!("{} --ipc-paths {run_id}: {e}", tool.display()))
+            .map_err(|e| format!("{} --ipc-paths {}: {e}", tool.display(), run_dir.display()))
     }
 
     /// Parse `<shm prefix> <root>`.
@@ -63,6 +66,13 @@ impl IpcPaths {
                 text.trim()
             )),
         }
+    }
+
+    /// The run directory named in the root's owner file (`run-dir`, written by the first role
+    /// that joins: `imagine_common::wire::IPC_OWNER_FILE`), if there is one.
+    pub fn owner(&self) -> Option<PathBuf> {
+        let text = std::fs::read(self.root.join(IPC_OWNER_FILE)).ok()?;
+        (!text.is_empty()).then(|| PathBuf::from(std::ffi::OsStr::from_bytes(&text)))
     }
 
     /// Remove the run's shared-memory files and its iceoryx2 root; returns how many entries

@@ -75,6 +75,20 @@ impl RunLock {
     }
 }
 
+/// Whether a live launcher holds the lock of `run_dir`, and its pid as it wrote it: `None`
+/// when nobody does (no lock file, or an unlocked one). Probed with a shared lock, taken and
+/// dropped at once, so the file is neither created nor written.
+pub fn holder(run_dir: &Path) -> Option<Option<u32>> {
+    let mut file = File::open(run_dir.join(LOCK_FILE)).ok()?;
+    // SAFETY: flock on a file descriptor we own; dropping `file` releases a lock we got.
+    if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_SH | libc::LOCK_NB) } == 0 {
+        return None;
+    }
+    let mut text = String::new();
+    let _ = file.read_to_string(&mut text);
+    Some(text.trim().parse().ok())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -117,6 +131,26 @@ mod tests {
                 other => return other,
             }
         }
+    }
+
+    #[test]
+    fn the_holder_of_a_lock_is_seen_without_touching_it() {
+        let dir = tempfile::tempdir().unwrap();
+        assert_eq!(holder(dir.path()), None, "no lock file");
+        assert!(
+            !dir.path().join(LOCK_FILE).exists(),
+            "the probe made no file"
+        );
+        let held = RunLock::acquire(dir.path()).unwrap();
+        assert_eq!(holder(dir.path()), Some(Some(std::process::id())));
+        drop(held);
+        std::fs::write(dir.path().join(LOCK_FILE), "999999999\n").unwrap();
+        // An unlocked file with a stale pid is nobody's. (Retried: see `acquire_within`.)
+        let start = std::time::Instant::now();
+        while holder(dir.path()).is_some() && start.elapsed().as_secs() < 10 {
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        assert_eq!(holder(dir.path()), None);
     }
 
     #[test]

@@ -88,7 +88,8 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
         let p = run.dir.join(d);
         std::fs::create_dir_all(&p).map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&p))))?;
     }
-    let ipc = IpcPaths::query(&env.tool("imagine-config"), &run.id).map_err(Fatal::Refused)?;
+    let ipc = IpcPaths::query(&env.tool("imagine-config"), &run.dir).map_err(Fatal::Refused)?;
+    refuse_a_colliding_run(&run, &ipc, log)?;
     clean_before(&run, &ipc, log)?;
     log.event(&format!(
         "run {}: {} actors + learner + reward-trainer, {} epochs ({} done); logs in {}",
@@ -327,6 +328,31 @@ fn preset_file(env: &Env, name: &str) -> Result<PathBuf, Fatal> {
         shown(&dir),
         have.join(" ")
     )))
+}
+
+/// The run's shared-memory names are a 40-bit hash of its directory: when they are already
+/// another directory's, that run's files must not be touched while it lives (refused, naming
+/// it); a dead one's leftovers are removed with ours.
+fn refuse_a_colliding_run(run: &RunDir, ipc: &IpcPaths, log: &mut Log) -> Result<(), Fatal> {
+    let Some(other) = ipc.owner().filter(|o| *o != run.dir) else {
+        return Ok(());
+    };
+    if let Some(pid) = lock::holder(&other) {
+        let pid = pid
+            .map(|p| format!(" (launcher pid {p})"))
+            .unwrap_or_default();
+        return Err(Fatal::Refused(format!(
+            "the shared-memory names of {} collide with those of the live run {}{pid}; use \
+             another --run-id",
+            shown(&run.dir),
+            shown(&other)
+        )));
+    }
+    log.event(&format!(
+        "the shared-memory names were left by the run {}, which is not running: removing them",
+        shown(&other)
+    ));
+    Ok(())
 }
 
 /// Before the start: stop what an earlier launch of this run left, and remove its shared
