@@ -26,6 +26,25 @@ pub enum DeviceSpec {
     WgpuCpu,
 }
 
+/// Whether this build has the AVX-512 kernels (the `avx512` feature, on by default): gemm's
+/// and the fused passes', chosen at run time on CPUs with AVX-512.
+pub const AVX512_KERNELS: bool = cfg!(feature = "avx512");
+
+/// The widest CPU kernel family this build runs on this CPU: "avx512", "avx2" or "generic"
+/// (logged by the learner; `.ci/run`'s AVX2 pass checks it).
+pub fn cpu_kernels() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if AVX512_KERNELS && std::is_x86_feature_detected!("avx512f") {
+            return "avx512";
+        }
+        if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+            return "avx2";
+        }
+    }
+    "generic"
+}
+
 /// What the parser accepts, for error messages.
 pub const DEVICE_SYNTAX: &str = "expected cpu, cuda[:N], wgpu[:N] or wgpu-cpu";
 

@@ -192,6 +192,7 @@ impl Learner {
             host_kernels = o.host_kernels,
             grad_shards = o.grad_shards,
             shard_threads = o.shard_threads,
+            cpu_kernels = imagine_common::compute::cpu_kernels(),
             "DDPG update path (learner.host_kernels, burn autodiff when false; \
              learner.grad_shards on the host kernels)"
         );

@@ -171,7 +171,7 @@ unsafe fn score_range_avx2(w: &FusedWeights, x: &FusedInputs, p: &[(u32, u32)], 
 fn score_range_best(w: &FusedWeights, x: &FusedInputs, pairs: &[(u32, u32)], out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     {
-        if std::is_x86_feature_detected!("avx512f") {
+        if cfg!(feature = "avx512") && std::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU has the features the function is compiled for (checked here).
             return unsafe { score_range_avx512(w, x, pairs, out) };
         }

@@ -298,7 +298,7 @@ fn simd() -> Simd {
             let avx512 = is_x86_feature_detected!("avx512f")
                 && is_x86_feature_detected!("avx512bw")
                 && is_x86_feature_detected!("avx512vl");
-            if avx2 && avx512 {
+            if avx2 && avx512 && cfg!(feature = "avx512") {
                 return Simd::Avx512;
             }
             if avx2 {
@@ -939,6 +939,29 @@ mod tests {
     use imagine_common::nets::ActorConfig;
     use imagine_common::nets::packed::{N_OBJ_COLS, pack_states, split_types};
     use imagine_env::rng::Rng;
+
+    /// The host kernels run the family the build and the CPU allow, and the one a test run
+    /// expects (`IMAGINE_EXPECT_KERNELS=avx2` in `.ci/run`'s pass without the `avx512`
+    /// feature: proof that it exercises the AVX2 kernels even on an AVX-512 CPU).
+    #[test]
+    fn the_kernel_family_is_the_builds_and_the_cpus() {
+        let ours = match simd() {
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx512 => "avx512",
+            #[cfg(target_arch = "x86_64")]
+            Simd::Avx2 => "avx2",
+            Simd::Generic => "generic",
+        };
+        assert_eq!(ours, imagine_common::compute::cpu_kernels());
+        assert_eq!(
+            imagine_common::compute::AVX512_KERNELS,
+            cfg!(feature = "avx512"),
+            "the learner's and imagine-common's avx512 features agree"
+        );
+        if let Ok(want) = std::env::var("IMAGINE_EXPECT_KERNELS") {
+            assert_eq!(ours, want, "IMAGINE_EXPECT_KERNELS");
+        }
+    }
 
     /// The AVX-512 and AVX2 builds of the fused passes compute the very same floats as the
     /// generic one.

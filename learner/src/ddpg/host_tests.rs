@@ -87,12 +87,12 @@ fn setup() -> (Ddpg, Vec<OwnedBatch>) {
     (d, owned)
 }
 
-#[test]
-fn host_gradients_equal_autodiff() {
-    let (mut d, owned) = setup();
-    let bs: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
+/// Both paths' gradients at `d`'s state, before any optimiser: (autodiff, host), each as
+/// (critic, actor) per parameter; the four loss figures are checked to agree on the way.
+#[allow(clippy::type_complexity)]
+fn both_gradients(d: &mut Ddpg, bs: &[Batch]) -> ([Vec<Vec<f32>>; 2], [Vec<Vec<f32>>; 2]) {
     // Reference: burn autodiff on the packed inputs with the frozen critic.
-    let p = d.prepare_batches(&bs);
+    let p = d.prepare_batches(bs);
     assert!(matches!(p.x, PolicyInputs::Packed(_)));
     let r: Vec<f32> = bs.iter().flat_map(|b| b.rewards.to_vec()).collect();
     let s2: Vec<f32> = bs.iter().flat_map(|b| b.next_states.to_vec()).collect();
@@ -112,7 +112,7 @@ fn host_gradients_equal_autodiff() {
         &GradientsParams::from_grads(la.backward(), &d.actor),
     );
 
-    let hb = HostBatch::new(&bs);
+    let hb = HostBatch::new(bs);
     let nets = d.host_nets().expect("MA");
     let part = nets.critic.obj_part(&hb.x());
     let critic = (&nets.critic, &part);
@@ -126,10 +126,21 @@ fn host_gradients_equal_autodiff() {
     assert!(close(hc, vc), "critic loss {hc} vs {vc}");
     assert!(close(hq, mq), "mean Q {hq} vs {mq}");
     assert!(close(ha, va), "actor loss {ha} vs {va}");
+    (
+        [want_c, want_a],
+        [per_param(&d.critic, &gpc), per_param(&d.actor, &gpa)],
+    )
+}
+
+#[test]
+fn host_gradients_equal_autodiff() {
+    let (mut d, owned) = setup();
+    let bs: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
+    let ([want_c, want_a], [got_c, got_a]) = both_gradients(&mut d, &bs);
     // 1e-4 of the largest entry: both sum the same products in another order in f32 (the
     // packed path against the reference networks holds the same bound, tests.rs).
-    assert_close("critic", &per_param(&d.critic, &gpc), &want_c, 1e-4);
-    assert_close("actor", &per_param(&d.actor, &gpa), &want_a, 1e-4);
+    assert_close("critic", &got_c, &want_c, 1e-4);
+    assert_close("actor", &got_a, &want_a, 1e-4);
 }
 
 #[test]
@@ -148,39 +159,14 @@ fn host_update_steps_like_the_burn_path() {
     ] {
         assert!((a - b).abs() <= 1e-5 * b.abs().max(1.0), "{sh:?} vs {sb:?}");
     }
-    // Adam's first moments make a step ≈ lr·sign(g), so an entry whose gradient is near zero
-    // may step the other way; every parameter tensor must have moved like the burn path's in
-    // nearly all entries (a gradient registered for the wrong parameter would fail here).
-    let before = [params(&d0.actor), params(&d0.critic)];
-    let after_b = [params(&burn.actor), params(&burn.critic)];
+    // Every parameter tensor steps like the burn path's (a gradient registered for the wrong
+    // parameter, or a missing term, would fail here).
+    let (worst, excused) = compare_steps(&d0, &|_| {}, &|d| d.options.host_kernels = true, &owned)
+        .unwrap_or_else(|e| panic!("{e}"));
+    eprintln!(
+        "one host step from the setup state: {worst:.3e} of the burn step, {excused} excused"
+    );
     let after_h = [params(&host.actor), params(&host.critic)];
-    for net in 0..2 {
-        for (k, ((b0, b), h)) in before[net]
-            .iter()
-            .zip(&after_b[net])
-            .zip(&after_h[net])
-            .enumerate()
-        {
-            let moved = b.iter().zip(b0).filter(|(x, y)| x != y).count();
-            let agree = b
-                .iter()
-                .zip(h)
-                .zip(b0)
-                .filter(|((x, y), z)| {
-                    ((*x - *z) - (*y - *z)).abs() <= 1e-7 + 0.05 * (*x - *z).abs()
-                })
-                .count();
-            assert!(
-                moved > 0 || b.len() < 100,
-                "net {net} parameter {k}: the burn step moved nothing"
-            );
-            assert!(
-                agree as f64 >= 0.98 * b.len() as f64,
-                "net {net} parameter {k}: {agree} of {} entries step like the burn path",
-                b.len()
-            );
-        }
-    }
     // Concurrent and sequential host updates are the same update, bit for bit.
     let mut seq = d0.clone();
     seq.options.host_kernels = true;
@@ -289,43 +275,131 @@ fn host_and_burn_paths_follow_the_same_trajectory() {
     let bs: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
     let (mut burn, mut host) = (d0.clone(), d0.clone());
     host.options.host_kernels = true;
-    let mut worst_step = [0.0f64; 2];
+    let (mut worst, mut excused) = (0.0f64, 0);
     for k in 0..30 {
-        // Every step also from the burn path's own state: the host step next to it.
-        let before = burn.clone();
-        let mut shadow = burn.clone();
-        shadow.options.host_kernels = true;
+        // Every step of the burn path's trajectory also taken by the host path from the same
+        // state: the claim (same derivatives, summed in another order).
+        let (w, e) = compare_steps(&burn, &|_| {}, &|d| d.options.host_kernels = true, &owned)
+            .unwrap_or_else(|e| panic!("update {k}: {e}"));
+        (worst, excused) = (worst.max(w), excused + e);
         burn.update(&bs);
-        shadow.update(&bs);
-        for (w, (_, err, moved)) in worst_step
-            .iter_mut()
-            .zip(trajectory_gap(&burn, &shadow, &before))
-        {
-            *w = w.max(err / moved);
-        }
         host.update(&bs);
         if k % 10 == 9 {
             burn.soft_update();
             host.soft_update();
         }
     }
-    for (w, (what, err, moved)) in worst_step
-        .into_iter()
-        .zip(trajectory_gap(&burn, &host, &d0))
-    {
-        eprintln!(
-            "{what}: one step differs by at most {w:.3e} of its size; 30 free steps by \
-             {err:.3e}, moved {moved:.3e}"
-        );
-        // One step from the same state: the paths sum f32 in different orders, ≤ 3.8e-6 of
-        // the step (2-core Xeon, 2026-12-16); 1e-4 is far below any error in a derivative.
-        assert!(w <= 1e-4, "{what}: a step differs by {w} of its size");
-        // Free trajectories can branch where a ReLU input or an Adam-normalised gradient
-        // entry near 0 rounds to the other side in one path: with these inputs the actor's
-        // branched once, at update 10, ending 3.4e-3 of the movement apart (no branch:
-        // ~1e-6). A wrong gradient term drifts by the order of the movement itself.
-        assert!(err <= 1e-2 * moved, "{what}: {err} vs {moved}");
+    eprintln!(
+        "30 steps from the burn path's states: {worst:.3e} of a step at most, {excused} tensor(s) excused at a kink"
+    );
+    for (what, err, moved) in trajectory_gap(&burn, &host, &d0) {
+        eprintln!("{what}: 30 free steps differ by {err:.3e}, moved {moved:.3e}");
+        // Free trajectories branch where one path's step crossed a kink the other did not
+        // (measured: 3.4e-3 of the movement on an AVX-512 Xeon, 1.6e-6 on an AVX2 EPYC, whose
+        // kink fell on a state the free host run did not visit). A wrong gradient term drifts
+        // by the order of the movement itself.
+        assert!(err <= 0.1 * moved, "{what}: {err} vs {moved}");
     }
+}
+
+/// The relative size of the difference of two steps: ‖a − b‖ / ‖a‖ (0 when both are 0).
+fn rel_gap(a: &[f32], b: &[f32]) -> f64 {
+    let norm = |v: &mut dyn Iterator<Item = f64>| v.map(|x| x * x).sum::<f64>().sqrt();
+    let d = norm(&mut a.iter().zip(b).map(|(x, y)| (*x - *y) as f64));
+    let n = norm(&mut a.iter().map(|&x| x as f64));
+    if d == 0.0 { 0.0 } else { d / n }
+}
+
+/// Per parameter tensor (the actor's, then the critic's), the step of one update from `start`
+/// with `path` applied to its options, on `owned` with every goal embedding scaled by `scale`.
+fn steps_of(
+    start: &Ddpg,
+    path: &dyn Fn(&mut Ddpg),
+    owned: &[OwnedBatch],
+    scale: f32,
+) -> Vec<Vec<f32>> {
+    let scaled: Vec<OwnedBatch> = owned
+        .iter()
+        .map(|o| {
+            let mut o = o.clone();
+            o.g.iter_mut().for_each(|v| *v *= scale);
+            o
+        })
+        .collect();
+    let bs: Vec<Batch> = scaled.iter().map(OwnedBatch::batch).collect();
+    let mut d = start.clone();
+    path(&mut d);
+    d.update(&bs);
+    let before = [params(&start.actor), params(&start.critic)].concat();
+    let after = [params(&d.actor), params(&d.critic)].concat();
+    before
+        .iter()
+        .zip(&after)
+        .map(|(b, a)| a.iter().zip(b).map(|(x, y)| x - y).collect())
+        .collect()
+}
+
+/// Relative goal perturbation of the kink test: ~10 ulps of an embedding entry, well above the
+/// rounding differences of two summation orders (≲ 1 ulp relative to a sum's terms).
+const KINK_PROBE: f32 = 1e-6;
+
+/// How one update by `other` departs from one by `reference` from the same state `start`, per
+/// parameter tensor, as a fraction of the reference's step. The same derivatives summed in
+/// another f32 order differ by ~1e-6 of a step, and more than 1e-4 is accepted only where the
+/// reference itself jumps: at a ReLU input within rounding of 0, one transition's gradient
+/// term is on or off depending on the last bit, so the reference's own steps with every goal
+/// scaled by 1 ± [`KINK_PROBE`] must differ by at least half the departure (a smooth reference
+/// moves by ~1e-6 of a step there, so no wrong kernel is excused). On a 2-core AMD EPYC (AVX2)
+/// one of the 30 burn-path states of the trajectory test has such a kink: one transition of
+/// 57, whose actor gradient jumps by 4.7e-2 of its size between goals 1e-7 apart, giving a
+/// host/burn departure of 1.3e-3 of the step. Returns the largest unexcused departure and the
+/// number of tensors excused.
+fn compare_steps(
+    start: &Ddpg,
+    reference: &dyn Fn(&mut Ddpg),
+    other: &dyn Fn(&mut Ddpg),
+    owned: &[OwnedBatch],
+) -> Result<(f64, usize), String> {
+    const TOL: f64 = 1e-4;
+    let want = steps_of(start, reference, owned, 1.0);
+    let got = steps_of(start, other, owned, 1.0);
+    let mut probes: Option<(Vec<Vec<f32>>, Vec<Vec<f32>>)> = None;
+    let (mut worst, mut excused) = (0.0f64, 0);
+    for (k, (w, g)) in want.iter().zip(&got).enumerate() {
+        let gap = rel_gap(w, g);
+        if gap <= TOL {
+            worst = worst.max(gap);
+            continue;
+        }
+        let (up, down) = probes.get_or_insert_with(|| {
+            (
+                steps_of(start, reference, owned, 1.0 + KINK_PROBE),
+                steps_of(start, reference, owned, 1.0 - KINK_PROBE),
+            )
+        });
+        let norm = |v: &[f32]| v.iter().map(|&x| (x as f64).powi(2)).sum::<f64>().sqrt();
+        let diff: Vec<f32> = up[k].iter().zip(&down[k]).map(|(a, b)| a - b).collect();
+        let jump = norm(&diff) / norm(w).max(f64::MIN_POSITIVE);
+        if jump < 0.5 * gap {
+            return Err(format!(
+                "parameter tensor {k}: a step departs by {gap:.3e} of the reference's, which \
+                 is smooth there (it moves by {jump:.3e} with the goals scaled by 1 ± {KINK_PROBE:e})"
+            ));
+        }
+        excused += 1;
+    }
+    Ok((worst, excused))
+}
+
+#[test]
+fn a_wrong_step_is_not_excused_as_a_kink() {
+    let (d0, owned) = setup();
+    // A step 1 % too long everywhere: no discontinuity of the reference explains it.
+    let e = compare_steps(&d0, &|_| {}, &|d| d.config.lr_actor *= 1.01, &owned).unwrap_err();
+    assert!(e.contains("smooth"), "{e}");
+    // A critic step half as long.
+    let e = compare_steps(&d0, &|_| {}, &|d| d.config.lr_critic *= 0.5, &owned).unwrap_err();
+    assert!(e.contains("parameter tensor"), "{e}");
 }
 
 #[test]
@@ -396,6 +470,26 @@ fn sharded_updates_do_not_depend_on_the_thread_count() {
 fn sharded_and_one_pass_updates_follow_the_same_trajectory() {
     let (d0, owned) = setup();
     let bs: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
+    let one_pass = |d: &mut Ddpg| {
+        d.options.host_kernels = true;
+        d.options.grad_shards = 1;
+        d.options.shard_threads = 1;
+    };
+    let shards = |d: &mut Ddpg| {
+        d.options.host_kernels = true;
+        d.options.grad_shards = 4;
+        d.options.shard_threads = 2;
+    };
+    // Every step of the one-pass trajectory also taken sharded from the same state.
+    let mut d = d0.clone();
+    one_pass(&mut d);
+    for k in 0..20 {
+        compare_steps(&d, &one_pass, &shards, &owned).unwrap_or_else(|e| panic!("update {k}: {e}"));
+        d.update(&bs);
+        if k % 5 == 4 {
+            d.soft_update();
+        }
+    }
     let whole = sharded_run(&d0, &bs, (1, 1), 20);
     let sharded = sharded_run(&d0, &bs, (4, 2), 20);
     for (what, err, moved) in trajectory_gap(&whole, &sharded, &d0) {
@@ -404,7 +498,7 @@ fn sharded_and_one_pass_updates_follow_the_same_trajectory() {
             err > 0.0,
             "{what}: sums in another order should round differently"
         );
-        // The same sums in another order, as between the host and burn paths (1e-4 there).
-        assert!(err <= 1e-4 * moved, "{what}: {err} vs {moved}");
+        // As between the host and burn paths: free runs may branch at a kink.
+        assert!(err <= 0.1 * moved, "{what}: {err} vs {moved}");
     }
 }

@@ -12,6 +12,7 @@ use imagine_env::rng::Rng;
 use super::Batch;
 
 /// Host-side owned transitions of one logical worker, for building [`Batch`]es.
+#[derive(Clone)]
 pub struct OwnedBatch {
     /// s_t, n × 240.
     pub s: Vec<f32>,
