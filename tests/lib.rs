@@ -139,6 +139,24 @@ pub fn shm_files(run_id: &str) -> Vec<String> {
         .unwrap_or_default()
 }
 
+/// The pid of the process of run `run` whose command line contains `role` (e.g.
+/// `"imagine-learner"`, `"--actor 1"`), the launcher and run_local.sh aside.
+pub fn pid_of(run: &str, role: &str) -> Option<u32> {
+    let d = std::fs::read_dir("/proc").ok()?;
+    for e in d.flatten() {
+        let cmd = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
+        if cmd.contains(role)
+            && cmd.contains(run)
+            && !cmd.contains("run_local")
+            && !cmd.contains("imagine-launch")
+        {
+            return e.file_name().to_string_lossy().parse().ok();
+        }
+    }
+    None
+}
+
 /// Processes whose command line mentions `run_id` (left-overs of a run).
 pub fn processes_of(run_id: &str) -> Vec<String> {
     let mut out = Vec::new();

@@ -115,7 +115,9 @@ pub struct Deadlines {
     /// A whole evaluation (train goals, and test goals every `test_every` epochs).
     pub evaluation: Duration,
     /// The next order or cycle while the learner updates, updates the reward function and
-    /// evaluates (actors, reward-trainer): the sum of the above and a cycle's updates.
+    /// evaluates (actors, reward-trainer): the sum of the above, a cycle's updates, and one
+    /// more `peer_timeout_seconds` in which the learner replaces an actor that did not answer
+    /// (so the peers of a frozen actor wait for its replacement instead of giving up too).
     pub between_cycles: Duration,
     /// A process starting up (the reward-trainer may replay a journal and redo a reward update).
     pub start: Duration,
@@ -145,7 +147,7 @@ impl Deadlines {
             cycle: s(0.0),
             reward_update: s(reward),
             evaluation: s(eval),
-            between_cycles: s(reward + eval + updates),
+            between_cycles: s(floor + reward + eval + updates),
             start: s(reward),
         }
     }

@@ -22,6 +22,50 @@ pub struct RoleArgs {
     pub config: PathBuf,
 }
 
+/// The pid of actor `k` of the run in `run_dir` that the launcher of this process started: a
+/// child of this process's parent whose command line is `imagine-actor … --run-dir <run_dir>
+/// … --actor <k>` (the launcher's arguments, [`RoleArgs`]). None when this process was not
+/// started by a launcher or the actor is not running.
+pub fn sibling_actor(run_dir: &std::path::Path, k: u32) -> Option<i32> {
+    // SAFETY: getppid cannot fail and has no side effects.
+    let parent = unsafe { libc::getppid() };
+    if parent <= 1 {
+        return None;
+    }
+    actor_child_of(parent, run_dir, k)
+}
+
+/// The child of `parent` that runs actor `k` of the run in `run_dir`, by its command line.
+fn actor_child_of(parent: i32, run_dir: &std::path::Path, k: u32) -> Option<i32> {
+    use std::os::unix::ffi::OsStrExt;
+    let (dir, index) = (run_dir.as_os_str().as_bytes(), k.to_string());
+    for e in std::fs::read_dir("/proc").ok()?.flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|n| n.parse::<i32>().ok()) else {
+            continue;
+        };
+        // Field 4 of stat is the parent; the command name before it may hold spaces.
+        let stat = std::fs::read_to_string(e.path().join("stat")).unwrap_or_default();
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<i32>().ok());
+        if ppid != Some(parent) {
+            continue;
+        }
+        let cmdline = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
+        let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
+        let value = |flag: &[u8]| args.windows(2).find(|w| w[0] == flag).map(|w| w[1]);
+        let is_actor = args.first().is_some_and(|a| a.ends_with(b"imagine-actor"));
+        if is_actor
+            && value(b"--run-dir") == Some(dir)
+            && value(b"--actor") == Some(index.as_bytes())
+        {
+            return Some(pid);
+        }
+    }
+    None
+}
+
 /// What every role process's `main` does around its work: log to `<run_dir>/logs/<name>.log`,
 /// load the run's resolved config, run `work` on it, and end with the contract's status. An
 /// early end is logged; unless a stop signal caused it, it is also printed on stderr as
@@ -71,6 +115,62 @@ mod tests {
     struct Wrapper {
         #[command(flatten)]
         role: RoleArgs,
+    }
+
+    #[test]
+    fn a_sibling_actor_is_found_by_its_arguments_and_its_parent() {
+        let dir = tempfile::tempdir().unwrap();
+        // Not under a launcher of ours: this test's parent is cargo, which started no actor.
+        assert_eq!(sibling_actor(dir.path(), 0), None);
+        // A shell stands in for the launcher: it starts an "actor" (bash under the actor's
+        // name, sleeping; its arguments after the script are not parsed) with the launcher's
+        // arguments, and lookalikes of another run and of another actor.
+        let d = dir.path().display();
+        let actor = |run: &str, k: u32| {
+            format!("{d}/imagine-actor -c 'sleep 30; :' x --run-dir {d}/{run} --actor {k} &")
+        };
+        let script = format!(
+            "ln -s \"$(command -v bash)\" {d}/imagine-actor; {} {} {} echo $!; wait",
+            actor("other", 1),
+            actor("run", 2),
+            actor("run", 1)
+        );
+        let mut launcher = std::process::Command::new("bash");
+        // A group of its own, so the shell and its sleeping children go in one kill.
+        std::os::unix::process::CommandExt::process_group(&mut launcher, 0);
+        let mut launcher = launcher
+            .args(["-c", &script])
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        std::io::BufRead::read_line(
+            &mut std::io::BufReader::new(launcher.stdout.take().unwrap()),
+            &mut line,
+        )
+        .unwrap();
+        let want: i32 = line.trim().parse().unwrap();
+        let shell = launcher.id() as i32;
+        // The shell has forked the actor; its exec may still be under way.
+        let start = std::time::Instant::now();
+        let mut found = None;
+        while found.is_none() && start.elapsed().as_secs() < 10 {
+            found = actor_child_of(shell, &dir.path().join("run"), 1);
+            std::thread::sleep(std::time::Duration::from_millis(10));
+        }
+        assert_eq!(found, Some(want));
+        assert_eq!(actor_child_of(shell, &dir.path().join("run"), 3), None);
+        assert_eq!(
+            actor_child_of(shell, &dir.path().join("elsewhere"), 1),
+            None
+        );
+        assert_eq!(
+            actor_child_of(std::process::id() as i32, &dir.path().join("run"), 1),
+            None
+        );
+        // SAFETY: kill on the process group this test made.
+        unsafe { libc::kill(-shell, libc::SIGKILL) };
+        let _ = launcher.wait();
     }
 
     #[test]

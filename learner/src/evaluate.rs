@@ -216,48 +216,60 @@ impl Learner {
         let what = format!("evaluation results of epoch {epoch} ({n} episodes)");
         let deadline = self.deadlines.evaluation;
         let mut bad = 0u64;
-        ports
-            .ipc
-            .wait_for(&ports.listener, &what, deadline, |woken| {
-                ports.greet(woken);
-                if free {
-                    // Actors keep publishing while they evaluate: keep their episodes.
-                    self.drain_free(ports)
-                        .map_err(|e| WaitError::Other(e.to_string()))?;
-                }
-                ports
-                    .results
-                    .drain(|b| match decode::<EvalResult>(BlobKind::Eval, b) {
-                        Ok((_, r)) if r.id == id => match r.validate(n) {
-                            Ok(()) => {
-                                answers
-                                    .outcomes
-                                    .extend(r.outcomes.iter().map(|&(k, s, w, f)| (k, (s, w, f))));
-                                answers
-                                    .finals
-                                    .extend(r.finals.into_iter().map(|f| (f.job, f)));
-                            }
+        // A second wait after the actors that owe results were replaced (peers.rs).
+        for replaced in [false, true] {
+            let waited = ports
+                .ipc
+                .wait_for(&ports.listener, &what, deadline, |woken| {
+                    ports.greet(woken);
+                    if free {
+                        // Actors keep publishing while they evaluate: keep their episodes.
+                        self.drain_free(ports)
+                            .map_err(|e| WaitError::Other(e.to_string()))?;
+                    }
+                    ports
+                        .results
+                        .drain(|b| match decode::<EvalResult>(BlobKind::Eval, b) {
+                            Ok((_, r)) if r.id == id => match r.validate(n) {
+                                Ok(()) => {
+                                    answers.outcomes.extend(
+                                        r.outcomes.iter().map(|&(k, s, w, f)| (k, (s, w, f))),
+                                    );
+                                    answers
+                                        .finals
+                                        .extend(r.finals.into_iter().map(|f| (f.job, f)));
+                                }
+                                Err(e) => {
+                                    bad += 1;
+                                    tracing::error!(
+                                        actor = r.actor,
+                                        "bad evaluation result dropped: {e}"
+                                    );
+                                }
+                            },
+                            Ok(_) => {}
                             Err(e) => {
                                 bad += 1;
-                                tracing::error!(
-                                    actor = r.actor,
-                                    "bad evaluation result dropped: {e}"
-                                );
+                                tracing::error!("bad evaluation result dropped: {e}");
                             }
-                        },
-                        Ok(_) => {}
-                        Err(e) => {
-                            bad += 1;
-                            tracing::error!("bad evaluation result dropped: {e}");
-                        }
-                    })?;
-                if bad > 64 {
-                    return Err(WaitError::Other(format!(
-                        "{bad} bad evaluation results; stopping"
-                    )));
+                        })?;
+                    if bad > 64 {
+                        return Err(WaitError::Other(format!(
+                            "{bad} bad evaluation results; stopping"
+                        )));
+                    }
+                    Ok((answers.outcomes.len() == n).then_some(()))
+                });
+            match waited {
+                Ok(()) => break,
+                Err(WaitError::Deadline { seconds, .. }) if !replaced => {
+                    let done = (0..n as u32).map(|k| answers.outcomes.contains_key(&k));
+                    let owing = crate::peers::owing(done, self.cfg.run.actors);
+                    self.replace_actors(&owing, &what, seconds)?;
                 }
-                Ok((answers.outcomes.len() == n).then_some(()))
-            })?;
+                Err(e) => return Err(e.into()),
+            }
+        }
         Ok(answers)
     }
 

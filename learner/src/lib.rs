@@ -13,6 +13,7 @@ pub mod hindsight;
 pub mod learner;
 mod lockstep;
 pub mod metrics;
+mod peers;
 mod ports;
 mod record;
 pub mod replay;

@@ -77,23 +77,36 @@ impl Learner {
         let per_cycle = self.cfg.run.episodes_per_cycle();
         let cycle = self.c.cycle;
         let mut got: Vec<Option<Box<EpisodeMsg>>> = (0..per_cycle).map(|_| None).collect();
-        let check = &self.check;
-        let what = format!("episodes of cycle {cycle}");
-        ports
-            .ipc
-            .wait_for(&ports.listener, &what, self.deadlines.cycle, |woken| {
-                ports.greet(woken);
-                ports.episodes.drain(|m| {
-                    // Every episode is checked first, even one of an older cycle (a malformed
-                    // message is counted and logged whatever its cycle field says); a duplicate
-                    // from a restarted actor, or an older cycle's episode, is then skipped.
-                    if check.accept_with(m, crate::replay::storable) && m.cycle == cycle {
-                        got[m.slot as usize] = Some(Box::new(*m));
-                    }
-                })?;
-                check.too_many()?;
-                Ok(got.iter().all(|e| e.is_some()).then_some(()))
-            })?;
+        let what = format!("the episodes of cycle {cycle}");
+        let deadline = self.deadlines.cycle;
+        // A second wait after the actors that owe episodes were replaced (peers.rs).
+        for replaced in [false, true] {
+            let check = &self.check;
+            let waited = ports
+                .ipc
+                .wait_for(&ports.listener, &what, deadline, |woken| {
+                    ports.greet(woken);
+                    ports.episodes.drain(|m| {
+                        // Every episode is checked first, even one of an older cycle (a malformed
+                        // message is counted and logged whatever its cycle field says); a duplicate
+                        // from a restarted actor, or an older cycle's episode, is then skipped.
+                        if check.accept_with(m, crate::replay::storable) && m.cycle == cycle {
+                            got[m.slot as usize] = Some(Box::new(*m));
+                        }
+                    })?;
+                    check.too_many()?;
+                    Ok(got.iter().all(|e| e.is_some()).then_some(()))
+                });
+            match waited {
+                Ok(()) => break,
+                Err(WaitError::Deadline { seconds, .. }) if !replaced => {
+                    let owing =
+                        crate::peers::owing(got.iter().map(Option::is_some), self.cfg.run.actors);
+                    self.replace_actors(&owing, &what, seconds)?;
+                }
+                Err(e) => return Err(e.into()),
+            }
+        }
         self.stats.t_rollout += t0.elapsed().as_secs_f64();
         let t1 = Instant::now();
         let what = format!("the reward-trainer's report of cycle {cycle}");

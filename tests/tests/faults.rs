@@ -7,20 +7,9 @@ use std::process::Command;
 use std::time::{Duration, Instant};
 
 use imagine_e2e::{
-    assert_nothing_left, build_binaries, metrics, metrics_without_timing, repo_root, shm_files,
+    assert_nothing_left, build_binaries, metrics, metrics_without_timing, pid_of, repo_root,
+    shm_files,
 };
-
-fn pid_of(run: &str, role: &str) -> Option<u32> {
-    let d = std::fs::read_dir("/proc").ok()?;
-    for e in d.flatten() {
-        let cmd = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
-        let cmd = String::from_utf8_lossy(&cmd).replace('\0', " ");
-        if cmd.contains(role) && cmd.contains(run) && !cmd.contains("run_local") {
-            return e.file_name().to_string_lossy().parse().ok();
-        }
-    }
-    None
-}
 
 fn launch_bg(run: &str, epochs: &str) -> std::process::Child {
     build_binaries();
