@@ -157,6 +157,29 @@ pub fn pid_of(run: &str, role: &str) -> Option<u32> {
     None
 }
 
+/// The launch token the launcher gave the roles of run `run` (`--launch`), read from the
+/// learner's command line once it runs (waits up to 60 s).
+pub fn launch_token_of(run: &str) -> u64 {
+    let mut token = None;
+    wait_for(
+        "the learner's launch token",
+        Duration::from_secs(60),
+        || {
+            token = pid_of(run, "imagine-learner").and_then(|pid| {
+                let cmd = std::fs::read(format!("/proc/{pid}/cmdline")).ok()?;
+                let args: Vec<String> = cmd
+                    .split(|&b| b == 0)
+                    .map(|a| String::from_utf8_lossy(a).into_owned())
+                    .collect();
+                let at = args.iter().position(|a| a == "--launch")?;
+                u64::from_str_radix(args.get(at + 1)?, 16).ok()
+            });
+            token.is_some()
+        },
+    );
+    token.expect("waited")
+}
+
 /// Processes whose command line mentions `run_id` (left-overs of a run).
 pub fn processes_of(run_id: &str) -> Vec<String> {
     let mut out = Vec::new();

@@ -38,7 +38,8 @@ fn main() -> ExitCode {
 /// Until the learner's stop order: take the next piece of work (waiting for it unless
 /// free-running), do it, publish it.
 fn run(args: &Args, name: &str, cfg: Config) -> Result<(), RoleError> {
-    let ipc = Ipc::open(&args.role.run_id, &args.role.run_dir, name)?;
+    let r = &args.role;
+    let ipc = Ipc::open(&r.run_id, &r.run_dir, name, r.launch)?;
     let mut inbox = Inbox::open(&ipc, &cfg, args.actor)?;
     let mut worker = Worker::open(&ipc, &cfg, args.actor)?;
     let listener = ipc.listener(Wake::Actors)?;

@@ -9,6 +9,11 @@
 //! clears a crashed run's stale state. The root holds a file naming `D`
 //! ([`crate::wire::IPC_OWNER_FILE`]); a run whose tag collides with another's finds the other
 //! directory there and is refused. Dead nodes are cleaned when a process starts.
+//!
+//! Every message carries its launch's token in iceoryx2's user header (the launcher draws one
+//! per launch and gives it to every role, `--launch`): a receiver drops, counts and logs a
+//! message of another launch of the same run (a process an earlier launch left behind), so
+//! orders, episodes and parameters are only ever taken from one's own launch.
 
 use std::time::Duration;
 
@@ -130,20 +135,49 @@ pub const MAX_PROCESSES: usize = 72;
 /// Episodes buffered per subscriber (a full cycle fits many times over).
 pub const EPISODE_BUFFER: usize = 256;
 
+/// The user header of every message: the token of the launch that sent it.
+type Launch = u64;
+
+/// Messages of other launches dropped by one receiver, logged now and then.
+#[derive(Debug, Default)]
+struct Foreign(std::cell::Cell<u64>);
+
+impl Foreign {
+    /// Whether a message stamped `theirs` is of launch `ours`; counts and logs it when not.
+    fn ours(&self, theirs: Launch, ours: Launch, service: &str) -> bool {
+        if theirs == ours {
+            return true;
+        }
+        let n = self.0.get() + 1;
+        self.0.set(n);
+        if n.is_power_of_two() {
+            tracing::warn!(
+                service,
+                dropped = n,
+                "a message of another launch of this run (launch {theirs:016x}, ours \
+                 {ours:016x}) dropped: a process of an earlier launch is still running"
+            );
+        }
+        false
+    }
+}
+
 /// A publisher of blobs.
 pub struct BlobPublisher {
-    publisher: Publisher<ipc::Service, [u8], ()>,
+    publisher: Publisher<ipc::Service, [u8], Launch>,
     service: BlobService,
+    launch: Launch,
 }
 
 impl BlobPublisher {
     /// Copy `bytes` into a loaned shared-memory sample and send it; returns how many subscribers
     /// received it.
     pub fn send(&self, bytes: &[u8]) -> Result<usize, IpcError> {
-        let sample = self
+        let mut sample = self
             .publisher
             .loan_slice_uninit(bytes.len())
             .map_err(err(self.service.name()))?;
+        *sample.user_header_mut() = self.launch;
         let sample = sample.write_from_slice(bytes);
         sample.send().map_err(err(self.service.name()))
     }
@@ -157,12 +191,15 @@ impl BlobPublisher {
 
 /// A subscriber of blobs.
 pub struct BlobSubscriber {
-    subscriber: Subscriber<ipc::Service, [u8], ()>,
+    subscriber: Subscriber<ipc::Service, [u8], Launch>,
     service: BlobService,
+    launch: Launch,
+    foreign: Foreign,
 }
 
 impl BlobSubscriber {
-    /// Call `f` on every waiting message (in shared memory, no copy), oldest first.
+    /// Call `f` on every waiting message of this launch (in shared memory, no copy), oldest
+    /// first; returns how many there were.
     pub fn drain(&self, mut f: impl FnMut(&[u8])) -> Result<usize, IpcError> {
         let mut n = 0;
         while let Some(s) = self
@@ -170,8 +207,13 @@ impl BlobSubscriber {
             .receive()
             .map_err(err(self.service.name()))?
         {
-            f(s.payload());
-            n += 1;
+            if self
+                .foreign
+                .ours(*s.user_header(), self.launch, self.service.name())
+            {
+                f(s.payload());
+                n += 1;
+            }
         }
         Ok(n)
     }
@@ -200,14 +242,16 @@ impl BlobSubscriber {
 
 /// A publisher of episodes (fixed-size, written in place).
 pub struct EpisodePublisher {
-    publisher: Publisher<ipc::Service, EpisodeMsg, ()>,
+    publisher: Publisher<ipc::Service, EpisodeMsg, Launch>,
+    launch: Launch,
 }
 
 impl EpisodePublisher {
     /// Loan a sample, let `fill` write the episode into shared memory, send it; returns how
     /// many subscribers received it.
     pub fn send_with(&self, fill: impl FnOnce(&mut EpisodeMsg)) -> Result<usize, IpcError> {
-        let sample = self.publisher.loan_uninit().map_err(err("episodes"))?;
+        let mut sample = self.publisher.loan_uninit().map_err(err("episodes"))?;
+        *sample.user_header_mut() = self.launch;
         let mut sample = sample.write_payload(EpisodeMsg::zeroed());
         fill(sample.payload_mut());
         sample.send().map_err(err("episodes"))
@@ -216,16 +260,20 @@ impl EpisodePublisher {
 
 /// A subscriber of episodes.
 pub struct EpisodeSubscriber {
-    subscriber: Subscriber<ipc::Service, EpisodeMsg, ()>,
+    subscriber: Subscriber<ipc::Service, EpisodeMsg, Launch>,
+    launch: Launch,
+    foreign: Foreign,
 }
 
 impl EpisodeSubscriber {
-    /// Call `f` on every waiting episode (read in place), oldest first.
+    /// Call `f` on every waiting episode of this launch (read in place), oldest first.
     pub fn drain(&self, mut f: impl FnMut(&EpisodeMsg)) -> Result<usize, IpcError> {
         let mut n = 0;
         while let Some(s) = self.subscriber.receive().map_err(err("episodes"))? {
-            f(s.payload());
-            n += 1;
+            if self.foreign.ours(*s.user_header(), self.launch, "episodes") {
+                f(s.payload());
+                n += 1;
+            }
         }
         Ok(n)
     }
@@ -235,12 +283,19 @@ impl EpisodeSubscriber {
 pub struct Ipc {
     node: Node<ipc::Service>,
     services: Services,
+    launch: Launch,
 }
 
 impl Ipc {
-    /// Join run `run_id` in `run_dir` as node `name` (e.g. "actor-3"); cleans up dead nodes of
-    /// the run. Refused when the run's iceoryx2 root belongs to another run directory.
-    pub fn open(run_id: &str, run_dir: &std::path::Path, name: &str) -> Result<Ipc, OpenError> {
+    /// Join run `run_id` in `run_dir` as node `name` (e.g. "actor-3") of launch `launch` (its
+    /// token: messages are stamped with it and only its messages are received); cleans up dead
+    /// nodes of the run. Refused when the run's iceoryx2 root belongs to another run directory.
+    pub fn open(
+        run_id: &str,
+        run_dir: &std::path::Path,
+        name: &str,
+        launch: u64,
+    ) -> Result<Ipc, OpenError> {
         let services = Services::new(run_id, run_dir).map_err(OpenError::Refused)?;
         // Our logs go through tracing; iceoryx2's own notices (e.g. "no config file") are noise.
         set_log_level(LogLevel::Error);
@@ -261,7 +316,11 @@ impl Ipc {
             .create::<ipc::Service>()
             .map_err(err("node"))?;
         node.try_cleanup_dead_nodes();
-        Ok(Ipc { node, services })
+        Ok(Ipc {
+            node,
+            services,
+            launch,
+        })
     }
 
     /// The run's service names.
@@ -277,7 +336,7 @@ impl Ipc {
         &self,
         s: BlobService,
     ) -> Result<
-        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], ()>,
+        iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, [u8], Launch>,
         IpcError,
     > {
         let (history, buffer, _) = s.settings();
@@ -286,6 +345,7 @@ impl Ipc {
             self.node
                 .service_builder(&name)
                 .publish_subscribe::<[u8]>()
+                .user_header::<Launch>()
                 .max_publishers(MAX_PROCESSES)
                 .max_subscribers(MAX_PROCESSES)
                 .max_nodes(MAX_PROCESSES)
@@ -309,6 +369,7 @@ impl Ipc {
         Ok(BlobPublisher {
             publisher,
             service: s,
+            launch: self.launch,
         })
     }
 
@@ -324,6 +385,8 @@ impl Ipc {
         Ok(BlobSubscriber {
             subscriber,
             service: s,
+            launch: self.launch,
+            foreign: Foreign::default(),
         })
     }
 
@@ -333,7 +396,7 @@ impl Ipc {
         iceoryx2::service::port_factory::publish_subscribe::PortFactory<
             ipc::Service,
             EpisodeMsg,
-            (),
+            Launch,
         >,
         IpcError,
     > {
@@ -342,6 +405,7 @@ impl Ipc {
             self.node
                 .service_builder(&name)
                 .publish_subscribe::<EpisodeMsg>()
+                .user_header::<Launch>()
                 .max_publishers(MAX_PROCESSES)
                 .max_subscribers(8)
                 .max_nodes(MAX_PROCESSES)
@@ -362,7 +426,10 @@ impl Ipc {
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .create()
             .map_err(err("episodes"))?;
-        Ok(EpisodePublisher { publisher })
+        Ok(EpisodePublisher {
+            publisher,
+            launch: self.launch,
+        })
     }
 
     /// A subscriber of episodes.
@@ -373,7 +440,11 @@ impl Ipc {
             .buffer_size(EPISODE_BUFFER)
             .create()
             .map_err(err("episodes"))?;
-        Ok(EpisodeSubscriber { subscriber })
+        Ok(EpisodeSubscriber {
+            subscriber,
+            launch: self.launch,
+            foreign: Foreign::default(),
+        })
     }
 
     fn event_factory(
@@ -675,9 +746,9 @@ mod tests {
         let (dir, other_dir) = (d.path().join("a").join(&run), d.path().join("b").join(&run));
         std::fs::create_dir_all(&dir).unwrap();
         std::fs::create_dir_all(&other_dir).unwrap();
-        let a = Ipc::open(&run, &dir, "a").unwrap();
-        let b = Ipc::open(&run, &dir, "b").unwrap();
-        let other = Ipc::open(&run, &other_dir, "c").unwrap();
+        let a = Ipc::open(&run, &dir, "a", 7).unwrap();
+        let b = Ipc::open(&run, &dir, "b", 7).unwrap();
+        let other = Ipc::open(&run, &other_dir, "c", 7).unwrap();
         let pub_ = a.blob_publisher(BlobService::Policy).unwrap();
         let msg = encode(BlobKind::Policy, 3, &vec![1u8, 2, 3]);
         pub_.send(&msg).unwrap();
@@ -739,6 +810,39 @@ mod tests {
     }
 
     #[test]
+    fn messages_of_another_launch_of_the_run_are_dropped() {
+        let run = format!("ipclaunch{}", std::process::id());
+        let d = tempfile::tempdir().unwrap();
+        let dir = d.path().join(&run);
+        std::fs::create_dir_all(&dir).unwrap();
+        let ours = Ipc::open(&run, &dir, "ours", 0xA).unwrap();
+        let stale = Ipc::open(&run, &dir, "stale", 0xB).unwrap();
+        let sub = ours.blob_subscriber(BlobService::Orders).unwrap();
+        let esub = ours.episode_subscriber().unwrap();
+        let (mine, theirs) = (
+            ours.blob_publisher(BlobService::Orders).unwrap(),
+            stale.blob_publisher(BlobService::Orders).unwrap(),
+        );
+        let (emine, etheirs) = (
+            ours.episode_publisher().unwrap(),
+            stale.episode_publisher().unwrap(),
+        );
+        theirs.send(b"stop, from an earlier launch").unwrap();
+        mine.send(b"cycle 3").unwrap();
+        etheirs.send_with(|m| m.slot = 1).unwrap();
+        emine.send_with(|m| m.slot = 2).unwrap();
+        let mut got = Vec::new();
+        assert_eq!(sub.drain(|b| got.push(b.to_vec())).unwrap(), 1);
+        assert_eq!(got, vec![b"cycle 3".to_vec()]);
+        assert_eq!(sub.foreign.0.get(), 1, "counted");
+        let mut slots = Vec::new();
+        assert_eq!(esub.drain(|m| slots.push(m.slot)).unwrap(), 1);
+        assert_eq!(slots, vec![2]);
+        drop((sub, esub, mine, theirs, emine, etheirs, ours, stale));
+        remove_run_files(&run, &dir).unwrap();
+    }
+
+    #[test]
     fn a_root_owned_by_another_run_directory_is_refused_naming_it() {
         let run = format!("ipcowner{}", std::process::id());
         let d = tempfile::tempdir().unwrap();
@@ -750,7 +854,7 @@ mod tests {
         ensure_private_dir(std::path::Path::new(&s.ipc_root())).unwrap();
         let owner = std::path::Path::new(&s.ipc_root()).join(crate::wire::IPC_OWNER_FILE);
         std::fs::write(&owner, "/elsewhere/runs/x").unwrap();
-        let e = Ipc::open(&run, &dir, "a").err().expect("refused");
+        let e = Ipc::open(&run, &dir, "a", 1).err().expect("refused");
         let ours = dir.canonicalize().unwrap().display().to_string();
         assert!(matches!(e, OpenError::Refused(_)), "{e}");
         assert!(
@@ -763,7 +867,7 @@ mod tests {
             dir.canonicalize().unwrap().as_os_str().as_encoded_bytes(),
         )
         .unwrap();
-        let a = Ipc::open(&run, &dir, "a").unwrap();
+        let a = Ipc::open(&run, &dir, "a", 1).unwrap();
         drop(a);
         remove_run_files(&run, &dir).unwrap();
         assert!(!owner.exists());

@@ -20,6 +20,15 @@ pub struct RoleArgs {
     /// The run's resolved config.toml.
     #[arg(long)]
     pub config: PathBuf,
+    /// This launch's token (16 hex digits, drawn by the launcher): every message is stamped
+    /// with it, and messages of other launches of the run are dropped (`imagine_common::ipc`).
+    #[arg(long, value_parser = parse_launch)]
+    pub launch: u64,
+}
+
+/// A launch token as the launcher writes it: 1–16 hex digits.
+fn parse_launch(s: &str) -> Result<u64, String> {
+    u64::from_str_radix(s, 16).map_err(|e| format!("{s:?}: not a launch token (hex): {e}"))
 }
 
 /// The pid of actor `k` of the run in `run_dir` that the launcher of this process started: a
@@ -174,9 +183,20 @@ mod tests {
     }
 
     #[test]
-    fn the_launchers_three_arguments_are_required() {
-        let w = Wrapper::try_parse_from(["x", "--run-id", "r", "--run-dir", "d", "--config", "c"])
-            .unwrap();
+    fn the_launchers_arguments_are_required() {
+        let w = Wrapper::try_parse_from([
+            "x",
+            "--run-id",
+            "r",
+            "--run-dir",
+            "d",
+            "--config",
+            "c",
+            "--launch",
+            "00ff",
+        ])
+        .unwrap();
+        assert_eq!(w.role.launch, 255);
         assert_eq!(w.role.run_id, "r");
         assert_eq!(w.role.run_dir, PathBuf::from("d"));
         assert_eq!(w.role.config, PathBuf::from("c"));
@@ -191,6 +211,7 @@ mod tests {
             run_id: "t".into(),
             run_dir: dir.path().to_path_buf(),
             config: dir.path().join("missing.toml"),
+            launch: 1,
         };
         let mut ran = false;
         let code = role_main("imagine-test", "tester-0", &args, |_| {

@@ -25,14 +25,29 @@ impl Learner {
             let t = Instant::now();
             let what = format!("{per_cycle} episodes for cycle {}", self.c.cycle);
             let deadline = self.deadlines.cycle;
-            ports
-                .ipc
-                .wait_for(&ports.listener, &what, deadline, |woken| {
-                    ports.greet(woken);
-                    self.drain_free(ports)
-                        .map_err(|e| WaitError::Other(e.to_string()))?;
-                    Ok((self.free_pending.len() >= per_cycle).then_some(()))
-                })?;
+            // A second wait after the actors with no episode pending were replaced (peers.rs).
+            for replaced in [false, true] {
+                let waited = ports
+                    .ipc
+                    .wait_for(&ports.listener, &what, deadline, |woken| {
+                        ports.greet(woken);
+                        self.drain_free(ports)
+                            .map_err(|e| WaitError::Other(e.to_string()))?;
+                        Ok((self.free_pending.len() >= per_cycle).then_some(()))
+                    });
+                match waited {
+                    Ok(()) => break,
+                    Err(WaitError::Deadline { seconds, .. }) if !replaced => {
+                        let actors = self.cfg.run.actors;
+                        let heard: Vec<bool> = (0..actors as u32)
+                            .map(|k| self.free_pending.iter().any(|m| m.actor == k))
+                            .collect();
+                        let owing = crate::peers::owing(heard, actors);
+                        self.replace_actors(&owing, &what, seconds)?;
+                    }
+                    Err(e) => return Err(e.into()),
+                }
+            }
             self.stats.t_rollout += t.elapsed().as_secs_f64();
             let episodes: Vec<Box<EpisodeMsg>> = self.free_pending.drain(..per_cycle).collect();
             self.store_cycle(&episodes)?;

@@ -201,8 +201,9 @@ impl Learner {
 
     /// Run the schedule until the configured epoch count; a stop request checkpoints the last
     /// cycle boundary and returns [`RoleError::Stopped`].
-    pub fn run(&mut self, run_id: &str) -> Result<(), RoleError> {
-        let ports = Ports::open(Ipc::open(run_id, self.paths.root(), "learner")?)?;
+    /// `launch` is the launcher's token of this launch (`--launch`).
+    pub fn run(&mut self, run_id: &str, launch: u64) -> Result<(), RoleError> {
+        let ports = Ports::open(Ipc::open(run_id, self.paths.root(), "learner", launch)?)?;
         ports.announce();
         // The reward-trainer publishes its model once it is subscribed to the episodes, so no
         // order goes out before it can see the episodes.

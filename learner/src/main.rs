@@ -19,7 +19,7 @@ fn main() -> ExitCode {
     let role = &args.role;
     role_main("imagine-learner", "learner-0", role, |cfg| {
         gemm_threads();
-        Learner::new(cfg, &role.run_dir)?.run(&role.run_id)
+        Learner::new(cfg, &role.run_dir)?.run(&role.run_id, role.launch)
     })
 }
 

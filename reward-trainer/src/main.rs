@@ -100,7 +100,7 @@ fn main() -> ExitCode {
 /// docs/processes.md.
 fn serve_main(role: &RoleArgs) -> ExitCode {
     role_main("imagine-reward-trainer", "reward-trainer-0", role, |cfg| {
-        imagine_reward_trainer::serve::serve(cfg, &role.run_id, &role.run_dir)
+        imagine_reward_trainer::serve::serve(cfg, &role.run_id, &role.run_dir, role.launch)
     })
 }
 

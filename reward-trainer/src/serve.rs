@@ -48,13 +48,14 @@ enum Next {
     Stop,
 }
 
-/// Run the reward-trainer process until the learner's stop order (exit 0) or a signal.
-pub fn serve(cfg: Config, run_id: &str, run_dir: &Path) -> Result<(), RoleError> {
+/// Run the reward-trainer process until the learner's stop order (exit 0) or a signal;
+/// `launch` is the launcher's token of this launch (`--launch`).
+pub fn serve(cfg: Config, run_id: &str, run_dir: &Path, launch: u64) -> Result<(), RoleError> {
     let paths = RunPaths::new(run_dir);
     let free = cfg.run.schedule == Schedule::FreeRunning;
     let deadline = Deadlines::of(&cfg).between_cycles;
     let (per_cycle, per_epoch) = (cfg.run.episodes_per_cycle(), cfg.run.cycles_per_epoch);
-    let (mut t, mut next, ports) = start(cfg, run_id, &paths)?;
+    let (mut t, mut next, ports) = start(cfg, run_id, &paths, launch)?;
     let mut inbox = Inbox::new(per_cycle);
     loop {
         // A background update adopted during the wait changes the version too.
@@ -120,7 +121,12 @@ pub fn reward_device(cfg: &Config) -> Result<Device, RoleError> {
 
 /// Resume the trainer from the run's checkpoint (lock-step: to the learner's; free-running:
 /// its newest), then open the ports and publish the model, book and status.
-fn start(cfg: Config, run_id: &str, paths: &RunPaths) -> Result<(Trainer, u64, Ports), RoleError> {
+fn start(
+    cfg: Config,
+    run_id: &str,
+    paths: &RunPaths,
+    launch: u64,
+) -> Result<(Trainer, u64, Ports), RoleError> {
     let free = cfg.run.schedule == Schedule::FreeRunning;
     let device = reward_device(&cfg)?;
     let mut t = Trainer::new(cfg, device.autodiff())?;
@@ -129,7 +135,7 @@ fn start(cfg: Config, run_id: &str, paths: &RunPaths) -> Result<(Trainer, u64, P
     } else {
         t.resume_lock_step(paths)?
     };
-    let ports = Ports::open(Ipc::open(run_id, paths.root(), "reward-trainer")?)?;
+    let ports = Ports::open(Ipc::open(run_id, paths.root(), "reward-trainer", launch)?)?;
     ports.publish(&t, true)?;
     tracing::info!(
         run = run_id,

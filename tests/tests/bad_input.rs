@@ -10,7 +10,7 @@ use std::sync::OnceLock;
 use std::time::Duration;
 
 use imagine_common::ipc::{BlobService, Ipc, Wake, wake};
-use imagine_common::wire::{BlobKind, EpisodeMsg, GoalBook, GoalEntry, encode};
+use imagine_common::wire::{BlobKind, EpisodeMsg, GoalBook, GoalEntry, Order, encode};
 use imagine_e2e::{
     assert_nothing_left, epochs_written, launch, launch_background, metrics_without_timing,
     relaunch, repo_root, stop_after_epochs, wait_for,
@@ -159,10 +159,15 @@ fn a_nan_in_the_config_is_refused_before_anything_starts() {
     let _ = std::fs::remove_dir_all(&out.dir);
 }
 
-/// Publish malformed episodes, a malformed order and a malformed goal book into run `run`
-/// until `dir` holds 6 epoch rows.
+/// Publish malformed episodes, a malformed order and a malformed goal book into run `run` as
+/// one of its launch, and well-formed episodes and a stop order as a process of another launch
+/// of the run, until `dir` holds 6 epoch rows.
 fn inject_garbage(run: &str, dir: &Path) -> u64 {
-    let ipc = Ipc::open(run, dir, "injector").expect("join the run");
+    let token = imagine_e2e::launch_token_of(run);
+    let ipc = Ipc::open(run, dir, "injector", token).expect("join the run");
+    let stale = Ipc::open(run, dir, "stale", token ^ 1).expect("join the run");
+    let stale_episodes = stale.episode_publisher().unwrap();
+    let stale_orders = stale.blob_publisher(BlobService::Orders).unwrap();
     let episodes = ipc.episode_publisher().unwrap();
     let orders = ipc.blob_publisher(BlobService::Orders).unwrap();
     let books = ipc.blob_publisher(BlobService::GoalBook).unwrap();
@@ -186,6 +191,9 @@ fn inject_garbage(run: &str, dir: &Path) -> u64 {
             }
         });
         let _ = orders.send(b"not an order at all, but long enough for a header");
+        // Of another launch: a stop order and an episode of the current cycle, well formed.
+        let _ = stale_orders.send(&encode(BlobKind::CycleOrder, 1 << 40, &Order::Stop));
+        let _ = stale_episodes.send_with(|m: &mut EpisodeMsg| m.cycle = 0);
         let book = GoalBook {
             version: 1 << 40,
             reward_version: 0,
@@ -228,6 +236,12 @@ fn malformed_messages_are_dropped_and_change_nothing() {
     );
     assert!(log("reward-trainer-0.log").contains("bad episode dropped"));
     assert!(log("learner-0.log").contains("bad goal-book message dropped"));
+    for role in ["learner-0.log", "reward-trainer-0.log", "actor-0.log"] {
+        assert!(
+            log(role).contains("a message of another launch of this run"),
+            "{role}: the other launch's messages were not dropped as such"
+        );
+    }
     assert!(log("actor-0.log").contains("bad order dropped"));
     assert_eq!(
         &metrics_without_timing(&dir),

@@ -160,3 +160,61 @@ fn stale_shared_memory_does_not_block_a_restart() {
     assert!(shm_files(&run).is_empty());
     let _ = std::fs::remove_dir_all(&out.dir);
 }
+
+/// Two runs of one id in two runs directories (two checkouts, a sweep next to a manual run) at
+/// the same time: each has shared-memory names of its own, so neither removes, joins or stops
+/// the other, and both end with the metrics of the same seed.
+#[test]
+fn one_run_id_in_two_runs_directories_runs_twice_side_by_side() {
+    build_binaries();
+    let run = format!("e2e-twin-{}", std::process::id());
+    let base = repo_root().join("runs").join(format!("{run}-dirs"));
+    let _ = std::fs::remove_dir_all(&base);
+    let start = |side: &str| {
+        Command::new(repo_root().join("deploy/run_local.sh"))
+            .args([
+                "--no-build",
+                "--preset",
+                "smoke",
+                "--epochs",
+                "4",
+                "--run-id",
+                &run,
+            ])
+            .arg("--runs-dir")
+            .arg(base.join(side))
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("launcher starts")
+    };
+    let a = start("a");
+    // The second starts while the first runs.
+    wait_for("the first run's learner", Duration::from_secs(60), || {
+        base.join("a")
+            .join(&run)
+            .join("logs/learner-0.log")
+            .exists()
+    });
+    let b = start("b");
+    for (side, child) in [("a", a), ("b", b)] {
+        let out = child.wait_with_output().unwrap();
+        assert!(
+            out.status.success(),
+            "run {side}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let log =
+            std::fs::read_to_string(base.join(side).join(&run).join("logs/launcher.log")).unwrap();
+        assert!(
+            !log.contains("shared-memory entries of an earlier launch") && !log.contains("restart"),
+            "run {side}: {log}"
+        );
+    }
+    let (ma, mb) = (
+        metrics_without_timing(&base.join("a").join(&run)),
+        metrics_without_timing(&base.join("b").join(&run)),
+    );
+    assert_eq!(ma.len(), 5, "4 epochs and the header");
+    assert_eq!(ma, mb);
+    let _ = std::fs::remove_dir_all(&base);
+}

@@ -77,6 +77,9 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
     if !args.resume {
         run.refuse_if_used()?;
     }
+    // Before anything is written: a refused launch leaves only run.lock behind.
+    let ipc = IpcPaths::query(&env.tool("imagine-config"), &run.dir).map_err(Fatal::Refused)?;
+    let dead_neighbour = refuse_a_colliding_run(&run, &ipc)?;
     prepare_config(args, &env, &run, source.as_deref(), log)?;
     log.attach(&run.dir.join("logs/launcher.log"))
         .map_err(Fatal::Failed)?;
@@ -88,8 +91,12 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
         let p = run.dir.join(d);
         std::fs::create_dir_all(&p).map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&p))))?;
     }
-    let ipc = IpcPaths::query(&env.tool("imagine-config"), &run.dir).map_err(Fatal::Refused)?;
-    refuse_a_colliding_run(&run, &ipc, log)?;
+    if let Some(other) = dead_neighbour {
+        log.event(&format!(
+            "the shared-memory names were left by the run {}, which is not running: removing them",
+            shown(&other)
+        ));
+    }
     clean_before(&run, &ipc, log)?;
     log.event(&format!(
         "run {}: {} actors + learner + reward-trainer, {} epochs ({} done); logs in {}",
@@ -106,6 +113,7 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
         bin_dir: env.bin_dir.clone(),
         actors: settings.actors,
         epochs: settings.epochs,
+        launch: launch_token(),
         max_restarts: args.max_restarts,
         stop_grace: Duration::from_secs_f64(args.stop_grace),
     };
@@ -332,10 +340,10 @@ fn preset_file(env: &Env, name: &str) -> Result<PathBuf, Fatal> {
 
 /// The run's shared-memory names are a 40-bit hash of its directory: when they are already
 /// another directory's, that run's files must not be touched while it lives (refused, naming
-/// it); a dead one's leftovers are removed with ours.
-fn refuse_a_colliding_run(run: &RunDir, ipc: &IpcPaths, log: &mut Log) -> Result<(), Fatal> {
+/// it); a dead one's leftovers are removed with ours (returned: that run's directory).
+fn refuse_a_colliding_run(run: &RunDir, ipc: &IpcPaths) -> Result<Option<PathBuf>, Fatal> {
     let Some(other) = ipc.owner().filter(|o| *o != run.dir) else {
-        return Ok(());
+        return Ok(None);
     };
     if let Some(pid) = lock::holder(&other) {
         let pid = pid
@@ -348,11 +356,7 @@ fn refuse_a_colliding_run(run: &RunDir, ipc: &IpcPaths, log: &mut Log) -> Result
             shown(&other)
         )));
     }
-    log.event(&format!(
-        "the shared-memory names were left by the run {}, which is not running: removing them",
-        shown(&other)
-    ));
-    Ok(())
+    Ok(Some(other))
 }
 
 /// Before the start: stop what an earlier launch of this run left, and remove its shared
@@ -414,6 +418,22 @@ fn last_line(outcome: &Outcome, run: &RunDir, args: &Args, epochs: u64) -> Strin
             shown(&run.dir.join("logs"))
         ),
     }
+}
+
+/// A token for this launch: 64 random bits from the kernel (never 0), or, if that fails, this
+/// process's pid and start time (distinct between the launches of one run all the same).
+fn launch_token() -> u64 {
+    let mut b = [0u8; 8];
+    // SAFETY: getrandom writes at most `b.len()` bytes into `b`.
+    let n = unsafe { libc::getrandom(b.as_mut_ptr().cast(), b.len(), 0) };
+    let t = u64::from_le_bytes(b);
+    if n == 8 && t != 0 {
+        return t;
+    }
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| d.as_nanos() as u64);
+    (now ^ ((std::process::id() as u64) << 40)) | 1
 }
 
 fn join(pids: &[i32]) -> String {

@@ -42,6 +42,9 @@ pub struct Plan {
     pub actors: u32,
     /// run.epochs.
     pub epochs: u64,
+    /// This launch's token, given to every role (`--launch`): messages of other launches of
+    /// the run are dropped.
+    pub launch: u64,
     /// Restarts allowed per process kind in any sliding hour.
     pub max_restarts: u32,
     /// How long the learner gets to checkpoint and exit after a stop request.
@@ -398,7 +401,9 @@ reward-trainer from their checkpoints in {} s",
             .arg("--run-dir")
             .arg(&p.run_dir)
             .arg("--config")
-            .arg(&p.config);
+            .arg(&p.config)
+            .arg("--launch")
+            .arg(format!("{:016x}", p.launch));
         if let Role::Actor(k) = role {
             cmd.arg("--actor").arg(k.to_string());
         }

@@ -705,3 +705,69 @@ fn config_paths_are_the_callers_and_bad_input_is_one_line_with_status_2() {
         .collect();
     assert_eq!(left, ["run.lock"]);
 }
+
+/// Whether `lock` is held by someone (flock(1) fails to take it at once).
+fn held(lock: &Path) -> bool {
+    !Command::new("flock")
+        .args(["-n", "-s"])
+        .arg(lock)
+        .arg("true")
+        .status()
+        .unwrap()
+        .success()
+}
+
+#[test]
+fn shared_memory_names_of_another_live_run_are_refused_and_a_dead_ones_taken_over() {
+    let f = Fake::new("collide");
+    f.plan("learner-0", &["finish"]);
+    // What a run in another directory whose names hash like ours would have left: the root
+    // of the names (the fake imagine-config's) naming that directory.
+    let other = f.root.join("elsewhere/runs").join(&f.id);
+    std::fs::create_dir_all(&other).unwrap();
+    let root = f.bin.join("ipc").join(&f.id);
+    std::fs::create_dir_all(&root).unwrap();
+    std::fs::write(root.join("run-dir"), other.to_str().unwrap()).unwrap();
+    // It is live: flock(1) holds its run.lock as its launcher would (itself only, -o: the
+    // sleep does not inherit it, so killing flock frees it).
+    let lock = other.join("run.lock");
+    let mut holder = Command::new("flock")
+        .arg("-o")
+        .arg(&lock)
+        .args(["sleep", "60"])
+        .spawn()
+        .unwrap();
+    wait_for("the other run's lock", || held(&lock));
+    let out = f.run(&f.args(&[]));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let line = last_line(&out);
+    assert!(
+        line.contains("collide with those of the live run")
+            && line.contains(&format!("elsewhere/runs/{}", f.id)),
+        "{line}"
+    );
+    assert!(
+        root.join("run-dir").exists(),
+        "the live run's files were touched"
+    );
+    assert_eq!(f.launched("learner"), 0);
+    // Nothing but the lock was written: the same launch goes ahead later without --resume.
+    let left: Vec<_> = std::fs::read_dir(f.dir())
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
+    assert_eq!(left, ["run.lock"], "{left:?}");
+    let _ = holder.kill();
+    let _ = holder.wait();
+    // Dead: its leftovers go with ours, and the run starts.
+    let out = f.run(&f.args(&[]));
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    assert!(
+        f.launcher_log()
+            .contains("which is not running: removing them"),
+        "{}",
+        f.launcher_log()
+    );
+    assert!(!root.exists(), "the dead run's names were not removed");
+}
