@@ -316,6 +316,7 @@ impl Ipc {
             .create::<ipc::Service>()
             .map_err(err("node"))?;
         node.try_cleanup_dead_nodes();
+        make_private(&services.shm_prefix())?;
         Ok(Ipc {
             node,
             services,
@@ -666,6 +667,42 @@ pub fn ensure_private_dir(dir: &std::path::Path) -> Result<(), IpcError> {
     check_private_dir(dir, unsafe { libc::getuid() }).map_err(IpcError)
 }
 
+/// iceoryx2 makes its node-id counter (`/dev/shm/<prefix>node.<version>.global_mgmt`) readable
+/// and writable by every user, so that nodes of many users in one iceoryx2 domain can share
+/// it; a run's domain is this user's alone (its prefix), so the counter is made 0600 like
+/// every other file of the run. It stays usable: iceoryx2 opens it when its owner can read it.
+fn make_private(prefix: &str) -> Result<(), IpcError> {
+    use std::os::unix::fs::{MetadataExt, OpenOptionsExt, PermissionsExt};
+    let Ok(dir) = std::fs::read_dir("/dev/shm") else {
+        return Ok(());
+    };
+    // SAFETY: getuid cannot fail and has no side effects.
+    let uid = unsafe { libc::getuid() };
+    for e in dir.flatten() {
+        let name = e.file_name();
+        let name = name.to_string_lossy();
+        if !name.starts_with(prefix) || !name.ends_with(".global_mgmt") {
+            continue;
+        }
+        // Opened without following a link, then changed through the descriptor.
+        let Ok(f) = std::fs::OpenOptions::new()
+            .read(true)
+            .custom_flags(libc::O_NOFOLLOW)
+            .open(e.path())
+        else {
+            continue;
+        };
+        let m = f
+            .metadata()
+            .map_err(|err| IpcError(format!("{}: {err}", e.path().display())))?;
+        if m.uid() == uid && m.permissions().mode() & 0o077 != 0 {
+            f.set_permissions(std::fs::Permissions::from_mode(0o600))
+                .map_err(|err| IpcError(format!("{}: {err}", e.path().display())))?;
+        }
+    }
+    Ok(())
+}
+
 /// Write the run directory into the run's iceoryx2 root if nobody has, else check that it is
 /// this run's: a tag collision between two run directories is an error naming both.
 fn claim_root(services: &Services) -> Result<(), OpenError> {
@@ -749,6 +786,22 @@ mod tests {
         let a = Ipc::open(&run, &dir, "a", 7).unwrap();
         let b = Ipc::open(&run, &dir, "b", 7).unwrap();
         let other = Ipc::open(&run, &other_dir, "c", 7).unwrap();
+        // No file of the run is open to other users (iceoryx2's node counter included).
+        let prefix = Services::new(&run, &dir).unwrap().shm_prefix();
+        let mut counter = false;
+        for e in std::fs::read_dir("/dev/shm").unwrap().flatten() {
+            use std::os::unix::fs::PermissionsExt;
+            let name = e.file_name().to_string_lossy().into_owned();
+            if name.starts_with(&prefix) {
+                counter |= name.ends_with(".global_mgmt");
+                let mode = e.metadata().unwrap().permissions().mode() & 0o777;
+                assert_eq!(mode & 0o077, 0, "{name}: mode {mode:o}");
+            }
+        }
+        assert!(
+            counter,
+            "iceoryx2's node counter was not found under {prefix}"
+        );
         let pub_ = a.blob_publisher(BlobService::Policy).unwrap();
         let msg = encode(BlobKind::Policy, 3, &vec![1u8, 2, 3]);
         pub_.send(&msg).unwrap();
