@@ -2,6 +2,10 @@
 //! learner after C cycles — networks, targets, optimisers, replay, counters, RNG streams and
 //! the running epoch's accumulators — through serde in a checked blob; `manifest.json`, written
 //! last, names it. A kill at any instant leaves the previous manifest and the files it names.
+//!
+//! The epoch's seconds up to the checkpointed boundary are the blob's last field, so the files
+//! of builds before it (the same fields without it) still load: their epoch's earlier seconds
+//! are taken as the sum of its phase accumulators, the part of it those columns count.
 
 use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
@@ -10,7 +14,7 @@ use imagine_common::config::{Architecture, Config};
 use imagine_common::durable::write_atomic;
 use imagine_common::exit::RoleError;
 use imagine_common::run_dir::{Manifest, RunPaths};
-use imagine_common::wire::{BlobKind, decode, encode};
+use imagine_common::wire::{BlobError, BlobKind, decode, encode};
 
 use crate::ddpg::{Ddpg, DdpgState};
 use crate::learner::{Counters, EpochStats, Learner};
@@ -23,6 +27,34 @@ struct LearnerCheckpoint {
     stats: EpochStats,
     ddpg: DdpgState,
     shards: Vec<ReplayShard>,
+    /// `stats.t_epoch`: the epoch's seconds up to this boundary, over incarnations.
+    epoch_seconds: f64,
+}
+
+/// What `learner-<C>.bin` held before [`LearnerCheckpoint::epoch_seconds`] (bincode has no
+/// defaults for missing fields, so the older layout is read as such).
+#[derive(Deserialize)]
+struct LearnerCheckpointWithoutEpochSeconds {
+    counters: Counters,
+    stats: EpochStats,
+    ddpg: DdpgState,
+    shards: Vec<ReplayShard>,
+}
+
+impl From<LearnerCheckpointWithoutEpochSeconds> for LearnerCheckpoint {
+    fn from(old: LearnerCheckpointWithoutEpochSeconds) -> LearnerCheckpoint {
+        let s = &old.stats;
+        // The untimed rest of the earlier part (publishing, bookkeeping) is not known: the
+        // lower bound keeps epoch_seconds ≥ the phases it covers.
+        let epoch_seconds = s.t_rollout + s.t_trainer + s.t_store + s.t_update;
+        LearnerCheckpoint {
+            counters: old.counters,
+            stats: old.stats,
+            ddpg: old.ddpg,
+            shards: old.shards,
+            epoch_seconds,
+        }
+    }
 }
 
 /// A learner restored from the run's checkpoint.
@@ -54,6 +86,7 @@ fn write(l: &Learner, counters: &Counters, stats: &EpochStats) -> Result<(), Rol
         stats,
         ddpg: &l.ddpg.state().map_err(RoleError::crash)?,
         shards: &l.shards,
+        epoch_seconds: stats.t_epoch,
     };
     let file = paths.learner_checkpoint(counters.cycle);
     write_atomic(&file, &encode(BlobKind::Control, counters.cycle, &ck))?;
@@ -96,6 +129,7 @@ struct CheckpointRef<'a> {
     stats: &'a EpochStats,
     ddpg: &'a DdpgState,
     shards: &'a [ReplayShard],
+    epoch_seconds: f64,
 }
 
 /// The run's checkpoint, if it has one: the manifest's learner file, checked against the
@@ -117,7 +151,7 @@ pub(crate) fn load(
             paths.manifest().display()
         ))
     })?;
-    let (_, ck): (u64, LearnerCheckpoint) = decode(BlobKind::Control, &bytes).map_err(|e| {
+    let ck = decode_checkpoint(&bytes).map_err(|e| {
         RoleError::Refused(format!("{}: corrupted checkpoint: {e}", file.display()))
     })?;
     if (ck.counters.epoch, ck.counters.cycle) != (m.epoch, m.cycle) {
@@ -143,10 +177,37 @@ pub(crate) fn load(
     }
     let ddpg = Ddpg::from_state(&ck.ddpg, &cfg.policy, device)
         .map_err(|e| RoleError::Refused(format!("{}: {e}", file.display())))?;
+    let stats = EpochStats {
+        t_epoch: ck.epoch_seconds,
+        t_earlier: ck.epoch_seconds,
+        ..ck.stats
+    };
     Ok(Some(Restored {
         counters: ck.counters,
-        stats: ck.stats,
+        stats,
         ddpg,
         shards: ck.shards,
     }))
+}
+
+/// A learner file of this build, or of a build before the epoch's seconds were saved.
+fn decode_checkpoint(bytes: &[u8]) -> Result<LearnerCheckpoint, BlobError> {
+    match decode::<LearnerCheckpoint>(BlobKind::Control, bytes) {
+        Ok((_, ck)) => Ok(ck),
+        // The checksum held, so the payload is what a build wrote: the older layout ends where
+        // today's last field would begin.
+        Err(e @ BlobError::Decode(_)) => {
+            match decode::<LearnerCheckpointWithoutEpochSeconds>(BlobKind::Control, bytes) {
+                Ok((_, old)) => {
+                    tracing::warn!(
+                        "a learner checkpoint of an older build (no epoch seconds): the \
+                         interrupted epoch's earlier seconds are taken as its phases' sum"
+                    );
+                    Ok(old.into())
+                }
+                Err(_) => Err(e),
+            }
+        }
+        Err(e) => Err(e),
+    }
 }

@@ -72,6 +72,14 @@ pub(crate) struct EpochStats {
     pub lag_sum: u64,
     /// I2C counts of the epoch's episodes.
     pub i2c: InteractionCounts,
+    /// Seconds of the epoch up to the last cycle boundary, over incarnations: saved with the
+    /// other accumulators (as the checkpoint's last field, `checkpoint.rs`), so a resumed
+    /// epoch's `epoch_seconds` counts the span its phase columns count.
+    #[serde(skip)]
+    pub t_epoch: f64,
+    /// The part of the epoch's seconds spent by earlier incarnations (0 in a fresh epoch).
+    #[serde(skip)]
+    pub t_earlier: f64,
 }
 
 /// What a stop before the next cycle boundary checkpoints: the state at the last boundary
@@ -101,7 +109,8 @@ pub struct Learner {
     /// Identifies this process in its orders (a restarted learner re-issues cycles the actors
     /// already ran; they must run them again).
     pub(crate) incarnation: u64,
-    /// When the current epoch started (timing columns only).
+    /// When the current epoch started in this incarnation (timing columns only; the seconds of
+    /// earlier incarnations are `stats.t_earlier`).
     pub(crate) epoch_start: Instant,
     /// Free-running: received episodes not yet stored, oldest first.
     pub(crate) free_pending: VecDeque<Box<EpisodeMsg>>,
@@ -245,6 +254,7 @@ impl Learner {
 
     /// Remember the current state as the last cycle boundary.
     pub(crate) fn mark_boundary(&mut self) {
+        self.stats.t_epoch = self.epoch_seconds();
         self.boundary = Boundary {
             counters: self.c.clone(),
             stats: self.stats.clone(),

@@ -1,6 +1,12 @@
 //! The learner's records: one [`EpochRow`] per epoch in `metrics/epochs.csv`, the same scalars
-//! in TensorBoard, and the launcher's status line. A resumed learner first cuts every record
-//! back to the epochs its checkpoint covers, so each epoch is recorded exactly once.
+//! in TensorBoard, and the launcher's status line. A resumed learner first checks that
+//! `epochs.csv` holds exactly the epochs its checkpoint covers (refusing the start if not) and
+//! cuts every record back to them, so each epoch is recorded exactly once.
+//!
+//! Timing columns of a row count one span, the epoch's: from its start to its row, summed over
+//! incarnations, each incarnation up to its last cycle boundary (what its checkpoint holds) and
+//! the last one to the row; what a stopped or killed incarnation did after its last boundary,
+//! and the time the learner was down, are in none of them (docs/processes.md).
 
 use std::time::Instant;
 
@@ -8,7 +14,7 @@ use imagine_common::config::Config;
 use imagine_common::durable::{WriteError, write_atomic};
 use imagine_common::exit::RoleError;
 use imagine_common::metrics::tensorboard::EventWriter;
-use imagine_common::metrics::{CsvAppender, EpochRow, F1Summary, Real, drop_rows_from, read_rows};
+use imagine_common::metrics::{CsvAppender, EpochRow, F1Summary, Real, RowKey};
 use imagine_common::run_dir::RunPaths;
 use imagine_env::grammar::{Split, catalog};
 use imagine_env::imagination::coverage_precision;
@@ -53,26 +59,26 @@ pub struct Recorder {
 }
 
 impl Recorder {
-    /// Open the records of a learner that has closed `epochs_done` epochs: rows and points of
-    /// later epochs (written after its checkpoint) are dropped first.
+    /// Open the records of a learner that has closed `epochs_done` epochs: `epochs.csv` must
+    /// hold the rows of epochs 0…epochs_done − 1 (else the start is refused, naming the file and
+    /// the first bad row); rows and points of later epochs (written after its checkpoint) are
+    /// dropped.
     pub fn open(paths: &RunPaths, cfg: &Config, epochs_done: u64) -> Result<Recorder, RoleError> {
         let csv = paths.metrics("epochs.csv");
         std::fs::create_dir_all(csv.parent().expect("metrics dir"))
             .map_err(|e| WriteError::at(&csv, e))?;
-        let dropped = drop_rows_from(&csv, epochs_done)?;
-        if dropped > 0 {
-            tracing::info!(dropped, "epochs.csv rows after the checkpoint dropped");
-        }
-        let wall_offset = read_rows::<EpochRow>(&csv)
-            .ok()
-            .and_then(|rows| rows.last().map(|r| r.wall_seconds.0))
+        let covered: Vec<RowKey> = (0..epochs_done).map(RowKey::epoch).collect();
+        let (epochs, kept) = CsvAppender::<EpochRow>::resume(&csv, &covered)?;
+        let wall_offset = kept
+            .last()
+            .map(|r| r.wall_seconds.0)
             .filter(|w| w.is_finite())
             .unwrap_or(0.0);
         // TensorBoard's step is the episode count at the end of each epoch.
         let last_step = (epochs_done * cfg.run.episodes_per_epoch()) as i64;
         let tb = EventWriter::resume_until(&paths.tensorboard("learner"), "learner", last_step);
         Ok(Recorder {
-            epochs: CsvAppender::open(&csv)?,
+            epochs,
             tb,
             started: Instant::now(),
             wall_offset,
@@ -86,6 +92,12 @@ impl Recorder {
 }
 
 impl Learner {
+    /// Seconds of the current epoch so far, over incarnations (the span every timing column of
+    /// its row counts; see the module's docs).
+    pub(crate) fn epoch_seconds(&self) -> f64 {
+        self.stats.t_earlier + self.epoch_start.elapsed().as_secs_f64()
+    }
+
     /// Write the metrics row of `epoch`, its TensorBoard points and the status line.
     pub(crate) fn record(
         &mut self,
@@ -148,7 +160,7 @@ impl Learner {
         let zs_type = |t: usize| Real(zs.map_or(f64::NAN, |z| z.by_type[t]));
         let (water, food) = ev.adaptation.unwrap_or((f64::NAN, f64::NAN));
         let u = st.updates.max(1) as f64;
-        let epoch_seconds = self.epoch_start.elapsed().as_secs_f64();
+        let epoch_seconds = self.epoch_seconds();
         let known = self.book.goals.len() - imagined.len();
         EpochRow {
             epoch,
@@ -220,5 +232,77 @@ fn csv_cell(x: f64) -> String {
         String::new()
     } else {
         format!("{x:.6}")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::time::{Duration, Instant};
+
+    use imagine_common::config::Config;
+    use imagine_common::metrics::EpochRow;
+
+    use super::EvalOutcome;
+    use crate::learner::Learner;
+
+    /// The row of epoch 0 from a learner resumed in `dir`.
+    fn resumed_row(cfg: &Config, dir: &std::path::Path) -> EpochRow {
+        let l = Learner::new(cfg.clone(), dir).unwrap();
+        assert_eq!(l.c.cycle, 1, "resumed mid-epoch");
+        l.epoch_row(0, &EvalOutcome::none(), 0.25)
+    }
+
+    /// A learner stopped at a cycle boundary 6 s into epoch 0 (5 s of it updating, 0.5 s
+    /// collecting) and resumed at once: every timing column of the epoch's row counts the same
+    /// span, the whole epoch, so the phases fit in `epoch_seconds` and the rates use it.
+    #[test]
+    fn a_resumed_epoch_counts_one_span_in_every_timing_column() {
+        let dir = std::env::temp_dir().join(format!("imagine-timing-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cfg = Config::default();
+        let mut l = Learner::new(cfg.clone(), &dir).unwrap();
+        l.epoch_start = Instant::now()
+            .checked_sub(Duration::from_secs(6))
+            .expect("the machine has been up 6 s");
+        l.c.cycle = 1;
+        l.stats.t_update = 5.0;
+        l.stats.t_rollout = 0.5;
+        l.stats.updates = 50;
+        l.stats.episodes = 12;
+        l.mark_boundary();
+        crate::checkpoint::save_boundary(&l).unwrap();
+        drop(l);
+
+        let row = resumed_row(&cfg, &dir);
+        let phases = row.seconds_rollout.0
+            + row.seconds_trainer.0
+            + row.seconds_store.0
+            + row.seconds_update.0
+            + row.seconds_eval.0;
+        assert_eq!((row.seconds_update.0, row.seconds_rollout.0), (5.0, 0.5));
+        assert!(row.epoch_seconds.0 >= 6.0, "{}", row.epoch_seconds.0);
+        assert!(row.epoch_seconds.0 >= phases, "{} < {phases}", row.epoch_seconds.0);
+        // This process's part since the resume is well under a minute.
+        assert!(row.epoch_seconds.0 < 60.0, "{}", row.epoch_seconds.0);
+        let rate = 12.0 / row.epoch_seconds.0;
+        assert!((row.episodes_per_s.0 - rate).abs() < 1e-5, "{row:?}");
+        assert!((row.updates_per_s.0 - 10.0).abs() < 1e-9);
+
+        // Stopped again right away, at the same boundary: the epoch's seconds carry over again.
+        let mut l = Learner::new(cfg.clone(), &dir).unwrap();
+        l.epoch_start = Instant::now()
+            .checked_sub(Duration::from_secs(2))
+            .expect("the machine has been up 2 s");
+        l.mark_boundary();
+        crate::checkpoint::save_boundary(&l).unwrap();
+        drop(l);
+        let again = resumed_row(&cfg, &dir);
+        assert!(
+            again.epoch_seconds.0 >= row.epoch_seconds.0 + 2.0,
+            "{} then {}",
+            row.epoch_seconds.0,
+            again.epoch_seconds.0
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -1,15 +1,23 @@
 //! The reward-trainer's metrics files: one row per reward update in
 //! `runs/<id>/metrics/reward.csv`, one row per goal and update in `reward_goals.csv`, and the
 //! same scalars in a TensorBoard event file. Files are appended to (header only when new), so a
-//! restarted process continues them.
+//! restarted process continues them, after checking that they hold exactly the updates its
+//! checkpoint covers (`imagine_common::metrics::files`).
 
 use imagine_common::exit::RoleError;
 use imagine_common::metrics::tensorboard::EventWriter;
 use imagine_common::metrics::{
-    CsvAppender, GoalF1, Real, RewardGoalRow, RewardRow, drop_rows_from, summarise,
+    CsvAppender, GoalF1, Real, RewardGoalRow, RewardRow, RowKey, summarise,
 };
 use imagine_common::run_dir::RunPaths;
-use imagine_env::grammar::catalog;
+use imagine_env::grammar::{DescrId, Split, catalog};
+
+/// The goals each update reports in `reward_goals.csv`, in file order: the train goals, then
+/// the test goals.
+pub fn reported_goals() -> Vec<DescrId> {
+    let c = catalog();
+    c.ids(Split::Train).chain(c.ids(Split::Test)).collect()
+}
 
 /// What one update reports besides the per-goal F1.
 #[derive(Clone, Debug)]
@@ -74,8 +82,10 @@ pub struct RewardMetrics {
 }
 
 impl RewardMetrics {
-    /// Open (or continue) the files of the run: rows of updates from `next_update` on and
-    /// TensorBoard points after episode `last_step` were written after the checkpoint the
+    /// Open (or continue) the files of the run: they must hold the rows of updates
+    /// 1…`next_update` − 1 (every reported goal of each in `reward_goals.csv`), else the start
+    /// is refused naming the file and the first bad row; rows of updates from `next_update` on
+    /// and TensorBoard points after episode `last_step` were written after the checkpoint the
     /// trainer resumes from, and are dropped first (they are written again).
     pub fn open(
         paths: &RunPaths,
@@ -87,19 +97,20 @@ impl RewardMetrics {
         let dir = main.parent().expect("metrics dir");
         std::fs::create_dir_all(dir)
             .map_err(|e| imagine_common::durable::WriteError::at(dir, e))?;
-        for f in [&main, &goals] {
-            drop_rows_from(f, next_update)?;
-        }
+        let updates: Vec<RowKey> = (1..next_update).map(RowKey::update).collect();
+        let (main, _) = CsvAppender::resume(&main, &updates)?;
+        let c = catalog();
+        let reported = reported_goals();
+        let update_goals: Vec<RowKey> = (1..next_update)
+            .flat_map(|u| reported.iter().map(move |&g| RowKey::goal(u, c.text(g))))
+            .collect();
+        let (goals, _) = CsvAppender::resume(&goals, &update_goals)?;
         let tb = EventWriter::resume_until(
             &paths.tensorboard("reward-trainer"),
             "reward-trainer",
             last_step,
         );
-        Ok(RewardMetrics {
-            main: CsvAppender::open(&main)?,
-            goals: CsvAppender::open(&goals)?,
-            tb,
-        })
+        Ok(RewardMetrics { main, goals, tb })
     }
 
     /// Append one update's rows and scalars, and flush everything.
@@ -142,7 +153,6 @@ impl RewardMetrics {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use imagine_env::grammar::Split;
 
     /// A row as the CSV file holds it.
     fn csv_line<R: serde::Serialize>(r: &R) -> String {

@@ -371,9 +371,8 @@ impl Trainer {
         let Some(metrics) = self.metrics.as_mut() else {
             return Ok(());
         };
-        let c = catalog();
         let ids: Vec<u64> = (from.max(self.memory.oldest())..self.memory.next_id()).collect();
-        let goals: Vec<DescrId> = c.ids(Split::Train).chain(c.ids(Split::Test)).collect();
+        let goals = crate::metrics::reported_goals();
         let descriptions: Vec<Vec<DescrId>> = ids
             .iter()
             .map(|&i| self.memory.descriptions(i).to_vec())

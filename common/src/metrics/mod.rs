@@ -16,8 +16,8 @@ pub mod files;
 pub mod rows;
 pub mod tensorboard;
 
-pub use files::{CsvAppender, drop_rows_from, read_rows};
-pub use rows::{EpochRow, Real, RewardGoalRow, RewardRow};
+pub use files::{CsvAppender, ResumeError, read_rows};
+pub use rows::{EpochRow, MetricsRow, Real, RewardGoalRow, RewardRow, RowKey};
 
 use imagine_env::grammar::{DescrId, Split, catalog};
 

@@ -301,6 +301,82 @@ pub struct RewardGoalRow {
     pub negatives: u64,
 }
 
+/// What identifies a row of a metrics file on resume: its counter (the epoch of an
+/// `epochs.csv` row, the update of a reward row) and, in `reward_goals.csv`, its goal. Shown as
+/// a refusal names it: `epoch 3`, `update 2`, `update 2 goal "Go left"`.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct RowKey {
+    /// The counter column (`epoch` or `update`).
+    pub column: &'static str,
+    /// Its value.
+    pub counter: u64,
+    /// The goal of a `reward_goals.csv` row.
+    pub goal: Option<String>,
+}
+
+impl RowKey {
+    /// An `epochs.csv` row.
+    pub fn epoch(epoch: u64) -> RowKey {
+        RowKey {
+            column: "epoch",
+            counter: epoch,
+            goal: None,
+        }
+    }
+
+    /// A `reward.csv` row.
+    pub fn update(update: u64) -> RowKey {
+        RowKey {
+            column: "update",
+            counter: update,
+            goal: None,
+        }
+    }
+
+    /// A `reward_goals.csv` row.
+    pub fn goal(update: u64, goal: &str) -> RowKey {
+        RowKey {
+            goal: Some(goal.to_string()),
+            ..RowKey::update(update)
+        }
+    }
+}
+
+impl std::fmt::Display for RowKey {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{} {}", self.column, self.counter)?;
+        match &self.goal {
+            Some(g) => write!(f, " goal {g:?}"),
+            None => Ok(()),
+        }
+    }
+}
+
+/// A row type of a metrics file: its header comes from the serde struct, its [`RowKey`] is what
+/// a resumed process checks against its checkpoint.
+pub trait MetricsRow: Serialize + serde::de::DeserializeOwned + Default {
+    /// The row's identity in its file.
+    fn key(&self) -> RowKey;
+}
+
+impl MetricsRow for EpochRow {
+    fn key(&self) -> RowKey {
+        RowKey::epoch(self.epoch)
+    }
+}
+
+impl MetricsRow for RewardRow {
+    fn key(&self) -> RowKey {
+        RowKey::update(self.update)
+    }
+}
+
+impl MetricsRow for RewardGoalRow {
+    fn key(&self) -> RowKey {
+        RowKey::goal(self.update, &self.goal)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
