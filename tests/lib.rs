@@ -164,7 +164,18 @@ pub fn metrics(dir: &Path) -> Vec<Vec<String>> {
 
 /// Metrics without the wall-clock columns (for determinism comparisons).
 pub fn metrics_without_timing(dir: &Path) -> Vec<Vec<String>> {
-    let rows = metrics(dir);
+    metrics_file_without_timing(dir, "epochs.csv")
+}
+
+/// A metrics file of the run (`epochs.csv`, `reward.csv`, `reward_goals.csv`) as rows of
+/// fields, header first, without the wall-clock and memory columns.
+pub fn metrics_file_without_timing(dir: &Path, file: &str) -> Vec<Vec<String>> {
+    let text = std::fs::read_to_string(dir.join("metrics").join(file))
+        .unwrap_or_else(|e| panic!("metrics/{file}: {e}"));
+    let rows: Vec<Vec<String>> = text
+        .lines()
+        .map(|l| l.split(',').map(String::from).collect())
+        .collect();
     let keep: Vec<usize> = rows[0]
         .iter()
         .enumerate()

@@ -34,6 +34,7 @@ struct LearnerCheckpoint {
 /// What `learner-<C>.bin` held before [`LearnerCheckpoint::epoch_seconds`] (bincode has no
 /// defaults for missing fields, so the older layout is read as such).
 #[derive(Deserialize)]
+#[cfg_attr(test, derive(Serialize))]
 struct LearnerCheckpointWithoutEpochSeconds {
     counters: Counters,
     stats: EpochStats,
@@ -209,5 +210,50 @@ fn decode_checkpoint(bytes: &[u8]) -> Result<LearnerCheckpoint, BlobError> {
             }
         }
         Err(e) => Err(e),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A learner file of the build before the epoch's seconds were saved still loads; the
+    /// epoch's earlier seconds are its phases' sum. A file whose checksum fails is still refused.
+    #[test]
+    fn a_checkpoint_without_the_epoch_seconds_loads() {
+        let dir = std::env::temp_dir().join(format!("imagine-old-ck-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cfg = Config::default();
+        let mut l = Learner::new(cfg.clone(), &dir).unwrap();
+        l.c.cycle = 1;
+        l.stats.t_update = 3.0;
+        l.stats.t_rollout = 1.0;
+        l.stats.t_store = 0.25;
+        l.mark_boundary();
+        save_boundary(&l).unwrap();
+        let old = LearnerCheckpointWithoutEpochSeconds {
+            counters: l.c.clone(),
+            stats: l.stats.clone(),
+            ddpg: l.ddpg.state().unwrap(),
+            shards: l.shards.clone(),
+        };
+        let file = l.paths.learner_checkpoint(1);
+        let mut bytes = encode(BlobKind::Control, 1, &old);
+        std::fs::write(&file, &bytes).unwrap();
+        let device = l.ddpg.device().clone();
+        let r = load(&l.paths, &cfg, device.clone())
+            .unwrap()
+            .expect("a checkpoint");
+        assert_eq!((r.stats.t_epoch, r.stats.t_earlier), (4.25, 4.25));
+        assert_eq!(r.counters.cycle, 1);
+
+        let last = bytes.len() - 1;
+        bytes[last] ^= 1;
+        std::fs::write(&file, &bytes).unwrap();
+        let Err(RoleError::Refused(line)) = load(&l.paths, &cfg, device) else {
+            panic!("a damaged file loaded")
+        };
+        assert!(line.contains("corrupted checkpoint"), "{line}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -281,7 +281,11 @@ mod tests {
             + row.seconds_eval.0;
         assert_eq!((row.seconds_update.0, row.seconds_rollout.0), (5.0, 0.5));
         assert!(row.epoch_seconds.0 >= 6.0, "{}", row.epoch_seconds.0);
-        assert!(row.epoch_seconds.0 >= phases, "{} < {phases}", row.epoch_seconds.0);
+        assert!(
+            row.epoch_seconds.0 >= phases,
+            "{} < {phases}",
+            row.epoch_seconds.0
+        );
         // This process's part since the resume is well under a minute.
         assert!(row.epoch_seconds.0 < 60.0, "{}", row.epoch_seconds.0);
         let rate = 12.0 / row.epoch_seconds.0;

@@ -126,7 +126,8 @@ impl<R: MetricsRow> CsvAppender<R> {
             .open(path)
             .map_err(|e| WriteError::at(path, e))?;
         if fresh {
-            writeln!(file, "{}", header_of::<R>().join(",")).map_err(|e| WriteError::at(path, e))?;
+            writeln!(file, "{}", header_of::<R>().join(","))
+                .map_err(|e| WriteError::at(path, e))?;
         }
         let out = csv::WriterBuilder::new()
             .has_headers(false)
@@ -226,7 +227,11 @@ fn check<R: MetricsRow>(
             .map_err(|e| row_error(row, expected(), unreadable(&e, &names)))?;
         if !more {
             if let Some(missing) = covered.get(row - 1) {
-                return Err(row_error(row, missing.to_string(), "the end of the file".into()));
+                return Err(row_error(
+                    row,
+                    missing.to_string(),
+                    "the end of the file".into(),
+                ));
             }
             break;
         }
@@ -382,7 +387,11 @@ mod tests {
             let before = std::fs::read(&p).unwrap();
             let e = refusal::<EpochRow>(&p, &epochs(5));
             assert_eq!(e, format!("{}{want}", at(&p)), "{rows:?}");
-            assert_eq!(std::fs::read(&p).unwrap(), before, "a refused file is left as it is");
+            assert_eq!(
+                std::fs::read(&p).unwrap(),
+                before,
+                "a refused file is left as it is"
+            );
         }
         // [0 junk 1 2 3 4]: a line that is not a row, and a row with a bad cell.
         let p = epochs_file(&dir, &[0, 1, 2, 3, 4]);
@@ -393,7 +402,10 @@ mod tests {
         let e = refusal::<EpochRow>(&p, &epochs(5));
         assert_eq!(
             e,
-            format!("{} 2): expected epoch 1, found a row that does not parse (1 fields, not 57)", at(&p))
+            format!(
+                "{} 2): expected epoch 1, found a row that does not parse (1 fields, not 57)",
+                at(&p)
+            )
         );
         let bad_cell = lines[1].replacen(",0.500000,", ",half,", 1);
         lines[2] = &bad_cell;
@@ -409,10 +421,16 @@ mod tests {
         // Too few rows for the checkpoint, and none at all.
         let p = epochs_file(&dir, &[0, 1, 2]);
         let e = refusal::<EpochRow>(&p, &epochs(5));
-        assert_eq!(e, format!("{} 4): expected epoch 3, found the end of the file", at(&p)));
+        assert_eq!(
+            e,
+            format!("{} 4): expected epoch 3, found the end of the file", at(&p))
+        );
         std::fs::write(&p, "").unwrap();
         let e = refusal::<EpochRow>(&p, &epochs(1));
-        assert_eq!(e, format!("{} 1): expected epoch 0, found an empty file", at(&p)));
+        assert_eq!(
+            e,
+            format!("{} 1): expected epoch 0, found an empty file", at(&p))
+        );
         std::fs::remove_file(&p).unwrap();
         let e = refusal::<EpochRow>(&p, &epochs(2));
         assert_eq!(e, format!("{} 1): expected epoch 0, found no file", at(&p)));
@@ -444,7 +462,11 @@ mod tests {
                 p.display()
             )
         );
-        assert_eq!(std::fs::read_to_string(&p).unwrap(), garbled, "not moved aside");
+        assert_eq!(
+            std::fs::read_to_string(&p).unwrap(),
+            garbled,
+            "not moved aside"
+        );
         // An older layout (fewer columns, today's first ones): refused as well, even with no row
         // to keep (its rows cannot be continued under today's header).
         std::fs::write(&p, "epoch,episodes,cycles,updates\n").unwrap();
@@ -495,7 +517,10 @@ mod tests {
         let e = refusal::<RewardRow>(&main, &[RowKey::update(1)]);
         assert_eq!(
             e,
-            format!("{} (row 1): expected update 1, found no file", main.display())
+            format!(
+                "{} (row 1): expected update 1, found no file",
+                main.display()
+            )
         );
         let (mut out, _) = CsvAppender::<RewardRow>::resume(&main, &[]).unwrap();
         for u in [1, 2, 3] {
@@ -504,11 +529,18 @@ mod tests {
         let (_, kept) =
             CsvAppender::<RewardRow>::resume(&main, &[RowKey::update(1), RowKey::update(2)])
                 .unwrap();
-        assert_eq!(kept, vec![row(1), row(2)], "update 3 came after the checkpoint");
+        assert_eq!(
+            kept,
+            vec![row(1), row(2)],
+            "update 3 came after the checkpoint"
+        );
         let e = refusal::<RewardRow>(&main, &[RowKey::update(2)]);
         assert_eq!(
             e,
-            format!("{} (row 1): expected update 2, found update 1", main.display())
+            format!(
+                "{} (row 1): expected update 2, found update 1",
+                main.display()
+            )
         );
 
         let goals = dir.join("reward_goals.csv");
@@ -519,7 +551,12 @@ mod tests {
             ..Default::default()
         };
         let (mut out, _) = CsvAppender::<RewardGoalRow>::resume(&goals, &[]).unwrap();
-        for (u, g) in [(1, "Go left"), (1, "Go right"), (2, "Go left"), (2, "Go left")] {
+        for (u, g) in [
+            (1, "Go left"),
+            (1, "Go right"),
+            (2, "Go left"),
+            (2, "Go left"),
+        ] {
             out.append(&goal_row(u, g)).unwrap();
         }
         let covered = |u: u64| {
