@@ -12,6 +12,11 @@ pub struct LogGuard(#[allow(dead_code)] tracing_appender::non_blocking::WorkerGu
 
 /// Send this process's logs to `<run_dir>/logs/<name>.log` (level from `RUST_LOG`, default
 /// info) and warnings to stderr.
+///
+/// Both are files on the run's disk, and a full disk must not turn a log line into a panic:
+/// tracing-subscriber reports a failed write with `eprintln!` (`log_internal_errors`), which
+/// panics when stderr cannot be written either, so that report is off on both layers (a line
+/// that cannot be written is lost; the role's exit status still says why it ended).
 pub fn init(run_dir: &Path, name: &str) -> std::io::Result<LogGuard> {
     let dir = run_dir.join("logs");
     std::fs::create_dir_all(&dir)?;
@@ -26,11 +31,13 @@ pub fn init(run_dir: &Path, name: &str) -> std::io::Result<LogGuard> {
             fmt::layer()
                 .with_ansi(false)
                 .with_writer(writer)
+                .log_internal_errors(false)
                 .with_filter(filter),
         )
         .with(
             fmt::layer()
                 .with_writer(std::io::stderr)
+                .log_internal_errors(false)
                 .with_filter(tracing_subscriber::filter::LevelFilter::WARN),
         )
         .init();

@@ -51,15 +51,25 @@ pub fn role_main(
 }
 
 /// Log why the role ends early, print it on stderr unless it was stopped, give its status.
+///
+/// Never panics: stderr is a file in the run directory, and when that disk is full the last
+/// words cannot be written. `eprintln!` would panic then (status 101, which the launcher
+/// restarts like a crash, on the same full disk); the status is what the launcher needs, and
+/// it names the run directory itself when these words are missing.
 fn end_early(binary: &str, name: &str, e: RoleError) -> ExitCode {
     match &e {
         RoleError::Stopped => tracing::info!("{name} stopped by a signal"),
         e => {
             tracing::error!("{name} failed: {e}");
-            eprintln!("{binary}: {e}");
+            last_words(&mut std::io::stderr(), binary, e);
         }
     }
     e.exit_code()
+}
+
+/// `<binary>: <why>` on `out`, whatever `out` says (a write error is dropped).
+fn last_words(out: &mut impl std::io::Write, binary: &str, why: &RoleError) {
+    let _ = writeln!(out, "{binary}: {why}");
 }
 
 #[cfg(test)]
@@ -81,6 +91,27 @@ mod tests {
         assert_eq!(w.role.run_dir, PathBuf::from("d"));
         assert_eq!(w.role.config, PathBuf::from("c"));
         assert!(Wrapper::try_parse_from(["x", "--run-id", "r", "--run-dir", "d"]).is_err());
+    }
+
+    /// A writer on a full disk.
+    struct Full;
+
+    impl std::io::Write for Full {
+        fn write(&mut self, _: &[u8]) -> std::io::Result<usize> {
+            Err(std::io::Error::from_raw_os_error(libc::ENOSPC))
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Err(std::io::Error::from_raw_os_error(libc::ENOSPC))
+        }
+    }
+
+    #[test]
+    fn last_words_on_a_full_disk_do_not_panic() {
+        let why = RoleError::Crash("x".into());
+        last_words(&mut Full, "imagine-test", &why);
+        let mut ok = Vec::new();
+        last_words(&mut ok, "imagine-test", &why);
+        assert_eq!(ok, b"imagine-test: x\n");
     }
 
     // The only test that calls role_main: it installs the process's global log subscriber.
