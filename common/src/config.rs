@@ -151,6 +151,224 @@ impl Deadlines {
     }
 }
 
+/// The largest `run.seed`. TOML integers are 64-bit signed, so a larger seed could not be
+/// written into the run's `config.toml` at all (nor read back by the roles).
+pub const MAX_SEED: u64 = i64::MAX as u64;
+
+/// Bytes of one episode slot in a replay shard, the learner's compact layout
+/// (`imagine_learner::replay::BYTES_PER_EPISODE`, restated here because the launcher's memory
+/// check must not depend on the learner; `learner/tests/memory_estimate.rs` checks both
+/// against a real shard): the 15 dynamic floats of o_0 … o_T (agent x, y, gripper; per object
+/// x, y, size, grasped), the actions, the goal embedding, the goal id, and per object its type
+/// index and RGB.
+pub const REPLAY_EPISODE_BYTES: u64 = {
+    use imagine_env::playground::{ACTION_DIM, BODY_DIM, EPISODE_STEPS, N_OBJECTS};
+    let dyn_dim = BODY_DIM + 4 * N_OBJECTS;
+    (crate::wire::EPISODE_OBS * dyn_dim * 4
+        + EPISODE_STEPS * ACTION_DIM * 4
+        + crate::wire::EMBED_DIM * 4
+        + 4
+        + N_OBJECTS
+        + N_OBJECTS * 3 * 4) as u64
+};
+
+/// The most goal lists of the modular buffer one stored episode is in: the social partner's
+/// descriptions of its final state, or, when the partner is away, up to 50 known and 50
+/// imagined goals accepted in hindsight (the learner's `ACCEPTANCE_GOALS`).
+pub const REPLAY_LISTS_PER_EPISODE: u64 = 100;
+
+/// Memory a run takes besides its replay and its reward memory, per process: the networks,
+/// their optimiser state, batches and buffers, the binary itself. About 1.5× the largest peak
+/// resident memory measured (2026-12, the paper's learner scale on the CPU: learner 223 MiB,
+/// reward-trainer 240 MiB, actor 64 MiB; docs/results.md).
+const LEARNER_BASE_BYTES: u64 = 384 << 20;
+/// See [`LEARNER_BASE_BYTES`].
+const TRAINER_BASE_BYTES: u64 = 384 << 20;
+/// See [`LEARNER_BASE_BYTES`].
+const ACTOR_BASE_BYTES: u64 = 128 << 20;
+
+/// The most memory a run of a config takes, by part (bytes). The replay is reserved in full
+/// when the learner starts; the reward memory grows to its size; each is copied once more
+/// while a checkpoint is written or read (the checkpoint is one serialised blob).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct MemoryNeed {
+    /// The learner's replay shards (`policy.buffer_episodes` each, `run.logical_workers` of
+    /// them): episodes and goal lists, and their serialised copy.
+    pub replay: u64,
+    /// The reward-trainer's memory of `reward.memory` final states: states, descriptions and
+    /// the per-goal lists, and their copy in its checkpoint.
+    pub reward_memory: u64,
+    /// Everything else: the learner, the reward-trainer and `run.actors` actors.
+    pub processes: u64,
+}
+
+impl MemoryNeed {
+    /// Bytes of one replay slot while the learner runs: the episode, and its goal-list
+    /// entries (8 B each) with the lists' growth slack (a `VecDeque` at most doubles).
+    pub const REPLAY_LIVE: u64 = REPLAY_EPISODE_BYTES + REPLAY_LISTS_PER_EPISODE * 8 * 2;
+    /// Bytes of one replay slot in the checkpoint's serialised copy.
+    pub const REPLAY_COPY: u64 = REPLAY_EPISODE_BYTES + REPLAY_LISTS_PER_EPISODE * 8;
+
+    /// The reward memory's bytes per state while it runs and in its checkpoint: `(live, copy)`.
+    /// A state (`STATE_DIM` floats) in a `Vec` that grows by doubling; its descriptions (at
+    /// most `MAX_DESCRIPTIONS` ids of 2 B, behind a 24-byte `Vec` header in a doubling `Vec`);
+    /// and an entry (8 B, in a doubling `VecDeque`) in the positive or the negative list of
+    /// each train goal, the goals the social partner's feedback labels. The checkpoint holds a
+    /// snapshot (exact sizes) and its serialised blob (the same bytes again).
+    pub fn reward_state_bytes() -> (u64, u64) {
+        use imagine_env::grammar::{Split, catalog};
+        let state = (imagine_env::playground::STATE_DIM * 4) as u64;
+        let descriptions = (imagine_env::social_partner::MAX_DESCRIPTIONS * 2) as u64;
+        let lists = catalog().ids(Split::Train).count() as u64 * 8;
+        let live = 2 * state + 2 * 24 + descriptions + 2 * lists;
+        let copy = 2 * (state + 24 + descriptions + lists);
+        (live, copy)
+    }
+
+    /// The need of `cfg`.
+    pub fn of(cfg: &Config) -> MemoryNeed {
+        let slots = cfg.run.logical_workers as u64 * cfg.policy.buffer_episodes as u64;
+        let (live, copy) = MemoryNeed::reward_state_bytes();
+        MemoryNeed {
+            replay: slots * (Self::REPLAY_LIVE + Self::REPLAY_COPY),
+            reward_memory: cfg.reward.memory as u64 * (live + copy),
+            processes: LEARNER_BASE_BYTES
+                + TRAINER_BASE_BYTES
+                + cfg.run.actors as u64 * ACTOR_BASE_BYTES,
+        }
+    }
+
+    /// All parts together.
+    pub fn total(&self) -> u64 {
+        self.replay + self.reward_memory + self.processes
+    }
+
+    /// `None` when the run fits in `available`; else the refusal, one line naming the key
+    /// behind the largest part, what it needs, the total, and what is available.
+    pub fn refusal(&self, cfg: &Config, available: &Available) -> Option<String> {
+        let total = self.total();
+        if total <= available.bytes {
+            return None;
+        }
+        let part = if self.replay >= self.reward_memory.max(self.processes) {
+            format!(
+                "policy.buffer_episodes = {} needs {} of replay ({} shards × {} episodes × {} \
+                 B: the episodes, their goal lists and a checkpoint's copy)",
+                cfg.policy.buffer_episodes,
+                human_bytes(self.replay),
+                cfg.run.logical_workers,
+                cfg.policy.buffer_episodes,
+                Self::REPLAY_LIVE + Self::REPLAY_COPY,
+            )
+        } else if self.reward_memory >= self.processes {
+            format!(
+                "reward.memory = {} needs {} of reward memory",
+                cfg.reward.memory,
+                human_bytes(self.reward_memory)
+            )
+        } else {
+            format!(
+                "run.actors = {} needs {} for the processes",
+                cfg.run.actors,
+                human_bytes(self.processes)
+            )
+        };
+        Some(format!(
+            "{part}, the run {} in all; {} available ({})",
+            human_bytes(total),
+            human_bytes(available.bytes),
+            available.source
+        ))
+    }
+}
+
+/// Memory this machine can give a run now.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Available {
+    /// Bytes.
+    pub bytes: u64,
+    /// Where the figure comes from ("MemAvailable", or the cgroup file that is smaller).
+    pub source: String,
+}
+
+impl Available {
+    /// `MemAvailable` of /proc/meminfo, or this process's cgroup memory limit where that is
+    /// smaller (cgroup v2 `memory.max`, v1 `memory.limit_in_bytes`); `None` where neither can
+    /// be read (not Linux).
+    pub fn now() -> Option<Available> {
+        let meminfo = std::fs::read_to_string("/proc/meminfo").ok();
+        let cgroup = std::fs::read_to_string("/proc/self/cgroup").unwrap_or_default();
+        let mut best = meminfo
+            .as_deref()
+            .and_then(mem_available)
+            .map(|b| Available {
+                bytes: b,
+                source: "MemAvailable in /proc/meminfo".into(),
+            });
+        for file in cgroup_limit_files(&cgroup) {
+            let Some(limit) = std::fs::read_to_string(&file)
+                .ok()
+                .and_then(|t| t.trim().parse::<u64>().ok())
+            else {
+                continue; // absent, or "max"
+            };
+            if best.as_ref().is_none_or(|b| limit < b.bytes) {
+                best = Some(Available {
+                    bytes: limit,
+                    source: format!("the cgroup limit {}", file.display()),
+                });
+            }
+        }
+        best
+    }
+}
+
+/// `MemAvailable` of a /proc/meminfo text, in bytes.
+fn mem_available(meminfo: &str) -> Option<u64> {
+    let line = meminfo.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// The memory-limit files that may apply to a process with this /proc/self/cgroup: its own
+/// cgroup's (v2 `0::<path>`, v1 `<n>:memory:<path>`) and the mount's root (a container sees
+/// its own cgroup there).
+fn cgroup_limit_files(cgroup: &str) -> Vec<std::path::PathBuf> {
+    let root = Path::new("/sys/fs/cgroup");
+    let mut out = vec![
+        root.join("memory.max"),
+        root.join("memory/memory.limit_in_bytes"),
+    ];
+    for line in cgroup.lines() {
+        let mut f = line.splitn(3, ':');
+        let (Some(_), Some(ctrl), Some(path)) = (f.next(), f.next(), f.next()) else {
+            continue;
+        };
+        let rel = path.trim_start_matches('/');
+        if rel.is_empty() {
+            continue;
+        }
+        if ctrl.is_empty() {
+            out.push(root.join(rel).join("memory.max"));
+        } else if ctrl.split(',').any(|c| c == "memory") {
+            out.push(root.join("memory").join(rel).join("memory.limit_in_bytes"));
+        }
+    }
+    out
+}
+
+/// Bytes for people: "30.6 GB", "492.4 MB", "512 B" (decimal units, one decimal).
+pub fn human_bytes(b: u64) -> String {
+    let x = b as f64;
+    if x >= 1e9 {
+        format!("{:.1} GB", x / 1e9)
+    } else if x >= 1e6 {
+        format!("{:.1} MB", x / 1e6)
+    } else {
+        format!("{b} B")
+    }
+}
+
 /// Social-partner presence and feedback.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -500,6 +718,13 @@ impl Config {
             }
         };
         let r = &self.run;
+        count(
+            "run.seed",
+            r.seed,
+            0,
+            MAX_SEED,
+            "TOML integers are 64-bit signed",
+        )?;
         count("run.epochs", r.epochs, 1, 1 << 20, "epochs to run")?;
         count(
             "run.cycles_per_epoch",
@@ -841,5 +1066,103 @@ mod tests {
                 "{text:?} gave {e}"
             );
         }
+    }
+
+    #[test]
+    fn the_seed_is_bounded_by_what_toml_can_hold() {
+        let mut c = Config::default();
+        c.run.seed = MAX_SEED;
+        c.validate().unwrap();
+        assert_eq!(
+            Config::from_toml(&c.to_toml(), "x.toml").unwrap().run.seed,
+            MAX_SEED
+        );
+        for seed in [MAX_SEED + 1, u64::MAX] {
+            c.run.seed = seed;
+            let (key, why) = c.validate().unwrap_err();
+            assert_eq!(key, "run.seed");
+            assert_eq!(
+                why,
+                format!("{seed} is outside 0..={MAX_SEED} (TOML integers are 64-bit signed)")
+            );
+        }
+        // A file may hold one (this toml reads it as a u64): refused by the same check.
+        let e = Config::from_toml("[run]\nseed = 9223372036854775808\n", "a.toml")
+            .unwrap_err()
+            .0;
+        assert!(
+            e.starts_with("a.toml: run.seed: 9223372036854775808 is outside"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_memory_need_grows_with_the_replay_and_the_reward_memory() {
+        let c = Config::default();
+        let n = MemoryNeed::of(&c);
+        assert_eq!(REPLAY_EPISODE_BYTES, 4103);
+        assert_eq!(
+            n.replay,
+            6 * 20_000 * (2 * 4103 + 3 * 100 * 8),
+            "episodes twice, lists with slack and in the copy"
+        );
+        let (live, copy) = MemoryNeed::reward_state_bytes();
+        assert_eq!(n.reward_memory, 50_000 * (live + copy));
+        assert_eq!(n.processes, (384 + 384 + 6 * 128) << 20);
+        // The paper's run fits a laptop.
+        assert!(n.total() < 4_000_000_000, "{}", n.total());
+        let plenty = Available {
+            bytes: 64 << 30,
+            source: "test".into(),
+        };
+        assert_eq!(n.refusal(&c, &plenty), None);
+
+        let mut big = c.clone();
+        big.policy.buffer_episodes = 10_000_000;
+        let n = MemoryNeed::of(&big);
+        let small = Available {
+            bytes: 22_100_000_000,
+            source: "MemAvailable in /proc/meminfo".into(),
+        };
+        assert_eq!(
+            n.refusal(&big, &small).unwrap(),
+            format!(
+                "policy.buffer_episodes = 10000000 needs 636.4 GB of replay (6 shards × 10000000 \
+                 episodes × 10606 B: the episodes, their goal lists and a checkpoint's copy), the \
+                 run {} in all; 22.1 GB available (MemAvailable in /proc/meminfo)",
+                human_bytes(n.total())
+            )
+        );
+        let mut big = c.clone();
+        big.reward.memory = 10_000_000;
+        let line = MemoryNeed::of(&big).refusal(&big, &small).unwrap();
+        assert!(
+            line.starts_with("reward.memory = 10000000 needs "),
+            "{line}"
+        );
+    }
+
+    #[test]
+    fn available_memory_is_the_smaller_of_meminfo_and_the_cgroup_limit() {
+        let meminfo = "MemTotal:       24683712 kB\nMemFree: 1 kB\nMemAvailable:   23476572 kB\n";
+        assert_eq!(mem_available(meminfo), Some(23_476_572 * 1024));
+        assert_eq!(mem_available("MemTotal: 1 kB\n"), None);
+        let files = cgroup_limit_files("4:memory:/a/b\n0::/c\n1:cpu:/d\n");
+        let shown: Vec<String> = files.iter().map(|p| p.display().to_string()).collect();
+        assert_eq!(
+            shown,
+            [
+                "/sys/fs/cgroup/memory.max",
+                "/sys/fs/cgroup/memory/memory.limit_in_bytes",
+                "/sys/fs/cgroup/memory/a/b/memory.limit_in_bytes",
+                "/sys/fs/cgroup/c/memory.max",
+            ]
+        );
+        // This machine: some figure, no larger than its RAM.
+        let a = Available::now().expect("Linux has /proc/meminfo");
+        assert!(a.bytes > 0, "{a:?}");
+        assert_eq!(human_bytes(30_600_000_000), "30.6 GB");
+        assert_eq!(human_bytes(492_400_000), "492.4 MB");
+        assert_eq!(human_bytes(512), "512 B");
     }
 }

@@ -1,11 +1,12 @@
 //! `imagine-config`: resolve a run configuration (preset file + overrides), validate it, and
-//! write it out with every default spelled out. Used by `deploy/run_local.sh`.
+//! write it out with every default spelled out. Used by the launcher (`deploy/run_local.sh`),
+//! which reports the last line this prints on stderr: every refusal is one line, status 2.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use imagine_common::config::{Config, Schedule};
+use imagine_common::config::{Available, Config, MemoryNeed, Schedule};
 
 #[derive(Parser)]
 #[command(
@@ -32,9 +33,14 @@ struct Args {
     /// Override learner.device and reward.device (cpu, cuda[:N], wgpu[:N], wgpu-cpu).
     #[arg(long, value_name = "D")]
     device: Option<String>,
-    /// Where to write the resolved config.
-    #[arg(long, required_unless_present = "ipc_paths")]
+    /// Where to write the resolved config (atomically: a kill or a full disk leaves the old
+    /// file or the new one, never a torn one).
+    #[arg(long, required_unless_present_any = ["ipc_paths", "check_memory"])]
     out: Option<PathBuf>,
+    /// Refuse (status 2) a config whose run needs more memory than this machine has available
+    /// (MemAvailable, or the cgroup limit where smaller); without --out nothing is written.
+    #[arg(long)]
+    check_memory: bool,
     /// Print the shared-memory prefix and the iceoryx2 root of the run in directory RUN_DIR
     /// (its last component is the run id), then exit.
     #[arg(long, value_name = "RUN_DIR")]
@@ -42,7 +48,20 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    let a = Args::parse();
+    let a = match Args::try_parse() {
+        Ok(a) => a,
+        Err(e) if !e.use_stderr() => e.exit(), // --help, --version
+        Err(e) => {
+            // One line: the launcher shows the last one.
+            let text = e.to_string();
+            let first = text.lines().next().unwrap_or("bad arguments");
+            say(&format!(
+                "imagine-config: {}",
+                first.trim_start_matches("error: ")
+            ));
+            return ExitCode::from(2);
+        }
+    };
     if let Some(dir) = &a.ipc_paths {
         let id = dir.file_name().map(|n| n.to_string_lossy().into_owned());
         let services = imagine_common::wire::Services::new(id.as_deref().unwrap_or(""), dir);
@@ -52,12 +71,11 @@ fn main() -> ExitCode {
                 ExitCode::SUCCESS
             }
             Err(e) => {
-                eprintln!("imagine-config: --ipc-paths: {e}");
+                say(&format!("imagine-config: --ipc-paths: {e}"));
                 ExitCode::from(2)
             }
         };
     }
-    let out = a.out.clone().expect("clap requires --out");
     let cfg = match &a.file {
         Some(f) => Config::load(f),
         None => Ok(Config::default()),
@@ -65,7 +83,7 @@ fn main() -> ExitCode {
     let mut cfg = match cfg {
         Ok(c) => c,
         Err(e) => {
-            eprintln!("imagine-config: {e}");
+            say(&format!("imagine-config: {e}"));
             return ExitCode::from(2);
         }
     };
@@ -86,12 +104,28 @@ fn main() -> ExitCode {
         cfg.reward.device = d.clone();
     }
     if let Err((key, why)) = cfg.validate() {
-        eprintln!("imagine-config: {key}: {why}");
+        say(&format!("imagine-config: {key}: {why}"));
         return ExitCode::from(2);
     }
-    if let Err(e) = std::fs::write(&out, cfg.to_toml()) {
-        eprintln!("imagine-config: {}: {e}", out.display());
+    if a.check_memory
+        && let Some(available) = Available::now()
+        && let Some(why) = MemoryNeed::of(&cfg).refusal(&cfg, &available)
+    {
+        say(&format!("imagine-config: {why}"));
+        return ExitCode::from(2);
+    }
+    let Some(out) = &a.out else {
+        return ExitCode::SUCCESS;
+    };
+    if let Err(e) = imagine_common::durable::write_atomic(out, cfg.to_toml().as_bytes()) {
+        say(&format!("imagine-config: {e}"));
         return ExitCode::from(2);
     }
     ExitCode::SUCCESS
+}
+
+/// A line on stderr; never a panic when stderr cannot be written (the status says it all).
+fn say(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "{line}");
 }
