@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use std::io::Write;
+
 use clap::Parser;
 
 /// The preset a fresh run uses when neither `--preset` nor `--config` is given.
@@ -13,9 +15,13 @@ pub const DEFAULT_PRESET: &str = "smoke";
     name = "run_local.sh",
     bin_name = "deploy/run_local.sh",
     about = "Launch, supervise, stop and resume an IMAGINE run on this machine",
-    after_help = "Exit status: 0 every epoch done; 1 failed (a restart budget ran out, or \
-anything else); 2 refused (bad option or config, live run, changed config on --resume, a role \
-that exits 2 or 5); 3 stopped by SIGTERM/SIGINT (resume with --resume --run-id ID). \
+    after_help = "Before anything is made the config is resolved and checked, with the memory \
+the run needs at most (its replay, its reward memory, its processes) against what this machine \
+has available. \
+Exit status: 0 every epoch done; 1 failed (a restart budget ran out, or anything else); 2 \
+refused (bad option or config, a run too big for the memory, a runs directory that cannot be \
+written, live run, changed config on --resume, a role that exits 2 or 5, a full disk); 3 \
+stopped by SIGTERM, SIGINT, SIGHUP or SIGQUIT (resume with --resume --run-id ID). \
 The contract is docs/processes.md."
 )]
 pub struct Args {
@@ -31,13 +37,15 @@ pub struct Args {
     /// Override run.epochs.
     #[arg(long, value_name = "E")]
     pub epochs: Option<u64>,
-    /// Override run.seed.
+    /// Override run.seed (0 to 9223372036854775807: TOML integers are 64-bit signed).
     #[arg(long, value_name = "S")]
     pub seed: Option<u64>,
-    /// The run id (letters, digits, '-', '_'; default: <preset>-<date>-<time>).
+    /// The run id (1 to 64 letters, digits, '-', '_', not starting with '-'; default:
+    /// <preset>-<date>-<time>).
     #[arg(long, value_name = "ID", value_parser = parse_run_id)]
     pub run_id: Option<String>,
-    /// Where run directories live (default: <repo>/runs).
+    /// Where run directories live (default: <repo>/runs); a path that is not a writable
+    /// directory is refused before anything starts.
     #[arg(long, value_name = "DIR")]
     pub runs_dir: Option<PathBuf>,
     /// Continue the run in an existing run directory from its checkpoint.
@@ -53,7 +61,7 @@ pub struct Args {
     /// At most this many restarts of each process kind in any sliding hour.
     #[arg(long, value_name = "K", default_value_t = 5)]
     pub max_restarts: u32,
-    /// Seconds the learner gets to checkpoint and exit after SIGTERM/SIGINT.
+    /// Seconds the learner gets to checkpoint and exit after SIGTERM, SIGINT, SIGHUP or SIGQUIT.
     #[arg(long, value_name = "SECONDS", default_value_t = 120.0, value_parser = parse_seconds)]
     pub stop_grace: f64,
     /// Handled by run_local.sh (skip the build); accepted here so a direct call does not fail.
@@ -74,7 +82,9 @@ impl Args {
             Err(e) => {
                 let text = e.to_string();
                 let first = text.lines().next().unwrap_or("bad arguments");
-                eprintln!(
+                // Not eprintln!: it panics when stderr cannot be written.
+                let _ = writeln!(
+                    std::io::stderr(),
                     "imagine-launch: {} (see --help)",
                     first.trim_start_matches("error: ")
                 );
@@ -93,17 +103,24 @@ impl Args {
     }
 }
 
-/// Run ids name directories and shared-memory prefixes: keep them to a safe alphabet.
+/// Run ids name directories and shared-memory prefixes, and are on every role's command line.
+///
+/// The rule is `imagine_common::run_dir::check_run_id`'s (the one definition: the roles and the
+/// IPC names use it), restated here because the launcher does not link imagine-common and
+/// checks its arguments before it runs anything; `tests/tests/launcher.rs`
+/// (`the_launcher_and_the_roles_agree_on_run_ids`) checks that both accept the same ids.
 pub fn parse_run_id(s: &str) -> Result<String, String> {
-    let ok = !s.is_empty()
-        && s.len() <= 64
-        && s.chars()
-            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-    if ok {
-        Ok(s.to_string())
-    } else {
-        Err(format!("{s:?}: use 1 to 64 letters, digits, '-' or '_'"))
+    let alphabet = s
+        .chars()
+        .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
+    if s.is_empty() || s.len() > 64 || !alphabet {
+        return Err(format!("{s:?}: use 1 to 64 letters, digits, '-' or '_'"));
     }
+    // `--run-id=-x` would reach each role as `--run-id -x`, an option.
+    if s.starts_with('-') {
+        return Err(format!("{s:?}: must not start with '-'"));
+    }
+    Ok(s.to_string())
 }
 
 /// A preset is a file name inside deploy/presets/, never a path.
@@ -188,6 +205,8 @@ mod tests {
         for bad in [
             &["--run-id", "a/b"][..],
             &["--run-id", ""],
+            &["--run-id=-x"],
+            &["--run-id=--help"],
             &["--preset", "../x"],
             &["--stop-grace", "-1"],
             &["--stop-grace", "inf"],
@@ -201,5 +220,10 @@ mod tests {
         }
         assert!(parse_run_id(&"x".repeat(64)).is_ok());
         assert!(parse_run_id(&"x".repeat(65)).is_err());
+        assert_eq!(
+            parse_run_id("-x").unwrap_err(),
+            "\"-x\": must not start with '-'"
+        );
+        assert!(parse_run_id("x-").is_ok() && parse_run_id("_x").is_ok());
     }
 }

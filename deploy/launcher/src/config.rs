@@ -23,11 +23,15 @@ pub struct Overrides {
     pub device: Option<String>,
 }
 
-/// Resolve `file` plus `overrides` into `out` with `imagine-config`; the error is the tool's
-/// own one-line message (file, line or key, reason).
-pub fn resolve(tool: &Path, file: &Path, o: &Overrides, out: &Path) -> Result<(), String> {
+/// Resolve `file` plus `overrides` with `imagine-config`, validate it, check the memory its
+/// run needs against this machine's, and write it (atomically) to `out` when given; the error
+/// is the tool's own one-line message (file, line or key, reason).
+pub fn resolve(tool: &Path, file: &Path, o: &Overrides, out: Option<&Path>) -> Result<(), String> {
     let mut cmd = Command::new(tool);
-    cmd.arg("--file").arg(file).arg("--out").arg(out);
+    cmd.arg("--file").arg(file).arg("--check-memory");
+    if let Some(out) = out {
+        cmd.arg("--out").arg(out);
+    }
     for (flag, v) in [
         ("--actors", o.actors),
         ("--epochs", o.epochs),
@@ -70,7 +74,7 @@ pub struct RunSettings {
 impl RunSettings {
     /// Read them from a resolved `config.toml`; `shown` names the file in errors.
     pub fn parse(text: &str, shown: &str) -> Result<RunSettings, String> {
-        let doc: toml::Table = text.parse().map_err(|e| format!("{shown}: {e}"))?;
+        let doc = parse_table(text, shown)?;
         let int = |key: &str| -> Result<u64, String> {
             let v = doc
                 .get("run")
@@ -117,11 +121,29 @@ impl Change {
     }
 }
 
+/// A TOML document, or one line naming `origin`, the line and the reason (toml's own message
+/// spans several lines).
+fn parse_table(text: &str, origin: &str) -> Result<toml::Table, String> {
+    text.parse::<toml::Table>().map_err(|e| {
+        let at = e
+            .span()
+            .map(|s| format!(" (line {})", text[..s.start].matches('\n').count() + 1))
+            .unwrap_or_default();
+        format!("{origin}{at}: {}", e.message())
+    })
+}
+
 /// The first key, in the stored document's order, whose value differs between the stored
-/// config `old` and the newly resolved `new`; `None` when they are equal as TOML documents.
-pub fn first_change(old: &str, new: &str) -> Result<Option<Change>, String> {
-    let a: toml::Table = old.parse().map_err(|e| format!("stored config: {e}"))?;
-    let b: toml::Table = new.parse().map_err(|e| format!("resolved config: {e}"))?;
+/// config `old` and the newly resolved `new` (named `old_origin` and `new_origin` in errors);
+/// `None` when they are equal as TOML documents.
+pub fn first_change(
+    old: &str,
+    old_origin: &str,
+    new: &str,
+    new_origin: &str,
+) -> Result<Option<Change>, String> {
+    let a = parse_table(old, old_origin)?;
+    let b = parse_table(new, new_origin)?;
     let mut changes = Vec::new();
     diff_tables("", &a, &b, &mut changes);
     // toml::Table is sorted by key; "first" should mean what a reader of config.toml sees
@@ -279,13 +301,13 @@ seed = 1
 weight = 1.0
 name = "cgh"
 "#;
-        assert_eq!(first_change(STORED, reordered).unwrap(), None);
+        assert_eq!(first_change(STORED, "a", reordered, "b").unwrap(), None);
     }
 
     #[test]
     fn the_changed_key_is_named_with_both_values() {
         let new = STORED.replace("epochs = 6", "epochs = 8");
-        let c = first_change(STORED, &new).unwrap().unwrap();
+        let c = first_change(STORED, "a", &new, "b").unwrap().unwrap();
         assert_eq!(c.key, "run.epochs");
         assert_eq!(
             c.refusal("runs/X/config.toml"),
@@ -300,10 +322,10 @@ name = "cgh"
             .replace("seed = 1", "seed = 2")
             .replace("epochs = 6", "epochs = 7")
             .replace("lr_actor = 0.001", "lr_actor = 0.01");
-        let c = first_change(STORED, &new).unwrap().unwrap();
+        let c = first_change(STORED, "a", &new, "b").unwrap().unwrap();
         assert_eq!((c.key.as_str(), c.old.as_deref()), ("run.seed", Some("1")));
         let new = STORED.replace("\"lock_step\"", "\"free_running\"");
-        let c = first_change(STORED, &new).unwrap().unwrap();
+        let c = first_change(STORED, "a", &new, "b").unwrap().unwrap();
         assert_eq!(c.key, "run.schedule");
         assert_eq!(c.new.as_deref(), Some("\"free_running\""));
     }
@@ -311,25 +333,31 @@ name = "cgh"
     #[test]
     fn keys_in_arrays_of_tables_and_missing_keys_are_named() {
         let new = STORED.replace("weight = 1.0", "weight = 0.5");
-        let c = first_change(STORED, &new).unwrap().unwrap();
+        let c = first_change(STORED, "a", &new, "b").unwrap().unwrap();
         assert_eq!(c.key, "imagination.variants[0].weight");
         let new = format!("{STORED}\n[eval]\ntest_every = 10\n");
-        let c = first_change(STORED, &new).unwrap().unwrap();
+        let c = first_change(STORED, "a", &new, "b").unwrap().unwrap();
         assert_eq!(c.key, "eval");
         assert!(
             c.refusal("c.toml").contains("eval is not set in c.toml"),
             "{c:?}"
         );
         let new = STORED.replace("actors = 2\n", "");
-        let c = first_change(STORED, &new).unwrap().unwrap();
+        let c = first_change(STORED, "a", &new, "b").unwrap().unwrap();
         assert_eq!(
             c.refusal("c.toml"),
             "--resume: run.actors is 2 in c.toml, not set now"
         );
-        assert!(
-            first_change("[run", STORED)
-                .unwrap_err()
-                .contains("stored config")
+        // A broken stored file is one line naming it (a truncated config.toml).
+        assert_eq!(
+            first_change(
+                "[run]\nseed = 1\nepochs =",
+                "runs/X/config.toml",
+                STORED,
+                "b"
+            )
+            .unwrap_err(),
+            "runs/X/config.toml (line 3): string values must be quoted, expected literal string"
         );
     }
 
@@ -349,5 +377,10 @@ name = "cgh"
         assert!(e.contains("run.actors: expected 1 or more"), "{e}");
         let e = RunSettings::parse("[run]\nepochs = \"x\"\nactors = 1\n", "c.toml").unwrap_err();
         assert!(e.contains("run.epochs: expected an integer"), "{e}");
+        let e = RunSettings::parse("[run]\nepochs = 3\nact", "c.toml").unwrap_err();
+        assert!(
+            e.starts_with("c.toml (line 3): ") && !e.contains('\n'),
+            "{e}"
+        );
     }
 }

@@ -2,12 +2,17 @@
 //! its pid, so a second launch of a live run is refused at once and can name the live launcher.
 
 use std::fs::{File, OpenOptions};
-use std::io::{Read, Seek, SeekFrom, Write};
+use std::io::Read;
 use std::os::fd::AsRawFd;
+use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 
 /// The lock file's name inside a run directory.
 pub const LOCK_FILE: &str = "run.lock";
+
+/// Width of the pid in the lock file: every holder writes the same `PID_WIDTH + 1` bytes (the
+/// pid right-aligned, a newline) at offset 0. 10 digits hold any u32.
+const PID_WIDTH: usize = 10;
 
 /// Why the lock was not taken.
 #[derive(Debug, thiserror::Error)]
@@ -59,20 +64,34 @@ impl RunLock {
         if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
             let err = std::io::Error::last_os_error();
             if err.raw_os_error() == Some(libc::EWOULDBLOCK) {
-                let mut text = String::new();
-                let _ = file.read_to_string(&mut text);
                 return Err(LockError::Held {
                     path: path.clone(),
-                    pid: text.trim().parse().ok(),
+                    pid: read_pid(&mut file),
                 });
             }
             return Err(io(err));
         }
-        file.set_len(0).map_err(io)?;
-        file.seek(SeekFrom::Start(0)).map_err(io)?;
-        writeln!(file, "{}", std::process::id()).map_err(io)?;
+        // How the pid gets in without a reader ever seeing a torn one. The lock belongs to
+        // this inode, so the file is never replaced: a pid written to a temporary file and
+        // renamed over run.lock would be a new inode with a lock of its own (a second launcher
+        // would take that one while the first holds the old), before our flock as well as
+        // after it. Nor truncated and rewritten: a reader between the two sees no pid. So one
+        // pwrite of a fixed-width record at offset 0 replaces the previous holder's record in
+        // place, and a reader sees that one or ours. (In the instant between our flock and
+        // this write a reader sees the previous holder's pid: the lock, not the pid, says who
+        // holds the run.) A longer tail (an older launcher's format) is cut after the write.
+        let record = format!("{:>width$}\n", std::process::id(), width = PID_WIDTH);
+        file.write_all_at(record.as_bytes(), 0).map_err(io)?;
+        file.set_len(record.len() as u64).map_err(io)?;
         Ok(RunLock { _file: file })
     }
+}
+
+/// The pid in a lock file: its first line, `None` when that is no pid.
+fn read_pid(file: &mut File) -> Option<u32> {
+    let mut text = String::new();
+    file.read_to_string(&mut text).ok()?;
+    text.lines().next()?.trim().parse().ok()
 }
 
 /// Whether a live launcher holds the lock of `run_dir`, and its pid as it wrote it: `None`
@@ -84,9 +103,7 @@ pub fn holder(run_dir: &Path) -> Option<Option<u32>> {
     if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_SH | libc::LOCK_NB) } == 0 {
         return None;
     }
-    let mut text = String::new();
-    let _ = file.read_to_string(&mut text);
-    Some(text.trim().parse().ok())
+    Some(read_pid(&mut file))
 }
 
 #[cfg(test)]
@@ -98,7 +115,7 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let held = RunLock::acquire(dir.path()).unwrap();
         let text = std::fs::read_to_string(dir.path().join(LOCK_FILE)).unwrap();
-        assert_eq!(text, format!("{}\n", std::process::id()));
+        assert_eq!(text, format!("{:>10}\n", std::process::id()));
         // flock belongs to the open file description, so a second open in this same process
         // conflicts exactly as another launcher's would.
         match RunLock::acquire(dir.path()) {
@@ -156,10 +173,53 @@ mod tests {
     #[test]
     fn a_stale_pid_in_an_unlocked_file_does_not_block() {
         let dir = tempfile::tempdir().unwrap();
-        std::fs::write(dir.path().join(LOCK_FILE), "999999999\n").unwrap();
-        let _l = RunLock::acquire(dir.path()).unwrap();
-        let text = std::fs::read_to_string(dir.path().join(LOCK_FILE)).unwrap();
-        assert_eq!(text.trim(), std::process::id().to_string());
+        // An older launcher's record, and a longer tail: replaced by exactly one record.
+        for old in ["999999999\n", "7\n", "12345678901234567890 junk\nmore\n"] {
+            std::fs::write(dir.path().join(LOCK_FILE), old).unwrap();
+            let l = RunLock::acquire(dir.path()).unwrap();
+            let text = std::fs::read_to_string(dir.path().join(LOCK_FILE)).unwrap();
+            assert_eq!(
+                text,
+                format!("{:>10}\n", std::process::id()),
+                "over {old:?}"
+            );
+            drop(l);
+        }
+    }
+
+    #[test]
+    fn a_reader_never_sees_a_torn_pid_while_launchers_take_the_lock_in_turn() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join(LOCK_FILE);
+        std::fs::write(&path, format!("{:>10}\n", 1)).unwrap();
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let reader = {
+            let (path, stop) = (path.clone(), stop.clone());
+            std::thread::spawn(move || {
+                let mut reads = 0u64;
+                while !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                    let mut f = File::open(&path).unwrap();
+                    let pid = read_pid(&mut f);
+                    assert!(
+                        pid == Some(1) || pid == Some(std::process::id()),
+                        "read {pid:?}"
+                    );
+                    reads += 1;
+                }
+                reads
+            })
+        };
+        let start = std::time::Instant::now();
+        let mut takes = 0;
+        while takes < 2000 && start.elapsed().as_secs() < 10 {
+            if let Ok(l) = RunLock::acquire(dir.path()) {
+                drop(l);
+                takes += 1;
+            }
+        }
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let reads = reader.join().unwrap();
+        assert!(takes > 100 && reads > 100, "{takes} takes, {reads} reads");
     }
 
     #[test]

@@ -1,15 +1,27 @@
 //! The launcher's voice: every event goes to `logs/launcher.log` with a timestamp and to
 //! stderr; on a terminal a status line is redrawn in place between events.
+//!
+//! stderr is written by a thread of its own ([`Terminal`]): a terminal paused with Ctrl-S, or
+//! a pipe nobody reads, blocks that thread alone, never the supervision. A line that finds the
+//! thread's queue full is dropped (launcher.log has every event).
 
 use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::mpsc::{Receiver, SyncSender, TrySendError, sync_channel};
+use std::time::Duration;
+
+/// Lines waiting for the terminal before new ones are dropped.
+const QUEUE: usize = 256;
+
+/// How long the launch's end waits for the terminal to take its last lines.
+const LAST_WAIT: Duration = Duration::from_secs(1);
 
 /// launcher.log (once the run directory is ours) plus stderr.
 pub struct Log {
     file: Option<File>,
     tty: bool,
-    status_shown: bool,
+    term: Terminal,
 }
 
 impl Default for Log {
@@ -26,7 +38,7 @@ impl Log {
         Log {
             file: None,
             tty,
-            status_shown: false,
+            term: Terminal::spawn(std::io::stderr()),
         }
     }
 
@@ -56,21 +68,28 @@ impl Log {
     pub fn event(&mut self, msg: &str) {
         let line = format!("{} {msg}", timestamp());
         self.write_file(&line);
-        self.write_stderr(&line);
+        self.term.send(Line::Event(line));
     }
 
-    /// The launch's last line: on stderr as it is, in launcher.log timestamped.
+    /// The launch's last line: on stderr as it is, in launcher.log timestamped. Waits (at most
+    /// [`LAST_WAIT`]) until the terminal has taken every line so far.
     pub fn last(&mut self, msg: &str) {
         self.write_file(&format!("{} {msg}", timestamp()));
-        self.write_stderr(msg);
+        self.term.send(Line::Event(msg.to_string()));
+        self.term.flush(LAST_WAIT);
     }
 
     /// Redraw the status line (terminals only; never written to launcher.log).
     pub fn status(&mut self, line: &str) {
         if self.tty {
-            let _ = write!(std::io::stderr(), "\r\x1b[K{line}");
-            self.status_shown = true;
+            self.term.send(Line::Status(line.to_string()));
         }
+    }
+
+    /// Lines the terminal could not take so far.
+    #[cfg(test)]
+    pub fn dropped(&self) -> u64 {
+        self.term.dropped
     }
 
     fn write_file(&mut self, line: &str) {
@@ -79,14 +98,75 @@ impl Log {
             let _ = writeln!(f, "{line}");
         }
     }
+}
 
-    fn write_stderr(&mut self, line: &str) {
-        let mut err = std::io::stderr().lock();
-        if std::mem::take(&mut self.status_shown) {
-            let _ = write!(err, "\r\x1b[K");
+/// What the terminal thread writes.
+enum Line {
+    /// A line of its own (the status line, if shown, is cleared first).
+    Event(String),
+    /// The status line, redrawn in place.
+    Status(String),
+    /// Tell the sender when every line before this one is written.
+    Flush(SyncSender<()>),
+}
+
+/// stderr behind a bounded queue and a thread that may block alone.
+struct Terminal {
+    tx: SyncSender<Line>,
+    dropped: u64,
+}
+
+impl Terminal {
+    fn spawn<W: Write + Send + 'static>(out: W) -> Terminal {
+        let (tx, rx) = sync_channel(QUEUE);
+        // Without the thread (it cannot be started) lines are dropped, as for a full queue.
+        let _ = std::thread::Builder::new()
+            .name("terminal".into())
+            .spawn(move || write_lines(out, rx));
+        Terminal { tx, dropped: 0 }
+    }
+
+    fn send(&mut self, line: Line) {
+        match self.tx.try_send(line) {
+            Ok(()) => {}
+            Err(TrySendError::Full(_)) | Err(TrySendError::Disconnected(_)) => self.dropped += 1,
         }
-        // Never panic on a closed stderr (a detached terminal, a reader that went away).
-        let _ = writeln!(err, "{line}");
+    }
+
+    /// Wait until the thread has written what was sent, at most `wait`.
+    fn flush(&mut self, wait: Duration) {
+        let (ack, done) = sync_channel(1);
+        if self.tx.try_send(Line::Flush(ack)).is_ok() {
+            let _ = done.recv_timeout(wait);
+        }
+    }
+}
+
+/// The terminal thread: every write may block (that is why it is here); errors are dropped
+/// (a detached terminal, a reader that went away).
+fn write_lines(mut out: impl Write, rx: Receiver<Line>) {
+    let mut status_shown = false;
+    for line in rx {
+        match line {
+            Line::Event(text) => {
+                let clear = if std::mem::take(&mut status_shown) {
+                    "\r\x1b[K"
+                } else {
+                    ""
+                };
+                // One write per line: a line is never split between two writes.
+                let _ = out.write_all(format!("{clear}{text}\n").as_bytes());
+            }
+            Line::Status(text) => {
+                let _ = out.write_all(format!("\r\x1b[K{text}").as_bytes());
+                status_shown = true;
+            }
+            Line::Flush(ack) => {
+                let _ = out.flush();
+                let _ = ack.send(());
+            }
+        }
+        let _ = out.flush();
     }
 }
 
@@ -158,5 +238,61 @@ mod tests {
             26 + "actor 1 exited (status 1); restart 1/5 in 1 s".len()
         );
         assert!(lines[1].ends_with(" run x finished"));
+    }
+
+    /// A terminal that takes nothing until `go` says so.
+    struct Stuck {
+        go: std::sync::mpsc::Receiver<()>,
+        got: std::sync::Arc<std::sync::Mutex<Vec<u8>>>,
+    }
+
+    impl Write for Stuck {
+        fn write(&mut self, b: &[u8]) -> std::io::Result<usize> {
+            let _ = self.go.recv();
+            self.got.lock().unwrap().extend_from_slice(b);
+            Ok(b.len())
+        }
+        fn flush(&mut self) -> std::io::Result<()> {
+            Ok(())
+        }
+    }
+
+    #[test]
+    fn a_terminal_that_blocks_never_blocks_the_log() {
+        let (go, wait) = std::sync::mpsc::channel();
+        let got = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
+        let mut log = Log {
+            file: None,
+            tty: true,
+            term: Terminal::spawn(Stuck {
+                go: wait,
+                got: got.clone(),
+            }),
+        };
+        let t = std::time::Instant::now();
+        for k in 0..3 * QUEUE {
+            log.event(&format!("event {k}"));
+            log.status("epoch 1/3");
+        }
+        log.last("run x finished");
+        // Only the last line's wait for the terminal (1 s) is spent, not one per line.
+        assert!(t.elapsed() < Duration::from_secs(3), "{:?}", t.elapsed());
+        assert!(log.dropped() >= 4 * QUEUE as u64, "{}", log.dropped());
+        // Once it takes lines again, the queued ones arrive whole and in order.
+        for _ in 0..10 * QUEUE {
+            let _ = go.send(());
+        }
+        let start = std::time::Instant::now();
+        while !String::from_utf8_lossy(&got.lock().unwrap()).contains("event 1\n")
+            && start.elapsed() < Duration::from_secs(10)
+        {
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        let text = String::from_utf8_lossy(&got.lock().unwrap()).into_owned();
+        assert!(
+            text.contains(" event 0\n\r\x1b[Kepoch 1/3\r\x1b[K"),
+            "{text:?}"
+        );
+        assert!(text.contains(" event 1\n"), "{text:?}");
     }
 }

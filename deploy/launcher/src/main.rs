@@ -14,6 +14,7 @@ mod roles;
 mod signals;
 mod supervise;
 
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::sync::mpsc::Receiver;
@@ -29,12 +30,20 @@ use supervise::{Outcome, Plan, Supervisor, TERM_GRACE};
 /// Why a launch ended before or around the supervision: refused (2) or failed (1).
 #[derive(Debug, thiserror::Error)]
 enum Fatal {
-    /// Bad option or config, live run, changed config on resume, unsafe IPC root.
+    /// Bad option or config, a run too big for the memory, a run directory that cannot be made
+    /// or written (a runs directory that is a file, a read-only or full disk), live run,
+    /// changed config on resume, unsafe IPC root.
     #[error("{0}")]
     Refused(String),
-    /// Anything else (a directory that cannot be made, a missing binary, …).
+    /// Anything else (the current directory or this binary's path unknown, …).
     #[error("{0}")]
     Failed(String),
+}
+
+/// A file operation under the run directory failed: a refusal naming the path (retrying
+/// would meet the same disk).
+fn disk(path: &Path, e: impl std::fmt::Display) -> Fatal {
+    Fatal::Refused(format!("{}: {e}", shown(path)))
 }
 
 impl Fatal {
@@ -51,7 +60,10 @@ fn main() -> ExitCode {
     let signals = match signals::install() {
         Ok(s) => s,
         Err(e) => {
-            eprintln!("imagine-launch: cannot install the signal handlers: {e}");
+            let _ = writeln!(
+                std::io::stderr(),
+                "imagine-launch: cannot install the signal handlers: {e}"
+            );
             return ExitCode::from(1);
         }
     };
@@ -70,23 +82,31 @@ fn main() -> ExitCode {
 /// One launch, top to bottom; returns the exit status of a run that got to start.
 fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fatal> {
     let env = Env::discover(args).map_err(Fatal::Failed)?;
-    // Checked before anything is made: a typo in a preset name leaves no run directory.
+    // Checked before anything is made: a typo in a preset name, a bad value, a run too big for
+    // this machine's memory leave no run directory.
     let source = config_source(args, &env)?;
+    if !args.resume {
+        let file = source
+            .as_deref()
+            .expect("a fresh launch has a config source");
+        config::resolve(&env.tool("imagine-config"), file, &overrides(args), None)
+            .map_err(Fatal::Refused)?;
+    }
     let run = RunDir::open(args, &env)?;
     let _lock = RunLock::acquire(&run.dir).map_err(|e| lock_refusal(&run, e))?;
     if !args.resume {
         run.refuse_if_used()?;
     }
     prepare_config(args, &env, &run, source.as_deref(), log)?;
-    log.attach(&run.dir.join("logs/launcher.log"))
-        .map_err(Fatal::Failed)?;
+    let launcher_log = run.dir.join("logs/launcher.log");
+    log.attach(&launcher_log)
+        .map_err(|e| disk(&launcher_log, e))?;
     let config = run.dir.join("config.toml");
-    let text = std::fs::read_to_string(&config)
-        .map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&config))))?;
+    let text = std::fs::read_to_string(&config).map_err(|e| disk(&config, e))?;
     let settings = RunSettings::parse(&text, &shown(&config)).map_err(Fatal::Refused)?;
     for d in ["logs", "metrics", "checkpoints"] {
         let p = run.dir.join(d);
-        std::fs::create_dir_all(&p).map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&p))))?;
+        std::fs::create_dir_all(&p).map_err(|e| disk(&p, e))?;
     }
     let ipc = IpcPaths::query(&env.tool("imagine-config"), &run.dir).map_err(Fatal::Refused)?;
     refuse_a_colliding_run(&run, &ipc, log)?;
@@ -170,17 +190,32 @@ impl RunDir {
             None => env.repo.join("runs"),
         };
         let dir = runs.join(&id);
+        // A runs directory that is a file (or has one on its path) fails create_dir_all with
+        // "Not a directory" naming the run directory: name what is wrong instead.
+        if let Some(file) = runs.ancestors().find(|a| a.is_file()) {
+            let inside = if file == runs {
+                String::new()
+            } else {
+                format!(": {}", shown(file))
+            };
+            return Err(Fatal::Refused(format!(
+                "runs directory {}{inside} is a file, not a directory",
+                shown(&runs)
+            )));
+        }
         if args.resume && !dir.is_dir() {
             return Err(Fatal::Refused(format!(
                 "--resume: no run directory {}; start the run without --resume",
                 shown(&dir)
             )));
         }
-        std::fs::create_dir_all(&dir)
-            .map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&dir))))?;
-        let dir = dir
-            .canonicalize()
-            .map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&dir))))?;
+        std::fs::create_dir_all(&dir).map_err(|e| {
+            Fatal::Refused(format!(
+                "cannot make the run directory {}: {e}",
+                shown(&dir)
+            ))
+        })?;
+        let dir = dir.canonicalize().map_err(|e| disk(&dir, e))?;
         Ok(RunDir { id, dir })
     }
 
@@ -188,7 +223,7 @@ impl RunDir {
     /// it is left by every launch, even one that was refused).
     fn refuse_if_used(&self) -> Result<(), Fatal> {
         let used = std::fs::read_dir(&self.dir)
-            .map_err(|e| Fatal::Failed(format!("{}: {e}", shown(&self.dir))))?
+            .map_err(|e| disk(&self.dir, e))?
             .flatten()
             .any(|e| e.file_name() != lock::LOCK_FILE);
         if used {
@@ -224,7 +259,19 @@ fn lock_refusal(run: &RunDir, e: LockError) -> Fatal {
             pid.map(|p| format!(" (pid {p})")).unwrap_or_default(),
             shown(&run.dir.join(lock::LOCK_FILE))
         )),
-        e => Fatal::Failed(e.to_string()),
+        // Cannot be made or written: a read-only or full disk, named by the error.
+        LockError::Io { path, source } => disk(&path, source),
+    }
+}
+
+/// The overrides of the config the options ask for.
+fn overrides(args: &Args) -> Overrides {
+    Overrides {
+        actors: args.actors,
+        epochs: args.epochs,
+        seed: args.seed,
+        free_running: args.free_running,
+        device: args.device.clone(),
     }
 }
 
@@ -252,7 +299,8 @@ fn config_source(args: &Args, env: &Env) -> Result<Option<PathBuf>, Fatal> {
 }
 
 /// Write `<run>/config.toml` (fresh launch), or check that the config asked for equals the
-/// stored one (`--resume`).
+/// stored one (`--resume`). Either way `imagine-config` resolves it, validates it and checks
+/// the memory the run needs against what this machine has.
 fn prepare_config(
     args: &Args,
     env: &Env,
@@ -262,16 +310,10 @@ fn prepare_config(
 ) -> Result<(), Fatal> {
     let stored = run.dir.join("config.toml");
     let tool = env.tool("imagine-config");
-    let overrides = Overrides {
-        actors: args.actors,
-        epochs: args.epochs,
-        seed: args.seed,
-        free_running: args.free_running,
-        device: args.device.clone(),
-    };
+    let overrides = overrides(args);
     if !args.resume {
         let file = source.expect("a fresh launch always has a config source");
-        return config::resolve(&tool, file, &overrides, &stored).map_err(Fatal::Refused);
+        return config::resolve(&tool, file, &overrides, Some(&stored)).map_err(Fatal::Refused);
     }
     if !stored.is_file() {
         return Err(Fatal::Refused(format!(
@@ -280,25 +322,33 @@ fn prepare_config(
         )));
     }
     // The run is ours from here: its log tells why a resume was refused.
-    log.attach(&run.dir.join("logs/launcher.log"))
-        .map_err(Fatal::Failed)?;
-    if source.is_none() && !args.has_overrides() {
-        log.event("resuming with the stored config");
-        return Ok(());
-    }
-    // Overrides without --preset/--config apply to the stored config: `--resume --epochs 8`
-    // asks to change run.epochs, which is refused like any other change.
+    let launcher_log = run.dir.join("logs/launcher.log");
+    log.attach(&launcher_log)
+        .map_err(|e| disk(&launcher_log, e))?;
+    // Resolved again even when nothing is asked to change: that checks the memory on this
+    // machine, and a stored file that lost its end (it is written with every key) is refused,
+    // naming it, instead of resuming with defaults. Overrides without --preset/--config apply
+    // to the stored config: `--resume --epochs 8` asks to change run.epochs, which is refused
+    // like any other change.
+    let as_stored = source.is_none() && !args.has_overrides();
     let base = source.unwrap_or(&stored);
     let fresh = TempConfig::new(&run.dir);
-    config::resolve(&tool, base, &overrides, fresh.path()).map_err(Fatal::Refused)?;
-    let read = |p: &Path| {
-        std::fs::read_to_string(p).map_err(|e| Fatal::Failed(format!("{}: {e}", shown(p))))
-    };
+    config::resolve(&tool, base, &overrides, Some(fresh.path())).map_err(Fatal::Refused)?;
+    let read = |p: &Path| std::fs::read_to_string(p).map_err(|e| disk(p, e));
     let (old, new) = (read(&stored)?, read(fresh.path())?);
-    match config::first_change(&old, &new)
-        .map_err(|e| Fatal::Refused(format!("{}: {e}", shown(&stored))))?
-    {
-        Some(change) => Err(Fatal::Refused(change.refusal(&shown(&stored)))),
+    let change = config::first_change(&old, &shown(&stored), &new, "the resolved config")
+        .map_err(Fatal::Refused)?;
+    match change {
+        Some(c) if as_stored && c.old.is_none() => Err(Fatal::Refused(format!(
+            "{}: {} missing: the file is incomplete (truncated?), a run's config holds every key",
+            shown(&stored),
+            c.key
+        ))),
+        Some(c) => Err(Fatal::Refused(c.refusal(&shown(&stored)))),
+        None if as_stored => {
+            log.event("resuming with the stored config");
+            Ok(())
+        }
         None => {
             log.event("resuming: the config asked for equals the stored one");
             Ok(())

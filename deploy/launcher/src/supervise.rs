@@ -552,7 +552,9 @@ reward-trainer from their checkpoints in {} s",
             .join(format!("{}.stderr", role.stem()))
     }
 
-    /// "<role> exited with <status>: <its last error line> (see <file>)".
+    /// "<role> exited with <status>: <its last error line> (see <file>)". A role that could not
+    /// write its run directory (status 5) may not have been able to write that line either
+    /// (its stderr is on the same disk): then the line names the run directory.
     fn failure_line(&self, role: Role, exit: Exit) -> String {
         let stderr = self.stderr_path(role);
         let from = self.stderr_from.get(&role).copied().unwrap_or(0);
@@ -563,11 +565,18 @@ reward-trainer from their checkpoints in {} s",
             .join(format!("{}.log", role.stem()));
         let found = last_line(&stderr, from, |_| true)
             .map(|l| (l, &stderr))
-            .or_else(|| last_line(&log, 0, |l| l.contains("ERROR")).map(|l| (l, &log)));
+            .or_else(|| {
+                last_line(&log, 0, |l| l.contains(" ERROR ")).map(|l| (error_text(&l), &log))
+            });
         match found {
             Some((line, file)) => {
                 format!("{role} exited with {exit}: {line} (see {})", shown(file))
             }
+            None if verdict(exit) == Verdict::Disk => format!(
+                "{role} exited with {exit}: writing under {} failed (disk full or read-only: \
+                 free space and resume), and its error could not be written either",
+                shown(&self.plan.run_dir)
+            ),
             None => format!(
                 "{role} exited with {exit}, and wrote no error to {} or {}",
                 shown(&stderr),
@@ -656,6 +665,15 @@ fn last_line(path: &Path, from: u64, keep: impl Fn(&str) -> bool) -> Option<Stri
         .map(str::to_string)
 }
 
+/// What a tracing line of a role's log says after its level and target ("2026-…Z ERROR
+/// imagine_common::role: learner-0 failed: …" → "learner-0 failed: …").
+fn error_text(line: &str) -> String {
+    line.split_once(" ERROR ")
+        .and_then(|(_, rest)| rest.split_once(": "))
+        .map_or(line, |(_, text)| text)
+        .to_string()
+}
+
 /// Remove ANSI escape sequences (tracing colours its stderr lines on a terminal).
 fn strip_ansi(s: &str) -> String {
     let mut out = String::with_capacity(s.len());
@@ -702,6 +720,18 @@ mod tests {
             Some("old error")
         );
         assert_eq!(last_line(&d.path().join("absent"), 0, |_| true), None);
+    }
+
+    #[test]
+    fn a_log_line_is_reported_without_its_time_level_and_target() {
+        assert_eq!(
+            error_text(
+                "2026-12-24T09:52:34.754970Z ERROR imagine_common::role: reward-trainer-0 \
+                 failed: /r/x.bin: No space left on device (os error 28)"
+            ),
+            "reward-trainer-0 failed: /r/x.bin: No space left on device (os error 28)"
+        );
+        assert_eq!(error_text("no level here"), "no level here");
     }
 
     #[test]

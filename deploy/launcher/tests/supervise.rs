@@ -63,14 +63,16 @@ impl Fake {
         .unwrap();
     }
 
+    /// The launcher with `args`, in this test's runs directory unless `args` name another.
     fn command(&self, args: &[&str]) -> Command {
         let mut c = Command::new(LAUNCHER);
         c.env("IMAGINE_BIN_DIR", &self.bin)
             .env("IMAGINE_REPO", self.root.join("repo"))
-            .current_dir(&self.root)
-            .arg("--runs-dir")
-            .arg(&self.runs)
-            .args(args)
+            .current_dir(&self.root);
+        if !args.contains(&"--runs-dir") {
+            c.arg("--runs-dir").arg(&self.runs);
+        }
+        c.args(args)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
             .stderr(Stdio::piped());
@@ -235,6 +237,23 @@ fn a_role_that_cannot_write_the_run_directory_stops_the_run_with_status_2() {
 }
 
 #[test]
+fn a_role_whose_last_words_were_lost_on_a_full_disk_is_reported_naming_the_run_directory() {
+    let f = Fake::new("quiet");
+    f.plan("learner-0", &["quiet:5"]);
+    let out = f.run(&f.args(&[]));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert_eq!(
+        last_line(&out),
+        format!(
+            "learner exited with status 5, disk: writing under runs/{} failed (disk full or \
+             read-only: free space and resume), and its error could not be written either",
+            f.id
+        )
+    );
+    assert_eq!(f.starts("learner-0"), 1, "a full disk is not restarted");
+}
+
+#[test]
 fn repeated_actor_crashes_exhaust_the_budget_with_a_growing_back_off() {
     let f = Fake::new("budget");
     f.plan("actor-0", &["exit:1"]);
@@ -388,6 +407,53 @@ fn sigterm_stops_the_learner_first_then_the_others_and_exits_3_naming_the_epoch(
         !log.contains("restart"),
         "nothing is restarted while stopping: {log}"
     );
+}
+
+#[test]
+fn sighup_and_sigquit_stop_the_run_like_sigterm() {
+    for (sig, name) in [(libc::SIGHUP, "SIGHUP"), (libc::SIGQUIT, "SIGQUIT")] {
+        let f = Fake::new(&name.to_lowercase());
+        f.plan("learner-0", &["rows:1", "finish"]);
+        let child = f.spawn(&f.args(&[]));
+        wait_ready(&f, 1);
+        kill(&child, sig);
+        let out = child.wait_with_output().unwrap();
+        assert_eq!(out.status.code(), Some(3), "{name}: {}", stderr(&out));
+        assert!(
+            last_line(&out).starts_with(&format!(
+                "stopped at epoch 1 of 3; resume with deploy/run_local.sh --resume --run-id {}",
+                f.id
+            )),
+            "{name}: {}",
+            last_line(&out)
+        );
+        let ev = f.events();
+        assert!(
+            ev.contains(" learner-0 term learner-gone=no"),
+            "{name}: {ev}"
+        );
+        for stem in ["actor-0", "actor-1", "reward-trainer-0"] {
+            assert!(
+                ev.contains(&format!(" {stem} term learner-gone=yes")),
+                "{name}: {stem} was stopped before the learner had exited: {ev}"
+            );
+        }
+        let log = f.launcher_log();
+        assert!(
+            log.contains(&format!(
+                "{name} received: stopping the run; the learner checkpoints"
+            )),
+            "{log}"
+        );
+        // Every role was stopped and reaped, so the next launch finds nothing to clean.
+        let out = f.run(&f.args(&["--resume"]));
+        assert_eq!(out.status.code(), Some(0), "{name}: {}", stderr(&out));
+        assert!(
+            !f.launcher_log().contains("leftover"),
+            "{}",
+            f.launcher_log()
+        );
+    }
 }
 
 #[test]
@@ -697,11 +763,241 @@ fn config_paths_are_the_callers_and_bad_input_is_one_line_with_status_2() {
         "{}",
         last_line(&out)
     );
-    // A refused fresh launch leaves nothing a later one would take for a used run.
-    let left: Vec<_> = std::fs::read_dir(f.runs.join("sv-bad-config"))
-        .unwrap()
-        .flatten()
-        .map(|e| e.file_name())
-        .collect();
-    assert_eq!(left, ["run.lock"]);
+    // A refused fresh launch leaves nothing: its run directory is never made.
+    assert!(!f.runs.join("sv-bad-config").exists());
+}
+
+#[test]
+fn bad_ids_seeds_runs_directories_and_runs_too_big_are_refused_before_anything_is_made() {
+    let f = Fake::new("early");
+    f.plan("learner-0", &["finish"]);
+    std::fs::write(f.root.join("huge.toml"), "actors = 2\nmemory = huge\n").unwrap();
+    let file = f.root.join("a-file");
+    std::fs::write(&file, "not a directory").unwrap();
+    let file_arg = file.display().to_string();
+    let nested = format!("{file_arg}/runs");
+    let cases: [(Vec<&str>, &str); 7] = [
+        (
+            vec!["--run-id=-x"],
+            "imagine-launch: invalid value '-x' for '--run-id <ID>': \"-x\": must not start with '-'",
+        ),
+        (
+            vec!["--run-id=--help"],
+            "imagine-launch: invalid value '--help' for '--run-id <ID>': \"--help\": must not start",
+        ),
+        (
+            vec!["--run-id", "sv-seed", "--seed", "18446744073709551616"],
+            "imagine-launch: invalid value '18446744073709551616' for '--seed <S>'",
+        ),
+        (
+            vec!["--run-id", "sv-huge", "--config", "huge.toml"],
+            "imagine-launch: imagine-config: policy.buffer_episodes = 10000000 needs 636.4 GB of \
+             replay",
+        ),
+        (
+            vec!["--run-id", "sv-file", "--runs-dir", &file_arg],
+            "imagine-launch: runs directory ",
+        ),
+        (
+            vec!["--run-id", "sv-nested", "--runs-dir", &nested],
+            "imagine-launch: runs directory ",
+        ),
+        (
+            vec!["--run-id", "sv-nested", "--runs-dir", &nested, "--resume"],
+            "imagine-launch: runs directory ",
+        ),
+    ];
+    for (args, says) in cases {
+        let out = f.run(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {}", stderr(&out));
+        let err = stderr(&out);
+        assert_eq!(err.lines().count(), 1, "{args:?}: {err}");
+        assert!(err.starts_with(says), "{args:?}: {err}");
+        if args.contains(&"--runs-dir") {
+            // Named as the user sees it: relative to where they launched from.
+            let want = if args.contains(&nested.as_str()) {
+                "runs directory a-file/runs: a-file is a file, not a directory"
+            } else {
+                "runs directory a-file is a file, not a directory"
+            };
+            assert!(err.trim_end().ends_with(want), "{err}");
+        }
+    }
+    assert_eq!(std::fs::read(&file).unwrap(), b"not a directory");
+    // Nothing was made, and no role ever started.
+    assert!(!f.runs.exists(), "{:?}", std::fs::read_dir(&f.runs).ok());
+    assert_eq!(f.events(), "");
+    // The configs were checked (the memory too) without writing one.
+    let resolves = std::fs::read_to_string(f.bin.join("resolves")).unwrap();
+    assert!(resolves.lines().all(|l| l == "out=none"), "{resolves}");
+}
+
+#[test]
+fn every_launch_checks_the_config_and_its_memory_before_it_starts() {
+    let f = Fake::new("checks");
+    f.plan("learner-0", &["finish"]);
+    let out = f.run(&f.args(&[]));
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let resolves = || std::fs::read_to_string(f.bin.join("resolves")).unwrap();
+    // Fresh: checked before the run directory is made, then written into it.
+    let stored = f.dir().canonicalize().unwrap().join("config.toml");
+    assert_eq!(resolves(), format!("out=none\nout={}\n", stored.display()));
+    // Resumed as stored: resolved again (memory, a broken file) into a temporary file.
+    let out = f.run(&["--run-id", &f.id, "--resume"]);
+    assert_eq!(out.status.code(), Some(0), "{}", stderr(&out));
+    let last = resolves().lines().last().unwrap().to_string();
+    assert!(last.contains("/.config-resume-"), "{last}");
+    // A stored config that lost its end is refused, naming the file and the missing key.
+    std::fs::write(&stored, "[run]\nseed = 1\nepochs = 3\n").unwrap();
+    let out = f.run(&["--run-id", &f.id, "--resume"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert_eq!(
+        last_line(&out),
+        format!(
+            "imagine-launch: runs/{}/config.toml: run.actors missing: the file is incomplete \
+             (truncated?), a run's config holds every key",
+            f.id
+        )
+    );
+    // And one cut inside a line, naming the file and the line.
+    std::fs::write(
+        &stored,
+        "[run]\nseed = 1\nepochs = 3\nactors = 2\nschedule = \"lock",
+    )
+    .unwrap();
+    let out = f.run(&["--run-id", &f.id, "--resume", "--epochs", "3"]);
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    assert!(
+        last_line(&out).starts_with(&format!(
+            "imagine-launch: runs/{}/config.toml (line 5): ",
+            f.id
+        )),
+        "{}",
+        last_line(&out)
+    );
+    assert_eq!(stderr(&out).lines().count(), 1, "{}", stderr(&out));
+}
+
+/// A stderr nobody takes lines from: a pipe filled to the brim that nobody reads, or a
+/// terminal whose output is suspended (what Ctrl-S does).
+enum Stuck {
+    Pipe,
+    PausedTerminal,
+}
+
+/// The launcher's stderr for `stuck`, and the other end (kept open, never read, so writes
+/// block instead of failing).
+fn stuck_stderr(stuck: &Stuck) -> (std::os::fd::OwnedFd, std::os::fd::OwnedFd) {
+    use std::os::fd::FromRawFd;
+    let mut fds = [0; 2];
+    // SAFETY: plain system calls on descriptors this test owns.
+    unsafe {
+        match stuck {
+            Stuck::Pipe => {
+                assert_eq!(libc::pipe2(fds.as_mut_ptr(), libc::O_CLOEXEC), 0);
+                let (r, w) = (fds[0], fds[1]);
+                // Fill it (non-blocking for the filling only: the launcher gets it blocking).
+                let flags = libc::fcntl(w, libc::F_GETFL);
+                assert_eq!(libc::fcntl(w, libc::F_SETFL, flags | libc::O_NONBLOCK), 0);
+                let chunk = [b'x'; 4096];
+                let mut filled = 0;
+                while libc::write(w, chunk.as_ptr().cast(), chunk.len()) > 0 {
+                    filled += 1;
+                }
+                assert!(filled > 0);
+                assert_eq!(libc::fcntl(w, libc::F_SETFL, flags), 0);
+                (OwnedFd::from_raw_fd(w), OwnedFd::from_raw_fd(r))
+            }
+            Stuck::PausedTerminal => {
+                let (mut master, mut slave) = (0, 0);
+                let r = libc::openpty(
+                    &mut master,
+                    &mut slave,
+                    std::ptr::null_mut(),
+                    std::ptr::null(),
+                    std::ptr::null(),
+                );
+                assert_eq!(r, 0, "openpty");
+                libc::fcntl(master, libc::F_SETFD, libc::FD_CLOEXEC);
+                libc::fcntl(slave, libc::F_SETFD, libc::FD_CLOEXEC);
+                // Output suspended: every write to the terminal blocks.
+                assert_eq!(libc::tcflow(slave, libc::TCOOFF), 0);
+                assert_eq!(libc::isatty(slave), 1);
+                (OwnedFd::from_raw_fd(slave), OwnedFd::from_raw_fd(master))
+            }
+        }
+    }
+}
+
+use std::os::fd::OwnedFd;
+
+/// Wait for `child` at most `within`; kill it and fail if it takes longer.
+fn exit_within(child: &mut Child, within: Duration, what: &str) -> std::process::ExitStatus {
+    let end = Instant::now() + within;
+    loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            return st;
+        }
+        if Instant::now() > end {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("{what}: the launcher did not end within {within:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+#[test]
+fn a_stderr_that_cannot_be_written_never_holds_the_supervision() {
+    for stuck in [Stuck::Pipe, Stuck::PausedTerminal] {
+        let what = match stuck {
+            Stuck::Pipe => "a full pipe",
+            Stuck::PausedTerminal => "a paused terminal",
+        };
+        let f = Fake::new(if matches!(stuck, Stuck::Pipe) {
+            "pipe"
+        } else {
+            "tty"
+        });
+        f.plan("learner-0", &["run", "finish"]);
+        // A stop: every role stopped in order, exit 3, on time (the grace is not needed).
+        let (err, _other) = stuck_stderr(&stuck);
+        let mut child = f.command(&f.args(&[])).stderr(err).spawn().unwrap();
+        wait_ready(&f, 1);
+        // On a terminal the status line is redrawn every second meanwhile: let a few go.
+        std::thread::sleep(Duration::from_millis(2500));
+        let t = Instant::now();
+        kill(&child, libc::SIGTERM);
+        let st = exit_within(&mut child, Duration::from_secs(10), what);
+        assert_eq!(st.code(), Some(3), "{what}");
+        assert!(
+            t.elapsed() < Duration::from_secs(5),
+            "{what}: {:?}",
+            t.elapsed()
+        );
+        let log = f.launcher_log();
+        assert!(
+            log.contains("learner exited (status 3, stopped) after the stop request"),
+            "{what}: {log}"
+        );
+        assert!(
+            log.contains("stopped at epoch 0 of 3; resume with "),
+            "{what}: {log}"
+        );
+        // A run to its end, restarts and all.
+        let (err, _other) = stuck_stderr(&stuck);
+        let mut child = f
+            .command(&f.args(&["--resume"]))
+            .stderr(err)
+            .spawn()
+            .unwrap();
+        let st = exit_within(&mut child, Duration::from_secs(20), what);
+        assert_eq!(st.code(), Some(0), "{what}: {}", f.launcher_log());
+        assert!(
+            f.launcher_log()
+                .contains(&format!("run {} finished: ", f.id)),
+            "{what}: {}",
+            f.launcher_log()
+        );
+    }
 }

@@ -5,9 +5,11 @@
 #   run          block until SIGTERM, then exit 3
 #   deaf         block and ignore SIGTERM (only SIGKILL ends it)
 #   exit:S       print an error line on stderr and exit with status S at once
+#   quiet:S      exit with status S at once, printing nothing (last words lost on a full disk)
 #   finish       write one metrics row per configured epoch, exit 0
 #   rows:E       write E metrics rows (no manifest), then run
 #   manifest:E   write checkpoints/manifest.json with epoch E, then run
+# The learner also writes status.txt (the launcher's status line on a terminal).
 # Every step is appended to $bin/events as "<pid> <stem> <what>". Only shell builtins run
 # after the start, so no forked helper ever carries the role's command line.
 set -u
@@ -52,6 +54,7 @@ while read -r key _ value; do
   [ "$key" = epochs ] && epochs=$value
 done <"$dir/config.toml"
 log "start $n $action"
+[ "$stem" = learner-0 ] && echo "epoch 0 cycle $n" >"$dir/status.txt"
 
 rows() {
   echo "epoch,sr_train" >"$dir/metrics/epochs.csv"
@@ -62,6 +65,10 @@ case $action in
     echo "fake $stem: failing with status ${action#exit:}" >&2
     log "exit ${action#exit:}"
     exit "${action#exit:}"
+    ;;
+  quiet:*)
+    log "exit ${action#quiet:}"
+    exit "${action#quiet:}"
     ;;
   finish)
     rows "$epochs"
