@@ -178,18 +178,21 @@ pub const REPLAY_EPISODE_BYTES: u64 = {
 pub const REPLAY_LISTS_PER_EPISODE: u64 = 100;
 
 /// Memory a run takes besides its replay and its reward memory, per process: the networks,
-/// their optimiser state, batches and buffers, the binary itself. About 1.5× the largest peak
-/// resident memory measured (2026-12, the paper's learner scale on the CPU: learner 223 MiB,
-/// reward-trainer 240 MiB, actor 64 MiB; docs/results.md).
-const LEARNER_BASE_BYTES: u64 = 384 << 20;
+/// their optimiser state, batches and buffers, the binary itself. About 1.3–1.5× the largest
+/// peak resident memory measured (2026-12, the paper's learner scale on the CPU: learner 223
+/// MiB, reward-trainer 240 MiB, actor 64 MiB; docs/results.md).
+const LEARNER_BASE_BYTES: u64 = 320 << 20;
 /// See [`LEARNER_BASE_BYTES`].
-const TRAINER_BASE_BYTES: u64 = 384 << 20;
+const TRAINER_BASE_BYTES: u64 = 320 << 20;
 /// See [`LEARNER_BASE_BYTES`].
-const ACTOR_BASE_BYTES: u64 = 128 << 20;
+const ACTOR_BASE_BYTES: u64 = 96 << 20;
 
-/// The most memory a run of a config takes, by part (bytes). The replay is reserved in full
-/// when the learner starts; the reward memory grows to its size; each is copied once more
-/// while a checkpoint is written or read (the checkpoint is one serialised blob).
+/// The most memory a run of a config takes at its peak, by part (bytes). The replay is
+/// reserved in full when the learner starts; the reward memory grows to its size. A checkpoint
+/// is one blob serialised in memory before it is written: the learner's holds the replay
+/// twice meanwhile (the serialised payload, and the blob it is copied into), the
+/// reward-trainer's its memory three times (a snapshot too). Reading a checkpoint back takes
+/// less (the file, and the state decoded from it).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct MemoryNeed {
     /// The learner's replay shards (`policy.buffer_episodes` each, `run.logical_workers` of
@@ -206,22 +209,28 @@ impl MemoryNeed {
     /// Bytes of one replay slot while the learner runs: the episode, and its goal-list
     /// entries (8 B each) with the lists' growth slack (a `VecDeque` at most doubles).
     pub const REPLAY_LIVE: u64 = REPLAY_EPISODE_BYTES + REPLAY_LISTS_PER_EPISODE * 8 * 2;
-    /// Bytes of one replay slot in the checkpoint's serialised copy.
+    /// Bytes of one replay slot in one serialised copy (the goal-list entries without slack).
     pub const REPLAY_COPY: u64 = REPLAY_EPISODE_BYTES + REPLAY_LISTS_PER_EPISODE * 8;
+    /// Copies of the replay while the learner writes a checkpoint.
+    pub const REPLAY_COPIES: u64 = 2;
+    /// Bytes of one replay slot at the peak.
+    pub const REPLAY_SLOT: u64 = Self::REPLAY_LIVE + Self::REPLAY_COPIES * Self::REPLAY_COPY;
+    /// Copies of the reward memory while the reward-trainer writes a checkpoint.
+    pub const REWARD_COPIES: u64 = 3;
 
-    /// The reward memory's bytes per state while it runs and in its checkpoint: `(live, copy)`.
+    /// The reward memory's bytes per state while it runs, and in one copy: `(live, copy)`.
     /// A state (`STATE_DIM` floats) in a `Vec` that grows by doubling; its descriptions (at
     /// most `MAX_DESCRIPTIONS` ids of 2 B, behind a 24-byte `Vec` header in a doubling `Vec`);
     /// and an entry (8 B, in a doubling `VecDeque`) in the positive or the negative list of
-    /// each train goal, the goals the social partner's feedback labels. The checkpoint holds a
-    /// snapshot (exact sizes) and its serialised blob (the same bytes again).
+    /// each train goal, the goals the social partner's feedback labels. A copy has the exact
+    /// sizes.
     pub fn reward_state_bytes() -> (u64, u64) {
         use imagine_env::grammar::{Split, catalog};
         let state = (imagine_env::playground::STATE_DIM * 4) as u64;
         let descriptions = (imagine_env::social_partner::MAX_DESCRIPTIONS * 2) as u64;
         let lists = catalog().ids(Split::Train).count() as u64 * 8;
         let live = 2 * state + 2 * 24 + descriptions + 2 * lists;
-        let copy = 2 * (state + 24 + descriptions + lists);
+        let copy = state + 24 + descriptions + lists;
         (live, copy)
     }
 
@@ -230,8 +239,8 @@ impl MemoryNeed {
         let slots = cfg.run.logical_workers as u64 * cfg.policy.buffer_episodes as u64;
         let (live, copy) = MemoryNeed::reward_state_bytes();
         MemoryNeed {
-            replay: slots * (Self::REPLAY_LIVE + Self::REPLAY_COPY),
-            reward_memory: cfg.reward.memory as u64 * (live + copy),
+            replay: slots * Self::REPLAY_SLOT,
+            reward_memory: cfg.reward.memory as u64 * (live + Self::REWARD_COPIES * copy),
             processes: LEARNER_BASE_BYTES
                 + TRAINER_BASE_BYTES
                 + cfg.run.actors as u64 * ACTOR_BASE_BYTES,
@@ -253,12 +262,12 @@ impl MemoryNeed {
         let part = if self.replay >= self.reward_memory.max(self.processes) {
             format!(
                 "policy.buffer_episodes = {} needs {} of replay ({} shards × {} episodes × {} \
-                 B: the episodes, their goal lists and a checkpoint's copy)",
+                 B: the episodes, their goal lists and a checkpoint's copies)",
                 cfg.policy.buffer_episodes,
                 human_bytes(self.replay),
                 cfg.run.logical_workers,
                 cfg.policy.buffer_episodes,
-                Self::REPLAY_LIVE + Self::REPLAY_COPY,
+                Self::REPLAY_SLOT,
             )
         } else if self.reward_memory >= self.processes {
             format!(
@@ -1103,12 +1112,13 @@ mod tests {
         assert_eq!(REPLAY_EPISODE_BYTES, 4103);
         assert_eq!(
             n.replay,
-            6 * 20_000 * (2 * 4103 + 3 * 100 * 8),
-            "episodes twice, lists with slack and in the copy"
+            6 * 20_000 * (3 * 4103 + 4 * 100 * 8),
+            "episodes three times, lists with slack and in the two copies"
         );
         let (live, copy) = MemoryNeed::reward_state_bytes();
-        assert_eq!(n.reward_memory, 50_000 * (live + copy));
-        assert_eq!(n.processes, (384 + 384 + 6 * 128) << 20);
+        assert_eq!((live, copy), (5120, 2608));
+        assert_eq!(n.reward_memory, 50_000 * (live + 3 * copy));
+        assert_eq!(n.processes, (320 + 320 + 6 * 96) << 20);
         // The paper's run fits a laptop.
         assert!(n.total() < 4_000_000_000, "{}", n.total());
         let plenty = Available {
@@ -1127,9 +1137,9 @@ mod tests {
         assert_eq!(
             n.refusal(&big, &small).unwrap(),
             format!(
-                "policy.buffer_episodes = 10000000 needs 636.4 GB of replay (6 shards × 10000000 \
-                 episodes × 10606 B: the episodes, their goal lists and a checkpoint's copy), the \
-                 run {} in all; 22.1 GB available (MemAvailable in /proc/meminfo)",
+                "policy.buffer_episodes = 10000000 needs 930.5 GB of replay (6 shards × 10000000 \
+                 episodes × 15509 B: the episodes, their goal lists and a checkpoint's copies), \
+                 the run {} in all; 22.1 GB available (MemAvailable in /proc/meminfo)",
                 human_bytes(n.total())
             )
         );
