@@ -2,7 +2,9 @@
 //! inconsistent checkpoints refuse the resume with one line naming the files; a NaN in a config
 //! is refused before anything starts; malformed messages injected into a live run are dropped
 //! (and logged) while the run ends with its uninterrupted metrics; a full disk stops the run
-//! with the path named, without a torn file and without a restart loop.
+//! with the path named once, without a torn file, a panic or a restart loop; bad run ids and
+//! seeds, a run too big for the memory and a runs directory that cannot be written are one
+//! line and exit 2 before anything is made.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -238,15 +240,17 @@ fn malformed_messages_are_dropped_and_change_nothing() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A tmpfs of `mib` MiB at a fresh directory, unmounted on drop.
+/// A tmpfs of `mib` MiB at a fresh directory (`tag` tells apart those of one test process),
+/// read-only when asked, unmounted on drop.
 struct SmallDisk(PathBuf);
 
 impl SmallDisk {
-    fn new(mib: u32) -> SmallDisk {
-        let d = std::env::temp_dir().join(format!("imagine-full-{}", std::process::id()));
+    fn new(tag: &str, mib: u32, read_only: bool) -> SmallDisk {
+        let d = std::env::temp_dir().join(format!("imagine-{tag}-{}", std::process::id()));
         std::fs::create_dir_all(&d).unwrap();
+        let ro = if read_only { ",ro" } else { "" };
         let st = Command::new("mount")
-            .args(["-t", "tmpfs", "-o", &format!("size={mib}m"), "tmpfs"])
+            .args(["-t", "tmpfs", "-o", &format!("size={mib}m{ro}"), "tmpfs"])
             .arg(&d)
             .status()
             .expect("mount runs");
@@ -265,30 +269,86 @@ impl Drop for SmallDisk {
     }
 }
 
-#[test]
-fn a_full_disk_stops_the_run_naming_the_path_without_a_torn_file_or_a_restart_loop() {
-    let disk = SmallDisk::new(10);
-    let run = format!("e2e-bad-full-{}", std::process::id());
+/// `deploy/run_local.sh --no-build ARGS`, its output when it ends, failing the test if it
+/// does not within `within` (then it is stopped with SIGTERM, and SIGKILL 30 s later).
+fn run_within(args: &[&str], within: Duration) -> std::process::Output {
     imagine_e2e::build_binaries();
-    let out = Command::new(repo_root().join("deploy/run_local.sh"))
-        .args(["--no-build", "--run-id", &run, "--runs-dir"])
-        .arg(&disk.0)
-        .args(ARGS)
-        .output()
+    let child = Command::new(repo_root().join("deploy/run_local.sh"))
+        .arg("--no-build")
+        .args(args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
         .unwrap();
+    let pid = child.id();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let _ = tx.send(child.wait_with_output());
+    });
+    match rx.recv_timeout(within) {
+        Ok(out) => out.unwrap(),
+        Err(_) => {
+            let _ = Command::new("kill")
+                .args(["-TERM", &pid.to_string()])
+                .status();
+            let out = rx.recv_timeout(Duration::from_secs(30));
+            if out.is_err() {
+                let _ = Command::new("kill")
+                    .args(["-KILL", &pid.to_string()])
+                    .status();
+            }
+            panic!("{args:?} did not end within {within:?}");
+        }
+    }
+}
+
+/// No process and no shared-memory file of run `run` in `dir` is left.
+fn nothing_left_of(run: &str, dir: &Path) {
+    let prefix = imagine_common::wire::Services::new(run, dir)
+        .expect("a valid run")
+        .shm_prefix();
+    let shm: Vec<String> = std::fs::read_dir("/dev/shm")
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with(&prefix))
+        .collect();
+    assert!(shm.is_empty(), "shared memory left: {shm:?}");
+    let procs = imagine_e2e::processes_of(run);
+    assert!(procs.is_empty(), "processes left: {procs:?}");
+}
+
+/// A run stopped by a full disk: exit 2, a last line that names the path that could not be
+/// written, once, and says why; no restart, no role that panicked (status 101), no torn file,
+/// nothing left. `stderr` is the launcher's (launcher.log is on the full disk).
+fn stopped_by_the_full_disk(out: &std::process::Output, run: &str, disk: &Path) {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert_eq!(out.status.code(), Some(2), "{stderr}");
     let last = stderr.trim_end().lines().last().unwrap_or("");
+    let disk = disk.to_string_lossy();
+    assert!(last.contains(&*disk), "{last}");
+    match last.find(": No space left on device") {
+        // The role's own words: the file it could not write, named once.
+        Some(at) => {
+            let path = last[..at].rsplit(' ').next().unwrap();
+            assert!(path.starts_with(&*disk), "{path} in {last}");
+            assert_eq!(last.matches(path).count(), 1, "{path} twice in {last}");
+        }
+        // Its words were lost too: the launcher names the run directory.
+        None => assert!(
+            last.contains("failed (disk full or read-only: free space and resume)"),
+            "{last}"
+        ),
+    }
     assert!(
-        last.contains("No space left on device") && last.contains(&*disk.0.to_string_lossy()),
-        "{last}"
+        !stderr.contains("restart"),
+        "restarted after a full disk:\n{stderr}"
     );
-    let dir = disk.0.join(&run);
-    let launcher = std::fs::read_to_string(dir.join("logs/launcher.log")).unwrap_or_default();
     assert!(
-        !launcher.contains("restart 1/"),
-        "restarted after a full disk:\n{launcher}"
+        !stderr.contains("status 101"),
+        "a role panicked on the full disk:\n{stderr}"
     );
+    let dir = Path::new(&*disk).join(run);
     let torn: Vec<_> = std::fs::read_dir(dir.join("checkpoints"))
         .unwrap()
         .flatten()
@@ -305,5 +365,152 @@ fn a_full_disk_stops_the_run_naming_the_path_without_a_torn_file_or_a_restart_lo
             f.display()
         );
     }
-    assert_nothing_left(&run);
+    // config.toml is whole too (written atomically before the start).
+    let cfg = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+    imagine_common::config::Config::from_toml(&cfg, "config.toml").unwrap();
+    nothing_left_of(run, &dir);
+}
+
+#[test]
+fn a_full_disk_stops_the_run_naming_the_path_without_a_torn_file_or_a_restart_loop() {
+    // The run fills the disk itself (its checkpoints).
+    let disk = SmallDisk::new("full", 10, false);
+    let run = format!("e2e-bad-full-{}", std::process::id());
+    let runs = disk.0.to_string_lossy().into_owned();
+    let mut args = vec!["--run-id", run.as_str(), "--runs-dir", runs.as_str()];
+    args.extend(ARGS);
+    let out = run_within(&args, Duration::from_secs(300));
+    stopped_by_the_full_disk(&out, &run, &disk.0);
+}
+
+#[test]
+fn a_disk_filled_by_someone_else_mid_run_stops_it_once_even_when_no_role_can_say_why() {
+    // Everything is full, the roles' stderr files too: their last words cannot be written.
+    let disk = SmallDisk::new("filled", 64, false);
+    let run = format!("e2e-bad-filled-{}", std::process::id());
+    let dir = disk.0.join(&run);
+    let runs = disk.0.to_string_lossy().into_owned();
+    let mut args = vec!["--run-id", run.as_str(), "--runs-dir", runs.as_str()];
+    args.extend(ARGS);
+    let filler = disk.0.join("filler");
+    let fill = std::thread::spawn(move || {
+        wait_for("the first epoch", Duration::from_secs(120), || {
+            epochs_written(&dir) >= 1
+        });
+        let mut f = std::fs::File::create(&filler).unwrap();
+        let chunk = vec![0u8; 1 << 16];
+        let mut n = 0u64;
+        loop {
+            use std::io::Write;
+            match f.write(&chunk) {
+                Ok(k) if k > 0 => n += k as u64,
+                _ => break,
+            }
+        }
+        n
+    });
+    let out = run_within(&args, Duration::from_secs(300));
+    let filled = fill.join().unwrap();
+    assert!(filled > 0, "nothing was filled");
+    stopped_by_the_full_disk(&out, &run, &disk.0);
+}
+
+/// `args` are refused with exit 2 and one line that starts with `says`, before any run
+/// directory (`<runs>/<run>`) is made or any role starts.
+fn refused_before_anything(run: &str, runs: &Path, args: &[&str], says: &str) -> String {
+    let runs_arg = runs.to_string_lossy().into_owned();
+    let mut all = vec!["--runs-dir", runs_arg.as_str()];
+    all.extend_from_slice(args);
+    let out = run_within(&all, Duration::from_secs(60));
+    let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert_eq!(out.status.code(), Some(2), "{args:?}: {stderr}");
+    assert_eq!(stderr.lines().count(), 1, "{args:?}: {stderr}");
+    assert!(stderr.starts_with(says), "{args:?}: {stderr}");
+    assert!(
+        !runs.join(run).exists(),
+        "{args:?} made {}",
+        runs.join(run).display()
+    );
+    // (An id like "-x" is on too many command lines to look for; its run has no directory.)
+    if imagine_common::run_dir::check_run_id(run).is_ok() {
+        assert!(imagine_e2e::processes_of(run).is_empty());
+    }
+    stderr
+}
+
+#[test]
+fn bad_ids_and_seeds_and_a_run_too_big_for_the_memory_are_one_line_before_anything_is_made() {
+    let runs = std::env::temp_dir().join(format!("imagine-early-{}", std::process::id()));
+    let run = format!("e2e-bad-early-{}", std::process::id());
+    for (id, args, says) in [
+        (
+            "-x",
+            vec!["--run-id=-x"],
+            "imagine-launch: invalid value '-x' for '--run-id <ID>': \"-x\": must not start",
+        ),
+        (
+            "--help",
+            vec!["--run-id=--help"],
+            "imagine-launch: invalid value '--help' for '--run-id <ID>'",
+        ),
+        ("-x", vec!["--run-id", "-x"], "imagine-launch: "),
+    ] {
+        refused_before_anything(id, &runs, &args, says);
+    }
+    for seed in ["18446744073709551615", "9223372036854775808"] {
+        refused_before_anything(
+            &run,
+            &runs,
+            &["--run-id", &run, "--preset", "smoke", "--seed", seed],
+            &format!(
+                "imagine-launch: imagine-config: run.seed: {seed} is outside \
+                 0..=9223372036854775807 (TOML integers are 64-bit signed)"
+            ),
+        );
+    }
+    // The issue's case: inside the accepted range, far beyond any machine's memory.
+    let big = std::env::temp_dir().join(format!("imagine-big-{}.toml", std::process::id()));
+    std::fs::write(&big, "[policy]\nbuffer_episodes = 10000000\n").unwrap();
+    let line = refused_before_anything(
+        &run,
+        &runs,
+        &["--run-id", &run, "--config", big.to_str().unwrap()],
+        "imagine-launch: imagine-config: policy.buffer_episodes = 10000000 needs 930.5 GB of \
+         replay (6 shards × 10000000 episodes × 15509 B",
+    );
+    assert!(
+        line.contains(" GB available (MemAvailable in /proc/meminfo)")
+            || line.contains(" available (the cgroup limit "),
+        "{line}"
+    );
+    let _ = std::fs::remove_file(&big);
+    assert!(!runs.exists(), "the runs directory was made");
+}
+
+#[test]
+fn a_runs_directory_that_is_a_file_or_read_only_is_one_line_naming_it() {
+    let run = format!("e2e-bad-ro-{}", std::process::id());
+    let ro = SmallDisk::new("ro", 1, true);
+    refused_before_anything(
+        &run,
+        &ro.0,
+        &["--run-id", &run, "--preset", "smoke"],
+        &format!(
+            "imagine-launch: cannot make the run directory {}/{run}: Read-only file system",
+            ro.0.display()
+        ),
+    );
+    let file = std::env::temp_dir().join(format!("imagine-a-file-{}", std::process::id()));
+    std::fs::write(&file, "x").unwrap();
+    refused_before_anything(
+        &run,
+        &file,
+        &["--run-id", &run, "--preset", "smoke"],
+        &format!(
+            "imagine-launch: runs directory {} is a file, not a directory",
+            file.display()
+        ),
+    );
+    assert_eq!(std::fs::read(&file).unwrap(), b"x");
+    let _ = std::fs::remove_file(&file);
 }

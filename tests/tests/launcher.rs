@@ -1,6 +1,8 @@
 //! End to end, the launcher with the real roles: a run stopped by SIGTERM, and a run whose
 //! launcher was killed with SIGKILL, both continue with `--resume` to exactly the metrics of an
-//! uninterrupted run; a live run cannot be launched twice; `--resume` refuses a changed config.
+//! uninterrupted run; a live run cannot be launched twice; `--resume` refuses a changed config;
+//! SIGHUP (a closed terminal) stops a run like SIGTERM; the launcher and the roles agree on
+//! which run ids are valid.
 
 use std::process::Command;
 use std::sync::OnceLock;
@@ -134,4 +136,75 @@ fn a_killed_launcher_takes_its_roles_along_and_resume_finishes_the_run() {
     );
     assert_nothing_left(&run);
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn sighup_stops_a_run_like_sigterm_with_nothing_left() {
+    let run = format!("e2e-launch-hup-{}", std::process::id());
+    let dir = repo_root().join("runs").join(&run);
+    let child = launch_background(&run, &ARGS);
+    wait_for("1 epoch", Duration::from_secs(180), || {
+        epochs_written(&dir) >= 1
+    });
+    signal(child.id(), "-HUP");
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{stderr}");
+    let last = stderr.lines().last().unwrap();
+    assert!(
+        last.starts_with("stopped at epoch ")
+            && last.ends_with(&format!(
+                " of 12; resume with deploy/run_local.sh --resume --run-id {run}"
+            )),
+        "{last}"
+    );
+    let log = std::fs::read_to_string(dir.join("logs/launcher.log")).unwrap();
+    assert!(log.contains("SIGHUP received: stopping the run"), "{log}");
+    assert!(
+        log.contains("learner exited (status 3, stopped) after the stop request"),
+        "{log}"
+    );
+    // The shared memory and the iceoryx2 root are gone with the processes.
+    assert_nothing_left(&run);
+    let root = imagine_common::wire::Services::new(&run, &dir.canonicalize().unwrap())
+        .unwrap()
+        .ipc_root();
+    assert!(!std::path::Path::new(&root).exists(), "{root} left");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn the_launcher_and_the_roles_agree_on_run_ids() {
+    // The launcher restates imagine_common::run_dir::check_run_id (it does not link it).
+    let runs = std::env::temp_dir().join(format!("imagine-ids-{}", std::process::id()));
+    let long = "x".repeat(64);
+    let too_long = "x".repeat(65);
+    let ids = [
+        "a", "run-1", "a_b", "x-", "_x", "0", &long, "-x", "--help", "-", "", "a/b", "a b", "é",
+        "a.b", "..", &too_long,
+    ];
+    imagine_e2e::build_binaries();
+    for id in ids {
+        let roles = imagine_common::run_dir::check_run_id(id).is_ok();
+        // --resume of a run that does not exist: an accepted id is refused for that, later.
+        let out = Command::new(repo_root().join("deploy/run_local.sh"))
+            .args([
+                "--no-build",
+                &format!("--run-id={id}"),
+                "--resume",
+                "--runs-dir",
+            ])
+            .arg(&runs)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{id:?}: {stderr}");
+        let launcher = stderr.contains("--resume: no run directory ");
+        assert!(
+            launcher || stderr.contains("for '--run-id <ID>'"),
+            "{id:?}: {stderr}"
+        );
+        assert_eq!(launcher, roles, "{id:?}: the launcher says {stderr}");
+    }
+    assert!(!runs.exists(), "a refused launch made the runs directory");
 }
