@@ -108,8 +108,8 @@ fn the_memory_estimate_bounds_a_real_reward_memory_and_its_checkpoint() {
     );
     assert!(peak >= n * copy_per_state, "{peak} B: no copies made?");
     println!(
-        "{n} states: {live} B live (estimated {}), {} B serialised (estimated {} per copy), \
-         {peak} B at the checkpoint's peak",
+        "{n} states: {live} B live (estimated {} + {empty} B for the empty lists), {} B \
+         serialised (estimated {} per copy), {peak} B at the checkpoint's peak",
         n * live_per_state,
         blob.len(),
         n * copy_per_state
