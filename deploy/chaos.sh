@@ -16,8 +16,9 @@
 #   term    SIGTERM to one (from outside the launcher, a stop nobody asked for: a crash)
 #   freeze  SIGSTOP to one for the peer timeout + 4 s, then SIGCONT (if it is still there)
 #   hup     SIGHUP to the launcher (a closed terminal): it must stop with exit 3; then, every
-#           second time, a damaged epochs.csv (a row repeated or lost) must make --resume exit
-#           2 naming the file, and with the file put back the run is resumed with --resume
+#           second time (once the checkpoint covers an epoch), a damaged epochs.csv (a covered
+#           row repeated or lost) must make --resume exit 2 naming the file, and with the file
+#           put back the run is resumed with --resume
 # A run passes when it finishes with exit 0 and metrics/{epochs,reward,reward_goals}.csv equal
 # the reference's, timing and memory columns aside (headers seconds*, *_seconds, *per_s,
 # *_mib). The last line is "K faults in M runs: n/M identical"; the exit status is 0 only when
@@ -40,7 +41,7 @@ while [ $# -gt 0 ]; do
     --runs-dir) runs_dir=${2:?--runs-dir needs a directory}; shift 2 ;;
     --keep) keep=1; shift ;;
     --no-build) build=0; shift ;;
-    -h|--help) sed -n '2,26p' "$0" | sed 's/^# \{0,1\}//'; exit 0 ;;
+    -h|--help) awk 'NR > 1 && /^#/ { sub(/^# ?/, ""); print; next } NR > 1 { exit }' "$0"; exit 0 ;;
     *) echo "chaos.sh: unknown option $1 (see --help)" >&2; exit 2 ;;
   esac
 done
@@ -120,14 +121,22 @@ window=$(( ref_seconds * 8 > 10 ? ref_seconds * 8 : 10 ))
 RANDOM=$seed
 kinds=(actor learner reward-trainer)
 identical=0 sent=0 hups=0
-# Damage epochs.csv of run directory $1 (the n-th damage: $2): a row repeated or a row lost.
+# The epochs the checkpoint of run directory $1 covers (0 without a checkpoint).
+covered_epochs() {
+  local m="$1/checkpoints/manifest.json"
+  [ -f "$m" ] || { echo 0; return; }
+  grep -o '"epoch": *[0-9]*' "$m" | grep -o '[0-9]*$' || echo 0
+}
+# Damage the rows of epochs.csv that the checkpoint of run directory $1 covers (the n-th
+# damage: $2): epoch 0 repeated, or epoch 1 lost. Fails when the checkpoint covers no row.
 damage() {
-  local f="$1/metrics/epochs.csv" rows
-  rows=$(($(wc -l <"$f") - 1))
-  if [ $(($2 % 2)) = 0 ] || [ "$rows" -lt 2 ]; then
-    sed -i '2p' "$f"          # epoch 0 twice
+  local f="$1/metrics/epochs.csv" covered
+  covered=$(covered_epochs "$1")
+  [ "$covered" -ge 1 ] || return 1
+  if [ $(($2 % 2)) = 0 ] || [ "$covered" -lt 2 ]; then
+    sed -i '2p' "$f"
   else
-    sed -i '3d' "$f"          # epoch 1 lost
+    sed -i '3d' "$f"
   fi
 }
 for ((r = 1; r <= runs; r++)); do
@@ -152,9 +161,8 @@ for ((r = 1; r <= runs; r++)); do
       status=0; wait "$launcher" || status=$?
       done_kills+=("launcher/HUP:$status")
       [ "$status" = 3 ] || { problems+=("SIGHUP gave exit $status, not 3"); break; }
-      if [ $((hups % 2)) = 0 ] && [ -f "$dir/metrics/epochs.csv" ]; then
-        cp "$dir/metrics/epochs.csv" "$dir.epochs.csv"
-        damage "$dir" "$hups"
+      if [ $((hups % 2)) = 0 ] && [ -f "$dir/metrics/epochs.csv" ] &&
+        cp "$dir/metrics/epochs.csv" "$dir.epochs.csv" && damage "$dir" "$hups"; then
         status=0
         "$root/deploy/run_local.sh" "${common[@]}" --run-id "$id" --resume >/dev/null \
           2>"$dir.damaged.stderr" || status=$?
