@@ -219,5 +219,5 @@ for ((r = 1; r <= runs; r++)); do
   restarts=$(grep -c "restart [0-9]*/" "$dir/logs/launcher.log" 2>/dev/null || true)
   echo "run $r/$runs: faults ${done_kills[*]:-none}; $restarts restarts; $verdict"
 done
-echo "$sent faults in $runs runs: $identical/$runs identical"
+echo "$sent faults in $runs runs: $identical/$runs identical ($((SECONDS - start)) s)"
 [ "$identical" = "$runs" ]
