@@ -363,7 +363,9 @@ fn compare_steps(
     const TOL: f64 = 1e-4;
     let want = steps_of(start, reference, owned, 1.0);
     let got = steps_of(start, other, owned, 1.0);
-    let mut probes: Option<(Vec<Vec<f32>>, Vec<Vec<f32>>)> = None;
+    // The reference's steps with the goals scaled by 1 + and 1 − KINK_PROBE, made when needed.
+    type Steps = Vec<Vec<f32>>;
+    let mut probes: Option<(Steps, Steps)> = None;
     let (mut worst, mut excused) = (0.0f64, 0);
     for (k, (w, g)) in want.iter().zip(&got).enumerate() {
         let gap = rel_gap(w, g);
