@@ -3,6 +3,7 @@
 //! the metric definitions (`metrics`: the F1 rule, CSV files) and the TensorBoard writer. The
 //! world itself lives in `imagine-env`; user tools in `imagine-tools`.
 
+pub mod alloc_count;
 pub mod compute;
 pub mod config;
 pub mod durable;

@@ -4,54 +4,12 @@
 //! `REPLAY_LIVE`, and its serialised checkpoint copy within `REPLAY_COPY`. If the replay's
 //! layout changes, this fails until the estimate follows.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
-
+use imagine_common::alloc_count::{Counting, now, since};
 use imagine_common::config::{MemoryNeed, REPLAY_EPISODE_BYTES, REPLAY_LISTS_PER_EPISODE};
 use imagine_learner::replay::{BYTES_PER_EPISODE, ReplayShard, noisy_playground_episodes};
 
-/// The system allocator, counting the bytes allocated now and at the peak.
-struct Counting;
-
-static NOW: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-
-fn grew(n: usize) {
-    let now = NOW.fetch_add(n, Relaxed) + n;
-    PEAK.fetch_max(now, Relaxed);
-}
-
-// SAFETY: every call is passed on to the system allocator unchanged.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc(l) };
-        if !p.is_null() {
-            grew(l.size());
-        }
-        p
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) };
-        NOW.fetch_sub(l.size(), Relaxed);
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, size: usize) -> *mut u8 {
-        let q = unsafe { System.realloc(p, l, size) };
-        if !q.is_null() {
-            // Counted as a fresh block and the old one freed: a moving realloc holds both.
-            grew(size);
-            NOW.fetch_sub(l.size(), Relaxed);
-        }
-        q
-    }
-}
-
 #[global_allocator]
 static ALLOC: Counting = Counting;
-
-/// Bytes allocated since `from`.
-fn since(from: usize) -> u64 {
-    NOW.load(Relaxed).saturating_sub(from) as u64
-}
 
 // One test in this binary: the counts are the process's.
 #[test]
@@ -61,7 +19,7 @@ fn the_memory_estimate_bounds_a_real_replay_shard() {
     let n = 1000u64;
     let reached: Vec<u32> = (0..REPLAY_LISTS_PER_EPISODE as u32).collect();
 
-    let before = NOW.load(Relaxed);
+    let before = now();
     let mut shard = ReplayShard::new(n as usize);
     // Reserved up front, exactly: what a too large policy.buffer_episodes fails on at once.
     assert_eq!(since(before), n * REPLAY_EPISODE_BYTES);
@@ -98,7 +56,7 @@ fn the_memory_estimate_bounds_a_real_replay_shard() {
     drop(blob);
     // Read back: the shard is reserved to its capacity again, and nothing more.
     let bytes = shard.to_bytes();
-    let from = NOW.load(Relaxed);
+    let from = now();
     let back = ReplayShard::from_bytes(&bytes).unwrap();
     assert!(
         since(from) <= n * MemoryNeed::REPLAY_LIVE,

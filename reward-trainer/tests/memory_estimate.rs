@@ -4,50 +4,13 @@
 //! bytes, and its checkpoint (snapshot, then the serialised blob) within its copies. If the
 //! memory's layout changes, this fails until the estimate follows.
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering::Relaxed};
-
+use imagine_common::alloc_count::{Counting, now, peak, reset_peak};
 use imagine_common::config::MemoryNeed;
 use imagine_common::wire::{BlobKind, encode};
 use imagine_env::grammar::{DescrId, Split, catalog};
 use imagine_env::playground::STATE_DIM;
 use imagine_env::social_partner::MAX_DESCRIPTIONS;
 use imagine_reward_trainer::memory::{MemoryConfig, RewardMemory};
-
-/// The system allocator, counting the bytes allocated now and at the peak.
-struct Counting;
-
-static NOW: AtomicUsize = AtomicUsize::new(0);
-static PEAK: AtomicUsize = AtomicUsize::new(0);
-
-fn grew(n: usize) {
-    let now = NOW.fetch_add(n, Relaxed) + n;
-    PEAK.fetch_max(now, Relaxed);
-}
-
-// SAFETY: every call is passed on to the system allocator unchanged.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
-        let p = unsafe { System.alloc(l) };
-        if !p.is_null() {
-            grew(l.size());
-        }
-        p
-    }
-    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
-        unsafe { System.dealloc(p, l) };
-        NOW.fetch_sub(l.size(), Relaxed);
-    }
-    unsafe fn realloc(&self, p: *mut u8, l: Layout, size: usize) -> *mut u8 {
-        let q = unsafe { System.realloc(p, l, size) };
-        if !q.is_null() {
-            // Counted as a fresh block and the old one freed: a moving realloc holds both.
-            grew(size);
-            NOW.fetch_sub(l.size(), Relaxed);
-        }
-        q
-    }
-}
 
 #[global_allocator]
 static ALLOC: Counting = Counting;
@@ -63,19 +26,19 @@ fn the_memory_estimate_bounds_a_real_reward_memory_and_its_checkpoint() {
     let n = 2049u64;
     let (live_per_state, copy_per_state) = MemoryNeed::reward_state_bytes();
 
-    let before = NOW.load(Relaxed);
+    let before = now();
     let cfg = MemoryConfig {
         capacity: n as usize,
         ..MemoryConfig::default()
     };
     let mut m = RewardMemory::new(cfg, catalog().strings.len());
-    let empty = NOW.load(Relaxed) - before;
+    let empty = now() - before;
     // Filled twice over (the FIFO evicts), every state a positive or a negative of each goal.
     for _ in 0..2 * n {
         let id = m.add(&state, pos, neg);
         m.set_descriptions(id, &descriptions);
     }
-    let live = (NOW.load(Relaxed) - before) as u64;
+    let live = (now() - before) as u64;
     assert!(
         live <= n * live_per_state + empty as u64,
         "{live} B live, estimated {} (+ {empty} B for the empty lists)",
@@ -87,11 +50,11 @@ fn the_memory_estimate_bounds_a_real_reward_memory_and_its_checkpoint() {
         n * live_per_state
     );
     // The checkpoint: a snapshot, then the blob serialised from it.
-    PEAK.store(NOW.load(Relaxed), Relaxed);
-    let at_checkpoint = NOW.load(Relaxed);
+    reset_peak();
+    let at_checkpoint = now();
     let snapshot = m.snapshot();
     let blob = encode(BlobKind::Control, 0, &snapshot);
-    let peak = (PEAK.load(Relaxed) - at_checkpoint) as u64;
+    let peak = (peak() - at_checkpoint) as u64;
     assert!(
         (blob.len() as u64) <= n * copy_per_state,
         "{} B serialised, estimated {} per copy",
