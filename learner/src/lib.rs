@@ -20,6 +20,8 @@ pub mod scorer;
 mod train;
 
 #[cfg(test)]
+mod memory_tests;
+#[cfg(test)]
 mod replay_tests;
 
 pub use ddpg::{Batch, Ddpg, DdpgError, PhaseTimes, UpdateOptions, UpdateStats};
@@ -42,5 +44,28 @@ pub fn tune_allocator() -> bool {
     #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
     {
         false
+    }
+}
+
+/// Size the global rayon pool, the one gemm uses, for the learner: half the cores.
+///
+/// Without gradient shards (`learner.grad_shards = 1`, or burn autodiff) each DDPG update runs
+/// its critic side and its actor step on two OS threads (concurrent steps), both calling gemm
+/// through the global rayon pool. On the 2-core machine a one-thread pool is fastest (182 vs
+/// 205 ms per update of 6 × 256, hindsight unchanged), so the pool gets half the cores. The
+/// sharded host path runs its shards on threads of its own, one per core, each shard's gemm on
+/// its thread. RAYON_NUM_THREADS overrides.
+pub fn gemm_threads() {
+    if std::env::var_os("RAYON_NUM_THREADS").is_some() {
+        return;
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let threads = (cores / 2).max(1);
+    match rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build_global()
+    {
+        Ok(()) => tracing::info!(threads, cores, "gemm thread pool"),
+        Err(e) => tracing::warn!("gemm thread pool left as it is: {e}"),
     }
 }

@@ -411,6 +411,17 @@ fn both<A: Send, B>(
     }
 }
 
+/// Free the autodiff graphs nothing refers to any more. Each Adam step marks the new
+/// parameters as requiring gradients, and burn registers a graph for each of them in a
+/// process-wide table that only the end of a backward pass sweeps. The host kernels run no
+/// backward pass, so every update left its 20 parameter graphs behind: ≈ 23 kB per update,
+/// 55 MiB per paper epoch of 2,500 updates (issue 21). A backward pass on a one-float tensor
+/// runs that sweep (tens of µs against an update's ≈ 200 ms).
+fn free_orphaned_graphs(device: &Device) {
+    let probe = Tensor::<1>::zeros([1], device).require_grad();
+    drop(probe.sum().backward());
+}
+
 impl Ddpg {
     /// Fresh networks from `rng` on `plain` (its autodiff version is used for training); the
     /// targets start as copies. The implementation switches are
@@ -502,6 +513,7 @@ impl Ddpg {
                 .all(|b| [b.states, b.next_states].iter().all(|s| host_ready(s)))
             && let Some(stats) = self.update_host(batches)
         {
+            free_orphaned_graphs(&self.device);
             return stats;
         }
         let t0 = Instant::now();

@@ -1,0 +1,227 @@
+//! The learner's memory stays flat over a long run (issue 21): after many cycles at paper scale
+//! it holds about what a fresh process restored from its checkpoint holds.
+//!
+//! Each measurement runs in a process of its own (this test binary again, this one test, a
+//! phase named in the environment): the other unit tests of the crate share the test process
+//! and would blur its resident memory.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+use imagine_common::config::Config;
+use imagine_common::wire::{GoalBook, GoalEntry};
+use imagine_env::grammar::{Split, catalog};
+
+use crate::learner::{EpochStats, Learner};
+use crate::replay::noisy_playground_episodes;
+
+/// The phase a child process runs (`long` or `fresh`); unset in the parent.
+const PHASE: &str = "IMAGINE_MEMORY_TEST_PHASE";
+/// The run directory the children share.
+const RUN_DIR: &str = "IMAGINE_MEMORY_TEST_DIR";
+/// Cycles the long-running process does after its first (each with the paper's 50 updates of
+/// 6 × 256 transitions and a checkpoint: one cycle per epoch, the epoch-end path every cycle).
+const CYCLES: u64 = 6;
+/// How long one child may take (the long one took 80–140 s on the 2-core machine, busy).
+const CHILD_DEADLINE: Duration = Duration::from_secs(600);
+
+/// What a child measured after each of its cycles, in MiB: resident memory and glibc's bytes
+/// in use.
+#[derive(Debug, Serialize, Deserialize)]
+struct Report {
+    rss: Vec<f64>,
+    heap: Vec<f64>,
+}
+
+/// The bytes glibc's malloc has handed out and not got back, over all arenas (MiB).
+fn heap_in_use_mib() -> f64 {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        // SAFETY: mallinfo2 only reads the allocator's counters.
+        let m = unsafe { libc::mallinfo2() };
+        (m.uordblks + m.hblkhd) as f64 / (1 << 20) as f64
+    }
+    #[cfg(not(all(target_os = "linux", target_env = "gnu")))]
+    {
+        f64::NAN
+    }
+}
+
+fn resident_mib() -> f64 {
+    imagine_common::logging::resident_mib()
+        .expect("/proc/self/status")
+        .0
+}
+
+/// The paper's config (deploy/presets/paper.toml), one cycle per epoch.
+fn paper_config() -> Config {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/presets/paper.toml");
+    let mut cfg = Config::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    cfg.run.cycles_per_epoch = 1;
+    cfg
+}
+
+/// The known train goals as the reward-trainer would publish them, so hindsight scores its
+/// 50 candidates per transition as in a run.
+fn give_goal_book(l: &mut Learner) {
+    let c = catalog();
+    let texts: Vec<&str> = c.ids(Split::Train).map(|id| c.text(id)).collect();
+    let goals: Vec<GoalEntry> = texts
+        .iter()
+        .zip(l.scorer.embed(&texts))
+        .enumerate()
+        .map(|(id, (text, embedding))| GoalEntry {
+            id: id as u32,
+            text: text.to_string(),
+            imagined: false,
+            embedding,
+        })
+        .collect();
+    l.book_ids = goals.iter().map(|g| (g.text.clone(), g.id)).collect();
+    l.book = GoalBook {
+        version: 1,
+        reward_version: 0,
+        goals,
+    };
+    // Feedback from the social partner: the episodes are listed under their descriptions.
+    l.status.sp_present = true;
+}
+
+/// One cycle as the lock-step schedule runs it, without the actors: store a cycle of
+/// episodes, the cycle's updates, the policy bytes it would publish; then the epoch's end
+/// (one cycle per epoch) and its checkpoint.
+fn cycle(l: &mut Learner) {
+    let episodes = noisy_playground_episodes(l.cfg.run.episodes_per_cycle());
+    l.store_cycle(&episodes).expect("episodes store");
+    drop(episodes);
+    l.train_cycle();
+    l.c.policy_version += 1;
+    drop(l.ddpg.actor_bytes().expect("policy bytes"));
+    l.c.cycle += 1;
+    l.c.epoch += 1;
+    l.stats = EpochStats::default();
+    l.mark_boundary();
+    crate::checkpoint::save(l).expect("checkpoint written");
+}
+
+/// A child: `long` starts the run and does 1 + CYCLES cycles, `fresh` resumes it from the
+/// checkpoint and does one. Prints its [`Report`] on one line.
+fn child(phase: &str, dir: &Path) {
+    crate::gemm_threads();
+    let mut l = Learner::new(paper_config(), dir).expect("learner starts");
+    if phase == "long" {
+        // Updates start at `policy.first_update_epoch` (1): skip the update-free epoch 0.
+        l.c.epoch = l.cfg.policy.first_update_epoch;
+    }
+    give_goal_book(&mut l);
+    let cycles = if phase == "long" { 1 + CYCLES } else { 1 };
+    let mut report = Report {
+        rss: Vec::new(),
+        heap: Vec::new(),
+    };
+    for _ in 0..cycles {
+        cycle(&mut l);
+        report.rss.push(resident_mib());
+        report.heap.push(heap_in_use_mib());
+    }
+    println!(
+        "memory-report {}",
+        serde_json::to_string(&report).expect("a report serialises")
+    );
+}
+
+/// This test binary, running only this test, as child `phase` on `dir`.
+fn run_child(phase: &str, dir: &Path, name: &str) -> Report {
+    let exe = std::env::current_exe().expect("the test binary");
+    let child = Command::new(exe)
+        .args([name, "--exact", "--nocapture", "--test-threads=1"])
+        .env(PHASE, phase)
+        .env(RUN_DIR, dir)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("the test binary starts");
+    let pid = child.id();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || tx.send(child.wait_with_output()));
+    let out = match rx.recv_timeout(CHILD_DEADLINE) {
+        Ok(out) => out.expect("the child's output"),
+        Err(_) => {
+            // SAFETY: kill(2) on the child this test started (not yet reaped: its waiter
+            // thread is still blocked in wait).
+            unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+            panic!("the {phase} child took over {CHILD_DEADLINE:?}");
+        }
+    };
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let line = stdout
+        .lines()
+        // libtest prints the test's name, then (no newline) what the test prints.
+        .find_map(|l| l.split_once("memory-report ").map(|(_, r)| r))
+        .unwrap_or_else(|| {
+            panic!(
+                "the {phase} child ({}) printed no report:\n{stdout}\n{}",
+                out.status,
+                String::from_utf8_lossy(&out.stderr)
+            )
+        });
+    serde_json::from_str(line).expect("a report")
+}
+
+/// Over 1 + 6 cycles at paper scale (each: 12 episodes stored, 50 updates of 6 × 256 with
+/// hindsight over the train goals, the policy bytes, a checkpoint), the heap the learner uses
+/// does not grow and stays within a small bound of what a fresh learner restored from the last
+/// checkpoint uses after one cycle; its resident memory stays near that fresh learner's.
+///
+/// Measured on the 2-core EPYC (2026-12-24, long: 1 + 6 cycles, fresh: restore + 1 cycle; heap
+/// = glibc's bytes in use, RSS = VmRSS). Before the fix (each update left burn's 20 parameter
+/// graphs behind, ≈ 23 kB) the heap grew by 7.0 MiB over the 6 cycles and ended 4.4 MiB above
+/// the fresh learner's; after it, +0.04 MiB and 2.5 MiB below. Those two figures separate the
+/// builds (bounds: 2 MiB). RSS cannot, within a test's minutes: the allocator keeps freed
+/// tensor buffers on purpose ([`crate::tune_allocator`]) and each thread's arena settles at
+/// its own high-water mark over the first cycles, so a one-cycle process lands 58–71 MiB and
+/// the long one 77 MiB, by run; the long process ended 8.5 MiB (old) and 3.8 and 18.7 MiB
+/// (fixed, two runs) above the fresh one. The RSS bound (32 MiB) catches growth the heap
+/// counters miss (mappings, thread stacks) beyond ≈ 2 MiB per cycle.
+#[test]
+fn memory_after_many_cycles_stays_near_a_fresh_process() {
+    if let Ok(phase) = std::env::var(PHASE) {
+        let dir = PathBuf::from(std::env::var_os(RUN_DIR).expect("the run directory"));
+        return child(&phase, &dir);
+    }
+    let name = format!(
+        "{}::memory_after_many_cycles_stays_near_a_fresh_process",
+        module_path!().split_once("::").expect("crate::module").1
+    );
+    let dir = std::env::temp_dir().join(format!("imagine-memory-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let long = run_child("long", &dir, &name);
+    let fresh = run_child("fresh", &dir, &name);
+    let _ = std::fs::remove_dir_all(&dir);
+    eprintln!("long: {long:?}\nfresh: {fresh:?}");
+    let last = |v: &[f64]| *v.last().expect("a cycle measured");
+    let growth = last(&long.heap) - long.heap[0];
+    assert!(
+        growth < 2.0,
+        "the learner's heap grew by {growth:.1} MiB over {CYCLES} cycles: long {long:?}"
+    );
+    let heap_excess = last(&long.heap) - last(&fresh.heap);
+    assert!(
+        heap_excess < 2.0,
+        "after {} cycles the learner's heap holds {heap_excess:.1} MiB more than a fresh one \
+         restored from its checkpoint: long {long:?}, fresh {fresh:?}",
+        CYCLES + 1
+    );
+    let excess = last(&long.rss) - last(&fresh.rss);
+    assert!(
+        excess < 32.0,
+        "after {} cycles the learner holds {:.1} MiB resident, {excess:.1} MiB more than a \
+         fresh one restored from its checkpoint ({:.1} MiB): long {long:?}, fresh {fresh:?}",
+        CYCLES + 1,
+        last(&long.rss),
+        last(&fresh.rss)
+    );
+}
