@@ -86,6 +86,8 @@ fn write(l: &Learner, counters: &Counters, stats: &EpochStats) -> Result<(), Rol
             let _ = std::fs::remove_file(paths.learner_checkpoint(old));
         }
     }
+    // The encoded blob (≈ the replay's bytes, twice over while it is built) is gone.
+    crate::trim_allocator();
     Ok(())
 }
 

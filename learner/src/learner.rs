@@ -142,16 +142,22 @@ impl Learner {
             skipped: 0,
             rng,
         };
-        let resumed = crate::checkpoint::load(&paths, &cfg, device.clone())?;
+        let mut resumed = crate::checkpoint::load(&paths, &cfg, device.clone())?;
+        // A restored learner takes the checkpoint's shards; fresh ones would reserve a second
+        // replay's address space (≈ 0.5 GB of heap at paper scale) only to be dropped.
+        let shards = match resumed.as_mut() {
+            Some(r) => std::mem::take(&mut r.shards),
+            None => (0..workers)
+                .map(|_| ReplayShard::new(cfg.policy.buffer_episodes))
+                .collect(),
+        };
         let cfg_per_cycle = cfg.run.episodes_per_cycle();
         let epochs_done = resumed.as_ref().map_or(0, |r| r.counters.epoch);
         let recorder = Recorder::open(&paths, &cfg, epochs_done)?;
         let scorer = Scorer::new(&cfg.reward, device).map_err(RoleError::crash)?;
         let mut l = Learner {
             deadlines: Deadlines::of(&cfg),
-            shards: (0..workers)
-                .map(|_| ReplayShard::new(cfg.policy.buffer_episodes))
-                .collect(),
+            shards,
             boundary: Boundary {
                 counters: c.clone(),
                 stats: EpochStats::default(),
@@ -180,8 +186,10 @@ impl Learner {
                 cycle = r.counters.cycle,
                 "resumed from checkpoint"
             );
-            (l.ddpg, l.shards, l.c, l.stats) = (r.ddpg, r.shards, r.counters, r.stats);
+            (l.ddpg, l.c, l.stats) = (r.ddpg, r.counters, r.stats);
             l.mark_boundary();
+            // The checkpoint's bytes and what decoding them left behind are freed.
+            crate::trim_allocator();
         }
         // Fresh or restored, the update path follows this run's config.
         let o = &mut l.ddpg.options;

@@ -47,6 +47,22 @@ pub fn tune_allocator() -> bool {
     }
 }
 
+/// Give the free pages of every malloc arena back to the OS (glibc only; a no-op elsewhere).
+///
+/// [`tune_allocator`]'s thresholds keep glibc from ever trimming, which is what the updates
+/// want, but an epoch's end leaves transients of the replay's size: encoding a checkpoint
+/// takes ≈ 2× its bytes, decoding one on a restart as much. Freed into the heap, their pages
+/// stayed resident: at a full run's replay (0.4 GB) a restored learner held 712 MiB after its
+/// first checkpoint against the original's 436 MiB; trimmed, 439 and 431 MiB. Called after
+/// each checkpoint write and restore; the next update faults its buffers in again, once.
+pub fn trim_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only returns free memory; it takes the arenas' locks itself.
+    unsafe {
+        libc::malloc_trim(0);
+    }
+}
+
 /// Size the global rayon pool, the one gemm uses, for the learner: half the cores.
 ///
 /// Without gradient shards (`learner.grad_shards = 1`, or burn autodiff) each DDPG update runs

@@ -25,15 +25,25 @@ const RUN_DIR: &str = "IMAGINE_MEMORY_TEST_DIR";
 /// Cycles the long-running process does after its first (each with the paper's 50 updates of
 /// 6 × 256 transitions and a checkpoint: one cycle per epoch, the epoch-end path every cycle).
 const CYCLES: u64 = 6;
-/// How long one child may take (the long one took 80–140 s on the 2-core machine, busy).
+/// How long one child may take (the whole test took 82–147 s on the 2-core machine, busy).
 const CHILD_DEADLINE: Duration = Duration::from_secs(600);
 
-/// What a child measured after each of its cycles, in MiB: resident memory and glibc's bytes
-/// in use.
-#[derive(Debug, Serialize, Deserialize)]
+/// What a child measured after each of its cycles (or checkpoints), in MiB: resident memory and
+/// glibc's bytes in use; and its peak resident memory at the end.
+#[derive(Debug, Default, Serialize, Deserialize)]
 struct Report {
     rss: Vec<f64>,
     heap: Vec<f64>,
+    peak: f64,
+}
+
+impl Report {
+    fn measure(&mut self) {
+        let (rss, peak) = imagine_common::logging::resident_mib().expect("/proc/self/status");
+        self.rss.push(rss);
+        self.heap.push(heap_in_use_mib());
+        self.peak = peak;
+    }
 }
 
 /// The bytes glibc's malloc has handed out and not got back, over all arenas (MiB).
@@ -50,16 +60,15 @@ fn heap_in_use_mib() -> f64 {
     }
 }
 
-fn resident_mib() -> f64 {
-    imagine_common::logging::resident_mib()
-        .expect("/proc/self/status")
-        .0
+/// The paper's config (deploy/presets/paper.toml).
+fn paper_preset() -> Config {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/presets/paper.toml");
+    Config::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
 }
 
-/// The paper's config (deploy/presets/paper.toml), one cycle per epoch.
+/// The paper's config, one cycle per epoch.
 fn paper_config() -> Config {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../deploy/presets/paper.toml");
-    let mut cfg = Config::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    let mut cfg = paper_preset();
     cfg.run.cycles_per_epoch = 1;
     cfg
 }
@@ -108,29 +117,78 @@ fn cycle(l: &mut Learner) {
 }
 
 /// A child: `long` starts the run and does 1 + CYCLES cycles, `fresh` resumes it from the
-/// checkpoint and does one. Prints its [`Report`] on one line.
+/// checkpoint and does one; `full` writes a checkpoint of a full run's replay, `full-restored`
+/// restores it and writes the next. Prints its [`Report`] on one line.
 fn child(phase: &str, dir: &Path) {
     crate::gemm_threads();
-    let mut l = Learner::new(paper_config(), dir).expect("learner starts");
-    if phase == "long" {
-        // Updates start at `policy.first_update_epoch` (1): skip the update-free epoch 0.
-        l.c.epoch = l.cfg.policy.first_update_epoch;
-    }
-    give_goal_book(&mut l);
-    let cycles = if phase == "long" { 1 + CYCLES } else { 1 };
-    let mut report = Report {
-        rss: Vec::new(),
-        heap: Vec::new(),
-    };
-    for _ in 0..cycles {
-        cycle(&mut l);
-        report.rss.push(resident_mib());
-        report.heap.push(heap_in_use_mib());
+    let full = phase.starts_with("full");
+    let cfg = if full { paper_preset() } else { paper_config() };
+    let mut l = Learner::new(cfg, dir).expect("learner starts");
+    let mut report = Report::default();
+    match phase {
+        "full" => {
+            fill_full_replay(&mut l);
+            crate::checkpoint::save(&l).expect("checkpoint written");
+            report.measure();
+        }
+        "full-restored" => {
+            l.c.cycle += 1;
+            l.mark_boundary();
+            crate::checkpoint::save(&l).expect("checkpoint written");
+            report.measure();
+        }
+        "long" | "fresh" => {
+            if phase == "long" {
+                // Updates start at `policy.first_update_epoch` (1): skip the update-free epoch 0.
+                l.c.epoch = l.cfg.policy.first_update_epoch;
+            }
+            give_goal_book(&mut l);
+            let cycles = if phase == "long" { 1 + CYCLES } else { 1 };
+            for _ in 0..cycles {
+                cycle(&mut l);
+                report.measure();
+            }
+        }
+        other => panic!("{PHASE}={other}: not a phase of this test"),
     }
     println!(
         "memory-report {}",
         serde_json::to_string(&report).expect("a report serialises")
     );
+}
+
+/// The replay at the end of a full run, `run.epochs` × 600 episodes over the shards (16,700 each
+/// in the paper's config), each listed under 20 goals (as benches/replay_footprint.rs), with
+/// the counters of that point.
+fn fill_full_replay(l: &mut Learner) {
+    let run = &l.cfg.run;
+    let per_shard = run.epochs * run.episodes_per_epoch() / l.shards.len() as u64;
+    l.c.epoch = run.epochs - 1;
+    l.c.cycle = l.c.epoch * run.cycles_per_epoch;
+    let msgs = noisy_playground_episodes(256);
+    for (s, shard) in l.shards.iter_mut().enumerate() {
+        for e in 0..per_shard as usize {
+            let reached: Vec<u32> = (0..20)
+                .map(|k| ((e * 7 + k * 13 + s) % 250) as u32)
+                .collect();
+            shard
+                .add_episode(&msgs[(e + s) % msgs.len()], &reached)
+                .expect("a valid episode");
+        }
+    }
+    l.mark_boundary();
+}
+
+/// Test `test` of this module run as its two children, one after the other, on one run
+/// directory (removed afterwards).
+fn run_children(test: &str, phases: [&str; 2]) -> [Report; 2] {
+    let module = module_path!().split_once("::").expect("crate::module").1;
+    let name = format!("{module}::{test}");
+    let dir = std::env::temp_dir().join(format!("imagine-{test}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let reports = phases.map(|phase| run_child(phase, &dir, &name));
+    let _ = std::fs::remove_dir_all(&dir);
+    reports
 }
 
 /// This test binary, running only this test, as child `phase` on `dir`.
@@ -177,30 +235,26 @@ fn run_child(phase: &str, dir: &Path, name: &str) -> Report {
 /// checkpoint uses after one cycle; its resident memory stays near that fresh learner's.
 ///
 /// Measured on the 2-core EPYC (2026-12-24, long: 1 + 6 cycles, fresh: restore + 1 cycle; heap
-/// = glibc's bytes in use, RSS = VmRSS). Before the fix (each update left burn's 20 parameter
-/// graphs behind, ≈ 23 kB) the heap grew by 7.0 MiB over the 6 cycles and ended 4.4 MiB above
-/// the fresh learner's; after it, +0.04 MiB and 2.5 MiB below. Those two figures separate the
-/// builds (bounds: 2 MiB). RSS cannot, within a test's minutes: the allocator keeps freed
-/// tensor buffers on purpose ([`crate::tune_allocator`]) and each thread's arena settles at
-/// its own high-water mark over the first cycles, so a one-cycle process lands 58–71 MiB and
-/// the long one 77 MiB, by run; the long process ended 8.5 MiB (old) and 3.8 and 18.7 MiB
-/// (fixed, two runs) above the fresh one. The RSS bound (32 MiB) catches growth the heap
-/// counters miss (mappings, thread stacks) beyond ≈ 2 MiB per cycle.
+/// = glibc's bytes in use, RSS = VmRSS after the cycle's checkpoint). Before the fix (each
+/// update left burn's 20 parameter graphs behind, ≈ 23 kB) the heap grew by 7.0 MiB over the 6
+/// cycles and ended 4.4 MiB above the fresh learner's (two runs alike); after it, +0.04 MiB and
+/// 2.5 MiB below (three runs). Those separate the builds (bounds: 2 MiB). RSS does not, within
+/// a test's minutes: the allocator keeps freed tensor buffers on purpose
+/// ([`crate::tune_allocator`]), so a process's RSS after a cycle varies by run and cycle (45–58
+/// MiB after the fix); the long process ended −1.6 and +4.2 MiB from the fresh one after the
+/// fix, +8.5 and +15.4 MiB before.
+/// The RSS bound (24 MiB) catches growth the heap counters miss (mappings, thread stacks) of
+/// more than ≈ 4 MiB per cycle.
 #[test]
 fn memory_after_many_cycles_stays_near_a_fresh_process() {
     if let Ok(phase) = std::env::var(PHASE) {
         let dir = PathBuf::from(std::env::var_os(RUN_DIR).expect("the run directory"));
         return child(&phase, &dir);
     }
-    let name = format!(
-        "{}::memory_after_many_cycles_stays_near_a_fresh_process",
-        module_path!().split_once("::").expect("crate::module").1
+    let [long, fresh] = run_children(
+        "memory_after_many_cycles_stays_near_a_fresh_process",
+        ["long", "fresh"],
     );
-    let dir = std::env::temp_dir().join(format!("imagine-memory-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    let long = run_child("long", &dir, &name);
-    let fresh = run_child("fresh", &dir, &name);
-    let _ = std::fs::remove_dir_all(&dir);
     eprintln!("long: {long:?}\nfresh: {fresh:?}");
     let last = |v: &[f64]| *v.last().expect("a cycle measured");
     let growth = last(&long.heap) - long.heap[0];
@@ -217,11 +271,39 @@ fn memory_after_many_cycles_stays_near_a_fresh_process() {
     );
     let excess = last(&long.rss) - last(&fresh.rss);
     assert!(
-        excess < 32.0,
+        excess < 24.0,
         "after {} cycles the learner holds {:.1} MiB resident, {excess:.1} MiB more than a \
          fresh one restored from its checkpoint ({:.1} MiB): long {long:?}, fresh {fresh:?}",
         CYCLES + 1,
         last(&long.rss),
         last(&fresh.rss)
+    );
+}
+
+/// A learner restored from the checkpoint of a full run's replay (0.4 GB) holds, after its
+/// first checkpoint, what the learner that wrote it held after writing it.
+///
+/// Measured on the 2-core EPYC (2026-12-24): before the allocator was trimmed after a restore
+/// and a checkpoint, the restored learner held 712 MiB against the original's 436 (the
+/// checkpoint's transients landed in the free heap the restore left, and stayed); now 439 and
+/// 431 MiB. Bound: 64 MiB. Both peak at ≈ 1.2–1.5 GiB while the checkpoint is encoded.
+#[test]
+fn restored_learner_holds_what_the_original_held() {
+    if let Ok(phase) = std::env::var(PHASE) {
+        let dir = PathBuf::from(std::env::var_os(RUN_DIR).expect("the run directory"));
+        return child(&phase, &dir);
+    }
+    let [original, restored] = run_children(
+        "restored_learner_holds_what_the_original_held",
+        ["full", "full-restored"],
+    );
+    eprintln!("original: {original:?}\nrestored: {restored:?}");
+    let excess = restored.rss[0] - original.rss[0];
+    assert!(
+        excess < 64.0,
+        "restored from a full run's checkpoint, the learner holds {:.0} MiB after its first \
+         checkpoint, {excess:.0} MiB more than the one that wrote it ({:.0} MiB)",
+        restored.rss[0],
+        original.rss[0]
     );
 }
