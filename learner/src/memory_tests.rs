@@ -16,6 +16,7 @@ use imagine_common::wire::{GoalBook, GoalEntry};
 use imagine_env::grammar::{Split, catalog};
 
 use crate::learner::{EpochStats, Learner};
+use crate::record::EvalOutcome;
 use crate::replay::noisy_playground_episodes;
 
 /// The phase a child process runs (`long` or `fresh`); unset in the parent.
@@ -110,10 +111,19 @@ fn cycle(l: &mut Learner) {
     l.c.policy_version += 1;
     drop(l.ddpg.actor_bytes().expect("policy bytes"));
     l.c.cycle += 1;
-    l.c.epoch += 1;
+    close_epoch(l);
     l.stats = EpochStats::default();
     l.mark_boundary();
     crate::checkpoint::save(l).expect("checkpoint written");
+}
+
+/// Close the current epoch as `end_epoch` does without an evaluation: its metrics row (a
+/// resumed learner refuses a checkpoint whose epochs have no rows), then the next epoch.
+fn close_epoch(l: &mut Learner) {
+    let epoch = l.c.epoch;
+    l.c.epoch += 1;
+    l.record(epoch, &EvalOutcome::none(), 0.0)
+        .expect("the epoch's row written");
 }
 
 /// A child: `long` starts the run and does 1 + CYCLES cycles, `fresh` resumes it from the
@@ -140,7 +150,9 @@ fn child(phase: &str, dir: &Path) {
         "long" | "fresh" => {
             if phase == "long" {
                 // Updates start at `policy.first_update_epoch` (1): skip the update-free epoch 0.
-                l.c.epoch = l.cfg.policy.first_update_epoch;
+                while l.c.epoch < l.cfg.policy.first_update_epoch {
+                    close_epoch(&mut l);
+                }
             }
             give_goal_book(&mut l);
             let cycles = if phase == "long" { 1 + CYCLES } else { 1 };
@@ -163,8 +175,11 @@ fn child(phase: &str, dir: &Path) {
 fn fill_full_replay(l: &mut Learner) {
     let run = &l.cfg.run;
     let per_shard = run.epochs * run.episodes_per_epoch() / l.shards.len() as u64;
-    l.c.epoch = run.epochs - 1;
-    l.c.cycle = l.c.epoch * run.cycles_per_epoch;
+    let (epochs, cycles_per_epoch) = (run.epochs, run.cycles_per_epoch);
+    while l.c.epoch < epochs - 1 {
+        close_epoch(l);
+    }
+    l.c.cycle = l.c.epoch * cycles_per_epoch;
     let msgs = noisy_playground_episodes(256);
     for (s, shard) in l.shards.iter_mut().enumerate() {
         for e in 0..per_shard as usize {

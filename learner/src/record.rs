@@ -301,8 +301,10 @@ mod tests {
         crate::checkpoint::save_boundary(&l).unwrap();
         drop(l);
         let again = resumed_row(&cfg, &dir);
+        // The 6 s saved by the first incarnation plus this one's 2 s (the resumed row above
+        // also counted its own process's time since the resume, which is not saved).
         assert!(
-            again.epoch_seconds.0 >= row.epoch_seconds.0 + 2.0,
+            again.epoch_seconds.0 >= 8.0 && again.epoch_seconds.0 < 60.0,
             "{} then {}",
             row.epoch_seconds.0,
             again.epoch_seconds.0
