@@ -156,7 +156,7 @@ impl Inbox {
                 .iter()
                 .cloned()
                 .enumerate()
-                .filter(|(k, _)| *k as u32 % actors == me)
+                .filter(|(k, _)| imagine_env::evaluation::owner(*k, *actors) == me)
                 .collect();
             return Ok(Some(Work::Eval(EvalWork {
                 id: *id,

@@ -9,13 +9,11 @@ use imagine_common::config::Config;
 use imagine_common::exit::RoleError;
 use imagine_common::ipc::{BlobPublisher, BlobService, EpisodePublisher, Ipc, Wake, wake};
 use imagine_common::wire::{BlobKind, EvalFinal, EvalResult, TargetPool, encode};
+use imagine_env::evaluation;
 use imagine_env::rng::Rng;
 use imagine_env::rollout::{EpisodeRecord, EpisodeSpec, Noise, run_batch};
 
 use crate::inbox::{CycleWork, EvalWork, Inbox};
-
-/// Evaluation episodes run together (memory stays small on big evaluations).
-const EVAL_CHUNK: usize = 256;
 
 /// The actor's publishers and counters.
 pub struct Worker {
@@ -69,26 +67,26 @@ impl Worker {
         })
     }
 
-    /// This actor's evaluation jobs: deterministic episodes, the outcomes (and on test epochs
-    /// the final states with their descriptions) back to the learner.
+    /// This actor's evaluation jobs: deterministic episodes (`imagine_env::evaluation`), the
+    /// outcomes (and on test epochs the final states with their descriptions) back to the
+    /// learner.
     pub fn evaluate(&mut self, inbox: &Inbox, w: &EvalWork) -> Result<(), RoleError> {
+        let episodes: Vec<(&str, &[f32], u64)> = w
+            .jobs
+            .iter()
+            .map(|(_, j)| (j.goal.as_str(), j.embedding.as_slice(), j.seed))
+            .collect();
+        let records = evaluation::run_episodes(&episodes, |s, g, _| inbox.act(s, g));
         let mut outcomes = Vec::with_capacity(w.jobs.len());
         let mut finals = Vec::new();
-        for chunk in w.jobs.chunks(EVAL_CHUNK) {
-            let specs = chunk
-                .iter()
-                .map(|(_, j)| EpisodeSpec::seeded(&j.goal, &j.embedding, j.seed, None))
-                .collect();
-            let records = run_batch(specs, |s, g, _| inbox.act(s, g));
-            for ((k, _), r) in chunk.iter().zip(records) {
-                outcomes.push((*k as u32, r.success, r.water_touched, r.food_touched));
-                if w.final_states {
-                    finals.push(EvalFinal {
-                        job: *k as u32,
-                        state: imagine_env::state::final_state(&r.observations).to_vec(),
-                        descriptions: r.descriptions.as_slice().iter().map(|d| d.0).collect(),
-                    });
-                }
+        for ((k, _), r) in w.jobs.iter().zip(&records) {
+            outcomes.push((*k as u32, r.success, r.water_touched, r.food_touched));
+            if w.final_states {
+                finals.push(EvalFinal {
+                    job: *k as u32,
+                    state: imagine_env::state::final_state(&r.observations).to_vec(),
+                    descriptions: r.descriptions.as_slice().iter().map(|d| d.0).collect(),
+                });
             }
         }
         let n = outcomes.len();

@@ -636,11 +636,12 @@ impl Default for HindsightConfig {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvalSettings {
-    /// Evaluate every train goal every this many epochs. Code: 1.
+    /// Evaluate every train goal after every this many epochs (and the last). Code: 1.
     pub train_every: u64,
     /// Episodes per train goal per evaluation. Code: 6 (one per worker).
     pub train_episodes: usize,
-    /// Evaluate the test goals every this many epochs. Paper: 10.
+    /// Evaluate the test goals at epochs 0, `test_every`, 2·`test_every`, … (and the last).
+    /// Paper: 10 (the authors' periodic checkpoints, epochs 0, 10, …, 160).
     pub test_every: u64,
     /// Episodes per test goal. Paper: 30.
     pub test_episodes: usize,
@@ -786,6 +787,18 @@ impl Config {
                     "{} actors for {per_cycle} episodes per cycle: some would never run one",
                     r.actors
                 ),
+            );
+        }
+        // Free-running, the learner lists an episode under its own train descriptions (it has
+        // no per-cycle report of the partner's feedback): exhaustive feedback only.
+        if r.schedule == Schedule::FreeRunning
+            && self.social_partner.feedback == FeedbackStrategy::OnePosOneNeg
+        {
+            return bad(
+                "social_partner.feedback",
+                "\"one_pos_one_neg\" needs run.schedule = \"lock_step\" (the free-running \
+                 learner can only apply exhaustive feedback)"
+                    .into(),
             );
         }
         count(
@@ -1053,6 +1066,10 @@ mod tests {
             (
                 "[eval]\ntest_episodes = 0\n",
                 "eval.test_episodes: 0 is outside 1..=4096",
+            ),
+            (
+                "[run]\nschedule = \"free_running\"\n[social_partner]\nfeedback = \"one_pos_one_neg\"\n",
+                "social_partner.feedback: \"one_pos_one_neg\" needs run.schedule = \"lock_step\"",
             ),
             (
                 "[learner]\ndevice = \"tpu\"\n",

@@ -1,7 +1,8 @@
 //! The end of an epoch: wait for the reward-trainer's end-of-epoch work, evaluate the policy on
-//! the actors (spec §9: each train goal `eval.train_episodes` times, and every `test_every`
-//! epochs and at the last epoch each test goal `test_episodes` times, deterministic, oracle on
-//! s_T), write the metrics row and checkpoint.
+//! the actors (the evaluation of `imagine_env::evaluation`: each train goal
+//! `eval.train_episodes` times, and at epochs 0, `test_every`, 2·`test_every`, … and the last
+//! each test goal `test_episodes` times, deterministic, oracle on s_T), write the metrics row
+//! and checkpoint.
 
 use std::collections::BTreeMap;
 use std::time::Instant;
@@ -11,18 +12,17 @@ use imagine_common::exit::RoleError;
 use imagine_common::ipc::WaitError;
 use imagine_common::metrics::{F1Summary, f1_by_goal, labels_from_descriptions, summarise};
 use imagine_common::wire::{BlobKind, EvalFinal, EvalJob, EvalResult, Order, decode};
+use imagine_env::evaluation::{self as eval, Outcome};
 use imagine_env::grammar::{DescrId, Split, catalog};
-use imagine_env::rng::Rng;
 
 use crate::learner::{EpochStats, Learner};
-use crate::metrics::{SuccessRates, adaptation};
 use crate::ports::Ports;
 use crate::record::EvalOutcome;
 
-/// One answered evaluation: per job (success, water touched, food touched), and the final
-/// states when they were asked for.
+/// One answered evaluation: per job its outcome, and the final states when they were asked
+/// for.
 struct Answers {
-    outcomes: BTreeMap<u32, (bool, bool, bool)>,
+    outcomes: BTreeMap<u32, Outcome>,
     finals: BTreeMap<u32, EvalFinal>,
 }
 
@@ -60,6 +60,7 @@ impl Learner {
         tracing::info!(
             epoch,
             episodes_skipped = self.c.skipped,
+            stale_trainer_statuses = self.status_order.stale,
             rss_mib = rss,
             peak_rss_mib = peak,
             "epoch done"
@@ -97,59 +98,26 @@ impl Learner {
         Ok(())
     }
 
-    /// Which goal sets `epoch` evaluates: (train goals, test goals). The last epoch always
-    /// evaluates both, so a run reports its final SR_test.
-    fn evaluation_sets(&self, epoch: u64) -> (bool, bool) {
-        let e = &self.cfg.eval;
-        let last = epoch + 1 == self.cfg.run.epochs;
-        (
-            (epoch + 1).is_multiple_of(e.train_every) || last,
-            (epoch + 1).is_multiple_of(e.test_every) || last,
-        )
-    }
-
     /// Evaluate on the actors. Success rates, adaptation and the zero-shot reward F1.
     fn evaluate(&mut self, ports: &Ports, epoch: u64) -> Result<EvalOutcome, RoleError> {
-        let (train_now, test_now) = self.evaluation_sets(epoch);
-        let c = catalog();
-        let mut goals: Vec<(DescrId, usize)> = Vec::new();
-        if train_now {
-            goals.extend(
-                c.ids(Split::Train)
-                    .map(|id| (id, self.cfg.eval.train_episodes)),
-            );
-        }
-        if test_now {
-            goals.extend(
-                c.ids(Split::Test)
-                    .map(|id| (id, self.cfg.eval.test_episodes)),
-            );
-        }
+        let e = &self.cfg.eval;
+        let (train_now, test_now) =
+            eval::evaluated_sets(epoch, self.cfg.run.epochs, e.train_every, e.test_every);
+        let goals = eval::goal_list(train_now, test_now, e.train_episodes, e.test_episodes);
         if goals.is_empty() {
             return Ok(EvalOutcome::none());
         }
-        let job_goal: Vec<DescrId> = goals
+        let jobs = eval::jobs(self.cfg.run.seed, epoch, &goals);
+        let answers = self.run_evaluation(ports, epoch, &goals, &jobs, test_now)?;
+        let outcomes: Vec<(DescrId, Outcome)> = answers
+            .outcomes
             .iter()
-            .flat_map(|&(g, reps)| std::iter::repeat_n(g, reps))
+            .map(|(k, o)| (jobs[*k as usize].goal, *o))
             .collect();
-        let answers = self.run_evaluation(ports, epoch, &goals, test_now)?;
-        let sr = SuccessRates::from_outcomes(
-            answers
-                .outcomes
-                .iter()
-                .map(|(k, (s, _, _))| (job_goal[*k as usize], *s)),
-        );
-        // Adaptation and zero-shot reward F1 are test-set measures: only on test epochs.
-        let adapt = test_now
-            .then(|| {
-                adaptation(
-                    answers
-                        .outcomes
-                        .iter()
-                        .map(|(k, (_, w, f))| (job_goal[*k as usize], *w, *f)),
-                )
-            })
-            .flatten();
+        // Without train (test) goals their rates are NaN and there is no adaptation.
+        let summary = eval::summarise(&outcomes);
+        let sr = summary.rates;
+        // The zero-shot reward F1 is a test-set measure: only on test epochs.
         let zero_shot =
             (test_now && !answers.finals.is_empty()).then(|| self.zero_shot_f1(&answers.finals));
         tracing::info!(
@@ -160,41 +128,40 @@ impl Learner {
             "evaluation"
         );
         Ok(EvalOutcome {
-            sr_train: if train_now { sr.train } else { f64::NAN },
+            sr_train: sr.train,
             sr_test: sr.test,
             by_type: sr.by_type,
-            by_predicate: if train_now {
-                sr.by_predicate
-            } else {
-                vec![f64::NAN; 3]
-            },
-            adaptation: adapt.map(|(w, f, _)| (w, f)),
+            by_predicate: sr.by_predicate,
+            adaptation: summary.adaptation.map(|a| (a.water, a.food)),
             zero_shot,
         })
     }
 
-    /// Send the evaluation order (job k goes to actor k mod n) and gather every answer.
+    /// Send the evaluation order (job k goes to actor `eval::owner(k, n)`) and gather every
+    /// answer. The goals are embedded in one call, in list order, with the current encoder.
     fn run_evaluation(
         &mut self,
         ports: &Ports,
         epoch: u64,
         goals: &[(DescrId, usize)],
+        eval_jobs: &[eval::Job],
         final_states: bool,
     ) -> Result<Answers, RoleError> {
         let c = catalog();
         let texts: Vec<&str> = goals.iter().map(|(g, _)| c.text(*g)).collect();
-        let emb = self.scorer.embed(&texts);
-        let mut jobs = Vec::new();
-        for (k, ((g, reps), e)) in goals.iter().zip(&emb).enumerate() {
-            for rep in 0..*reps {
-                let stream = (epoch << 32) | ((k as u64) << 12) | rep as u64;
-                jobs.push(EvalJob {
-                    goal: c.text(*g).to_string(),
-                    embedding: e.clone(),
-                    seed: Rng::derive(self.cfg.run.seed ^ 0xE7A1, stream).next_u64(),
-                });
-            }
-        }
+        let emb: BTreeMap<DescrId, Vec<f32>> = goals
+            .iter()
+            .map(|g| g.0)
+            .zip(self.scorer.embed(&texts))
+            .collect();
+        let jobs: Vec<EvalJob> = eval_jobs
+            .iter()
+            .map(|j| EvalJob {
+                goal: c.text(j.goal).to_string(),
+                embedding: emb[&j.goal].clone(),
+                seed: j.seed,
+            })
+            .collect();
         self.c.eval_id += 1;
         let id = self.c.eval_id;
         let n = jobs.len();
@@ -232,9 +199,18 @@ impl Learner {
                         .drain(|b| match decode::<EvalResult>(BlobKind::Eval, b) {
                             Ok((_, r)) if r.id == id => match r.validate(n) {
                                 Ok(()) => {
-                                    answers.outcomes.extend(
-                                        r.outcomes.iter().map(|&(k, s, w, f)| (k, (s, w, f))),
-                                    );
+                                    answers.outcomes.extend(r.outcomes.iter().map(
+                                        |&(k, success, water, food)| {
+                                            (
+                                                k,
+                                                Outcome {
+                                                    success,
+                                                    water,
+                                                    food,
+                                                },
+                                            )
+                                        },
+                                    ));
                                     answers
                                         .finals
                                         .extend(r.finals.into_iter().map(|f| (f.job, f)));

@@ -116,6 +116,41 @@ pub struct Learner {
     pub(crate) free_pending: VecDeque<Box<EpisodeMsg>>,
     /// Checks every received episode (and counts the ones it drops).
     pub(crate) check: EpisodeCheck,
+    /// Counts trainer statuses read after a newer reward model.
+    pub(crate) status_order: StatusOrder,
+}
+
+/// The order of the reward-trainer's two news: it publishes a new reward model, then the
+/// status that reports it, on separate services, so the learner can read the model of a
+/// reward update together with (or before) a status of the cycle before it (e.g. cycle 49's,
+/// reward version v, after model v + 1). Such a status says less than the model in use (its
+/// F1 and update count are the previous update's); it is still taken (it is the trainer's
+/// newest), but never silently: each one is counted and logged, and the epoch's log line
+/// carries the count.
+#[derive(Debug, Default)]
+pub(crate) struct StatusOrder {
+    /// Statuses read whose reward version was older than the model applied.
+    pub stale: u64,
+}
+
+impl StatusOrder {
+    /// Check a status read while the reward model of `model_version` is applied; true (and
+    /// counted, and logged) when the status reports an older model.
+    pub fn check(&mut self, status: &TrainerStatus, model_version: Option<u64>) -> bool {
+        let Some(model) = model_version.filter(|&v| status.reward_version < v) else {
+            return false;
+        };
+        self.stale += 1;
+        tracing::warn!(
+            status_cycle = status.cycle,
+            status_reward_version = status.reward_version,
+            model_version = model,
+            stale_statuses = self.stale,
+            "a trainer status older than the reward model applied (its model's report comes \
+             next); taken, counted"
+        );
+        true
+    }
 }
 
 /// The plain device of `learner.device`; a device this build cannot open (its feature is not
@@ -188,6 +223,7 @@ impl Learner {
             epoch_start: Instant::now(),
             free_pending: VecDeque::new(),
             check: EpisodeCheck::new(cfg_per_cycle),
+            status_order: StatusOrder::default(),
         };
         if let Some(r) = resumed {
             tracing::info!(
@@ -320,6 +356,7 @@ impl Learner {
             }
         }
         if let Some(s) = news.status {
+            self.status_order.check(&s, self.reward_version);
             self.status = s;
         }
         Ok(())
@@ -337,5 +374,29 @@ impl Learner {
     /// Whether the epoch of the cycles done is still to be closed (evaluated and recorded).
     pub(crate) fn epoch_end_pending(&self) -> bool {
         self.c.epoch < self.c.cycle / self.cfg.run.cycles_per_epoch
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A status of the cycle before a reward update (reward version 2) read after model 3 is
+    /// applied is counted; one that reports the applied model, or any before a model, is not.
+    #[test]
+    fn a_status_older_than_the_applied_model_is_counted() {
+        let mut order = StatusOrder::default();
+        let status = |cycle: u64, reward_version: u64| TrainerStatus {
+            cycle: Some(cycle),
+            reward_version,
+            ..TrainerStatus::default()
+        };
+        assert!(!order.check(&status(10, 0), None));
+        assert!(!order.check(&status(49, 2), Some(2)));
+        assert!(order.check(&status(49, 2), Some(3)));
+        assert!(!order.check(&status(50, 3), Some(3)));
+        assert!(!order.check(&status(51, 4), Some(3)), "a status ahead of the model");
+        assert!(order.check(&status(49, 2), Some(3)));
+        assert_eq!(order.stale, 2);
     }
 }

@@ -33,7 +33,8 @@ impl Learner {
         let per_worker = self.cfg.run.episodes_per_worker;
         let lock_step = self.cfg.run.schedule == Schedule::LockStep;
         let reported = lock_step.then_some(self.status.feedback.as_slice());
-        let sp_reached = listed_under(episodes, reported, &self.book_ids);
+        let sp_reached =
+            listed_under(episodes, reported, &self.book_ids).map_err(RoleError::crash)?;
         let descriptions: Vec<Descriptions> = episodes
             .iter()
             .map(|m| Descriptions::from_ids(&m.description_ids().collect::<Vec<DescrId>>()))
@@ -168,16 +169,26 @@ impl Learner {
 /// The goal-book ids each episode of a cycle is listed under for the social partner's feedback
 /// (spec §7.4 (a)). Lock-step passes the reward-trainer's report for this very cycle (`listed`
 /// per slot: one positive / one negative lists only its positive, exhaustive every train
-/// description); free-running (exhaustive feedback only) reads the episode's own train
-/// descriptions, which is what exhaustive feedback lists. Goals not in the book are left out.
+/// description); free-running (exhaustive feedback only: the config refuses one positive / one
+/// negative there) reads the episode's own train descriptions, which is what exhaustive
+/// feedback lists. Goals not in the book are left out. A report of another length than the
+/// cycle is not this cycle's: an error, never a silent fall-back to the descriptions.
 pub(crate) fn listed_under(
     episodes: &[Box<EpisodeMsg>],
     reported: Option<&[Vec<u16>]>,
     book_ids: &BTreeMap<String, u32>,
-) -> Vec<Vec<u32>> {
+) -> Result<Vec<Vec<u32>>, String> {
     let c = catalog();
-    let reported = reported.filter(|r| r.len() == episodes.len());
-    episodes
+    if let Some(r) = reported
+        && r.len() != episodes.len()
+    {
+        return Err(format!(
+            "the reward-trainer's feedback report lists {} episodes, the cycle has {}",
+            r.len(),
+            episodes.len()
+        ));
+    }
+    Ok(episodes
         .iter()
         .enumerate()
         .map(|(k, m)| {
@@ -193,7 +204,7 @@ pub(crate) fn listed_under(
                 .filter_map(|d| book_ids.get(c.text(d)).copied())
                 .collect()
         })
-        .collect()
+        .collect())
 }
 
 #[cfg(test)]
@@ -219,15 +230,19 @@ mod tests {
         }
         let eps = vec![m];
         // Free-running / exhaustive: every train description, duplicates kept.
-        assert_eq!(listed_under(&eps, None, &book_ids), vec![vec![0, 1, 1, 2]]);
-        // Lock-step: what the reward-trainer reports the feedback listed.
-        let one_pos = vec![vec![train[1].0]];
-        assert_eq!(listed_under(&eps, Some(&one_pos), &book_ids), vec![vec![1]]);
-        // A report of another cycle size is not this cycle's: fall back to the descriptions.
-        let wrong = vec![vec![train[1].0], vec![]];
         assert_eq!(
-            listed_under(&eps, Some(&wrong), &book_ids),
+            listed_under(&eps, None, &book_ids).unwrap(),
             vec![vec![0, 1, 1, 2]]
         );
+        // Lock-step: what the reward-trainer reports the feedback listed.
+        let one_pos = vec![vec![train[1].0]];
+        assert_eq!(
+            listed_under(&eps, Some(&one_pos), &book_ids).unwrap(),
+            vec![vec![1]]
+        );
+        // A report of another cycle size is not this cycle's: an error naming both sizes.
+        let wrong = vec![vec![train[1].0], vec![]];
+        let e = listed_under(&eps, Some(&wrong), &book_ids).unwrap_err();
+        assert!(e.contains("lists 2 episodes, the cycle has 1"), "{e}");
     }
 }

@@ -55,12 +55,14 @@ reward_f1_zs_type5,adapt_water,adapt_food,policy_lag_mean,episodes_skipped,learn
     );
     assert!(m.iter().all(|r| r.len() == m[0].len()), "ragged rows");
     // Imagination starts from epoch 0, which the code shifts to epoch 2 (spec §7.8); the test
-    // goals are evaluated after epoch 1 (test_every 2) and after the last epoch (2), so the
-    // test-set measures are in those rows only.
+    // goals are evaluated at epoch 0 (test_every 2: epochs 0, 2, …, as the authors' periodic
+    // checkpoints) and at the last epoch (2), so the test-set measures are in those rows only.
     assert_eq!(m[1][col("imagination_active")], "0");
     assert_eq!(m[3][col("imagination_active")], "1");
-    assert!(m[1][col("reward_f1_zs_test")].is_empty());
-    assert!(m[1][col("adapt_water")].is_empty());
+    assert!(!m[1][col("adapt_water")].is_empty(), "epoch 0 evaluates the test goals");
+    assert!(m[2][col("reward_f1_zs_test")].is_empty());
+    assert!(m[2][col("adapt_water")].is_empty());
+    assert!(m[2][col("sr_test")].is_empty());
     assert!(
         !m[3][col("adapt_water")].is_empty(),
         "the last epoch evaluates the test goals"
@@ -73,7 +75,6 @@ reward_f1_zs_type5,adapt_water,adapt_food,policy_lag_mean,episodes_skipped,learn
             .contains("zero-shot reward F1 states=255 "),
         "no zero-shot F1 on the 191 + 64 final states"
     );
-    assert!(!m[2][col("adapt_water")].is_empty());
     let wall: Vec<f64> = m[1..]
         .iter()
         .map(|r| r[col("wall_seconds")].parse().unwrap())

@@ -91,15 +91,7 @@ pub struct F1Summary {
     pub by_type: [f64; 5],
 }
 
-/// Plain mean, NaN for no values.
-pub fn mean(v: impl Iterator<Item = f64>) -> f64 {
-    let (mut s, mut k) = (0.0, 0usize);
-    for x in v {
-        s += x;
-        k += 1;
-    }
-    if k == 0 { f64::NAN } else { s / k as f64 }
-}
+pub use imagine_env::evaluation::mean;
 
 /// Means of the defined per-goal F1s, by catalog split and test type.
 pub fn summarise(per_goal: &[GoalF1]) -> F1Summary {

@@ -1,8 +1,8 @@
-//! Deterministic evaluation of a goal-conditioned policy: for each goal, episodes with the
-//! social partner's scene organisation, no exploration noise, and the oracle on the final state
-//! (spec §9). Episodes run in lock-step batches (one batched policy call per step) spread over
-//! all cores; each episode's scene depends only on (seed, goal, repetition), so results do not
-//! depend on the thread count.
+//! Deterministic evaluation of a goal-conditioned policy from the command line: the
+//! evaluation of `imagine_env::evaluation` (the learner's: the same jobs, scene seeds,
+//! batches of episodes and success rates), with the episodes of each actor's share spread over
+//! all cores. Given a run's config and checkpoint it reproduces the SR and adaptation columns
+//! of the epoch row that checkpoint closes (docs/evaluation.md).
 
 use std::collections::BTreeMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
@@ -10,11 +10,9 @@ use std::time::Instant;
 
 use rayon::prelude::*;
 
-use imagine_env::grammar::{Split, catalog};
-use imagine_env::playground::{EPISODE_STEPS, N_OBJECTS, Obs, Playground, STATE_DIM};
-use imagine_env::rng::Rng;
-use imagine_env::rollout::{EpisodeSpec, run_batch};
-use imagine_env::social_partner::{is_plant_growing_goal, oracle_success, organise_scene};
+use imagine_env::evaluation::{self as eval, CHUNK, Outcome, PREDICATES};
+use imagine_env::grammar::{DescrId, catalog};
+use imagine_env::playground::{OBS_DIM, Obs};
 
 /// A deterministic goal-conditioned policy that acts on batches.
 pub trait Policy: Sync {
@@ -32,10 +30,13 @@ pub struct EvalConfig {
     pub train_episodes: usize,
     /// Episodes per test goal (paper: 30).
     pub test_episodes: usize,
-    /// Seed of the scenes.
+    /// The run seed the scene seeds derive from.
     pub seed: u64,
-    /// Episodes stepped together in one batched policy call.
-    pub batch: usize,
+    /// The epoch the scene seeds derive from.
+    pub epoch: u64,
+    /// How many actors share the episodes (each actor's share is stepped [`CHUNK`] episodes
+    /// at a time, so this fixes which episodes one policy call steps together).
+    pub actors: u32,
     /// Show a progress bar on stderr.
     pub progress: bool,
 }
@@ -46,18 +47,11 @@ impl Default for EvalConfig {
             train_episodes: 10,
             test_episodes: 30,
             seed: 0,
-            batch: 64,
+            epoch: 0,
+            actors: 1,
             progress: false,
         }
     }
-}
-
-/// What happened in one evaluation episode.
-#[derive(Clone, Copy, Debug, Default)]
-struct Outcome {
-    success: bool,
-    water_touched_target: bool,
-    food_touched_target: bool,
 }
 
 /// Results of an evaluation.
@@ -73,22 +67,19 @@ pub struct EvalReport {
     pub sr_test_by_type: BTreeMap<String, f64>,
     /// Success rate of every evaluated goal.
     pub per_goal: BTreeMap<String, f64>,
-    /// Behavioural adaptation on plant-growing **test** goals (the paper's figure): fraction of
-    /// episodes where water (food) touched the target at some step.
-    pub adaptation: Adaptation,
-    /// The same on the type-5 test goals only (the 44 predicate-dynamics goals; leaves out the
-    /// 4 "Grow … flower" goals of type 2, which the agent does not recognise).
-    pub adaptation_type5: Adaptation,
+    /// Behavioural adaptation on the type-5 plant-growing test goals (the metrics row's
+    /// `adapt_water`, `adapt_food`); absent without test goals.
+    pub adaptation: Option<Adaptation>,
     /// Episodes run.
     pub episodes: usize,
     /// Throughput.
     pub episodes_per_second: f64,
 }
 
-/// Water vs food use on plant-growing goals (paper's behavioural adaptation figure).
+/// Water vs food use on the adaptation goals (paper's behavioural adaptation figure).
 #[derive(Clone, Debug, Default, serde::Serialize)]
 pub struct Adaptation {
-    /// Plant-growing episodes counted.
+    /// Episodes counted.
     pub episodes: usize,
     /// Fraction where water touched the target.
     pub water: f64,
@@ -96,118 +87,69 @@ pub struct Adaptation {
     pub food: f64,
 }
 
-/// The scene of evaluation episode `rep` of the goal at index `goal_index` of the evaluated
-/// goal list (SP scene organisation; depends only on seed, index and repetition).
-pub fn episode_scene(
-    goal: &str,
-    seed: u64,
-    goal_index: usize,
-    rep: usize,
-) -> [imagine_env::playground::Object; N_OBJECTS] {
-    let mut rng = Rng::derive(seed, (goal_index as u64) << 20 | rep as u64);
-    organise_scene(goal, &mut rng)
-}
-
 /// The goal list [`evaluate`] runs: the train goals, then the test goals (catalog order).
 pub fn evaluation_goals() -> Vec<&'static str> {
     let c = catalog();
-    c.ids(Split::Train)
-        .chain(c.ids(Split::Test))
-        .map(|id| c.text(id))
+    eval::goal_list(true, true, 1, 1)
+        .into_iter()
+        .map(|(id, _)| c.text(id))
         .collect()
 }
 
 /// One recorded deterministic evaluation episode.
 #[derive(Clone, Debug)]
 pub struct RecordedEpisode {
-    /// o_0 … o_50.
+    /// o_0 … o_50 (stepped in f64, recorded in f32 as the actors publish them).
     pub observations: Vec<Obs>,
     /// The oracle's verdict on the final state.
     pub success: bool,
 }
 
-/// Replay evaluation episode `rep` of `goal` exactly as [`evaluate`] runs it with `seed` (the
-/// same scene and actions, when `evaluate` ran the goal's episode `rep`). A goal outside the
-/// train/test sets gets a scene stream of its own.
+/// Replay evaluation episode `rep` of `goal` exactly as [`evaluate`] runs it with `seed`
+/// (epoch 0, every train and test goal). An extra goal gets the stream of an index after them.
 pub fn record_episode(policy: &dyn Policy, goal: &str, seed: u64, rep: usize) -> RecordedEpisode {
-    let index = evaluation_goals()
-        .iter()
-        .position(|g| *g == goal)
-        .unwrap_or(usize::MAX >> 20);
-    let mut w = Playground::new(episode_scene(goal, seed, index, rep));
+    let c = catalog();
+    let mut goals = eval::goal_list(true, true, rep + 1, rep + 1);
+    let id = c.id(goal).expect("a catalogue goal");
+    let index = goals.iter().position(|g| g.0 == id).unwrap_or_else(|| {
+        goals.push((id, rep + 1));
+        goals.len() - 1
+    });
+    let before: usize = goals[..index].iter().map(|g| g.1).sum();
+    let job = eval::jobs(seed, 0, &goals)[before + rep];
     let emb = policy.embed(&[goal]).concat();
-    let mut observations = vec![*w.initial_observation()];
-    let mut state = vec![0.0f32; STATE_DIM];
-    for _ in 0..EPISODE_STEPS {
-        let obs = w.observation();
-        let init = w.initial_observation();
-        imagine_env::state::write(&obs, init, &mut state, |x| x as f32);
-        let a = policy.act(&state, &emb, 1);
-        w.step([a[0] as f64, a[1] as f64, a[2] as f64]);
-        observations.push(w.observation());
-    }
-    let success = oracle_success(goal, w.initial_observation(), &w.observation())
-        .expect("SP-built scenes are describable");
-    RecordedEpisode {
-        observations,
-        success,
-    }
-}
-
-/// Run `episodes` deterministic episodes of each goal (job = (goal index, repetition)).
-fn run_jobs(
-    policy: &dyn Policy,
-    goals: &[&str],
-    embeddings: &[Vec<f32>],
-    jobs: &[(usize, usize)],
-    cfg: &EvalConfig,
-    done: &AtomicUsize,
-    bar: Option<&indicatif::ProgressBar>,
-) -> Vec<Outcome> {
-    jobs.par_chunks(cfg.batch.max(1))
-        .flat_map_iter(|chunk| {
-            let specs: Vec<EpisodeSpec> = chunk
-                .iter()
-                .map(|&(g, r)| EpisodeSpec {
-                    goal: goals[g],
-                    embedding: &embeddings[g],
-                    scene: episode_scene(goals[g], cfg.seed, g, r),
-                    rng: Rng::new(0),
-                    noise: None,
-                })
-                .collect();
-            let out: Vec<Outcome> = run_batch(specs, |s, g, n| policy.act(s, g, n))
-                .into_iter()
-                .map(|r| Outcome {
-                    success: r.success,
-                    water_touched_target: r.water_touched,
-                    food_touched_target: r.food_touched,
-                })
-                .collect();
-            let d = done.fetch_add(out.len(), Ordering::Relaxed) + out.len();
-            if let Some(b) = bar {
-                b.set_position(d as u64);
+    let mut r = eval::run_episodes(&[(goal, &emb, job.seed)], |s, g, n| policy.act(s, g, n));
+    let r = r.pop().expect("one episode");
+    let observations = r
+        .observations
+        .iter()
+        .map(|o| {
+            let mut out: Obs = [0.0; OBS_DIM];
+            for (a, b) in out.iter_mut().zip(o) {
+                *a = *b as f64;
             }
             out
         })
-        .collect()
+        .collect();
+    RecordedEpisode {
+        observations,
+        success: r.success,
+    }
 }
 
 /// Evaluate a policy on all train goals and all test goals.
 pub fn evaluate(policy: &dyn Policy, cfg: &EvalConfig) -> EvalReport {
-    let c = catalog();
-    let goals = evaluation_goals();
-    let reps: Vec<usize> = goals
-        .iter()
-        .map(|g| match c.id(g).map(|id| c.split(id)) {
-            Some(Split::Train) => cfg.train_episodes,
-            _ => cfg.test_episodes,
-        })
-        .collect();
-    evaluate_goals(policy, &goals, &reps, cfg)
+    evaluate_sets(policy, cfg, true, true)
 }
 
-/// Evaluate a policy on the given goals, `reps[i]` episodes for goal i.
+/// Evaluate a policy on the train goals and/or the test goals (the goal list the learner's
+/// evaluation of the same sets has).
+pub fn evaluate_sets(policy: &dyn Policy, cfg: &EvalConfig, train: bool, test: bool) -> EvalReport {
+    let goals = eval::goal_list(train, test, cfg.train_episodes, cfg.test_episodes);
+    evaluate_ids(policy, &goals, cfg)
+}
+
+/// Evaluate a policy on the given catalogue goals, `reps[i]` episodes for goal i.
 pub fn evaluate_goals(
     policy: &dyn Policy,
     goals: &[&str],
@@ -215,12 +157,26 @@ pub fn evaluate_goals(
     cfg: &EvalConfig,
 ) -> EvalReport {
     let c = catalog();
-    let start = Instant::now();
-    let embeddings = policy.embed(goals);
-    let jobs: Vec<(usize, usize)> = reps
+    let goals: Vec<(DescrId, usize)> = goals
         .iter()
-        .enumerate()
-        .flat_map(|(g, &r)| (0..r).map(move |k| (g, k)))
+        .zip(reps)
+        .map(|(g, &r)| (c.id(g).unwrap_or_else(|| panic!("{g:?}: not a goal")), r))
+        .collect();
+    evaluate_ids(policy, &goals, cfg)
+}
+
+/// The evaluation of `goals`: the jobs, each actor's share in batches of [`CHUNK`] (the
+/// batches run in parallel), then the summary.
+fn evaluate_ids(policy: &dyn Policy, goals: &[(DescrId, usize)], cfg: &EvalConfig) -> EvalReport {
+    let c = catalog();
+    let start = Instant::now();
+    let texts: Vec<&str> = goals.iter().map(|g| c.text(g.0)).collect();
+    let embeddings: BTreeMap<DescrId, Vec<f32>> =
+        goals.iter().map(|g| g.0).zip(policy.embed(&texts)).collect();
+    let jobs = eval::jobs(cfg.seed, cfg.epoch, goals);
+    let batches: Vec<Vec<usize>> = eval::shares(jobs.len(), cfg.actors)
+        .into_iter()
+        .flat_map(|share| share.chunks(CHUNK).map(<[usize]>::to_vec).collect::<Vec<_>>())
         .collect();
     let bar = cfg.progress.then(|| {
         let b = indicatif::ProgressBar::new(jobs.len() as u64);
@@ -233,80 +189,89 @@ pub fn evaluate_goals(
         b
     });
     let done = AtomicUsize::new(0);
-    let outcomes = run_jobs(policy, goals, &embeddings, &jobs, cfg, &done, bar.as_ref());
+    let outcomes: Vec<(usize, Outcome)> = batches
+        .par_iter()
+        .flat_map_iter(|batch| {
+            let episodes: Vec<(&str, &[f32], u64)> = batch
+                .iter()
+                .map(|&k| {
+                    let j = jobs[k];
+                    (c.text(j.goal), embeddings[&j.goal].as_slice(), j.seed)
+                })
+                .collect();
+            let records = eval::run_episodes(&episodes, |s, g, n| policy.act(s, g, n));
+            let d = done.fetch_add(records.len(), Ordering::Relaxed) + records.len();
+            if let Some(b) = &bar {
+                b.set_position(d as u64);
+            }
+            batch
+                .iter()
+                .zip(&records)
+                .map(|(&k, r)| (k, Outcome::from(r)))
+                .collect::<Vec<_>>()
+        })
+        .collect();
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
     let seconds = start.elapsed().as_secs_f64();
-
-    let mut succ = vec![(0usize, 0usize); goals.len()];
-    // (episodes, water, food) on plant-growing test goals [0] and on those of type 5 [1].
-    let mut adapt = [(0usize, 0usize, 0usize); 2];
-    for (&(g, _), o) in jobs.iter().zip(&outcomes) {
-        succ[g].0 += o.success as usize;
-        succ[g].1 += 1;
-        let id = c.id(goals[g]);
-        if !is_plant_growing_goal(goals[g]) || id.map(|id| c.split(id)) != Some(Split::Test) {
-            continue;
-        }
-        let type5 = id.and_then(|id| c.test_type(id)) == Some(5);
-        for k in [0, 1].into_iter().filter(|&k| k == 0 || type5) {
-            adapt[k].0 += 1;
-            adapt[k].1 += o.water_touched_target as usize;
-            adapt[k].2 += o.food_touched_target as usize;
-        }
-    }
-    let adaptation = |(n, w, f): (usize, usize, usize)| Adaptation {
-        episodes: n,
-        water: w as f64 / n.max(1) as f64,
-        food: f as f64 / n.max(1) as f64,
+    let outcomes: Vec<(DescrId, Outcome)> =
+        outcomes.into_iter().map(|(k, o)| (jobs[k].goal, o)).collect();
+    let summary = eval::summarise(&outcomes);
+    let r = &summary.rates;
+    let defined = |v: &[f64], names: &mut dyn Iterator<Item = String>| {
+        names
+            .zip(v)
+            .filter(|(_, x)| !x.is_nan())
+            .map(|(k, x)| (k, *x))
+            .collect::<BTreeMap<String, f64>>()
     };
-    let per_goal: BTreeMap<String, f64> = goals
-        .iter()
-        .zip(&succ)
-        .filter(|(_, s)| s.1 > 0)
-        .map(|(g, s)| (g.to_string(), s.0 as f64 / s.1 as f64))
-        .collect();
-    let mean = |it: &mut dyn Iterator<Item = f64>| {
-        let v: Vec<f64> = it.collect();
-        if v.is_empty() {
-            f64::NAN
-        } else {
-            v.iter().sum::<f64>() / v.len() as f64
-        }
-    };
-    let sr_of = |filter: &dyn Fn(&str) -> bool| {
-        mean(&mut per_goal.iter().filter(|(g, _)| filter(g)).map(|(_, &v)| v))
-    };
-    let split_of = |g: &str| c.id(g).map(|id| c.split(id));
-    let mut by_pred = BTreeMap::new();
-    for p in ["Go", "Grasp", "Grow"] {
-        let v = sr_of(&|g| split_of(g) == Some(Split::Train) && g.split(' ').next() == Some(p));
-        if !v.is_nan() {
-            by_pred.insert(p.to_string(), v);
-        }
-    }
-    let mut by_type = BTreeMap::new();
-    for t in 1..=5u8 {
-        let v = sr_of(&|g| c.id(g).and_then(|id| c.test_type(id)) == Some(t));
-        if !v.is_nan() {
-            by_type.insert(t.to_string(), v);
-        }
-    }
     EvalReport {
-        sr_train: sr_of(&|g| split_of(g) == Some(Split::Train)),
-        sr_test: sr_of(&|g| split_of(g) == Some(Split::Test)),
-        sr_train_by_predicate: by_pred,
-        sr_test_by_type: by_type,
-        per_goal,
-        adaptation: adaptation(adapt[0]),
-        adaptation_type5: adaptation(adapt[1]),
+        sr_train: r.train,
+        sr_test: r.test,
+        sr_train_by_predicate: defined(
+            &r.by_predicate,
+            &mut PREDICATES.iter().map(|p| p.to_string()),
+        ),
+        sr_test_by_type: defined(&r.by_type, &mut (1..=5).map(|t: u8| t.to_string())),
+        per_goal: r
+            .per_goal
+            .iter()
+            .map(|(g, (s, n))| (c.text(*g).to_string(), *s as f64 / *n as f64))
+            .collect(),
+        adaptation: summary.adaptation.map(|a| Adaptation {
+            episodes: a.episodes,
+            water: a.water,
+            food: a.food,
+        }),
         episodes: jobs.len(),
         episodes_per_second: jobs.len() as f64 / seconds,
     }
 }
 
 impl EvalReport {
+    /// The columns of a metrics row (`metrics/epochs.csv`) this evaluation measures, by
+    /// column name (NaN where the row has an empty cell).
+    pub fn row(&self) -> Vec<(String, f64)> {
+        let nan = f64::NAN;
+        let get = |m: &BTreeMap<String, f64>, k: &str| m.get(k).copied().unwrap_or(nan);
+        let mut out = vec![
+            ("sr_train".to_string(), self.sr_train),
+            ("sr_test".to_string(), self.sr_test),
+        ];
+        for t in 1..=5 {
+            out.push((format!("sr_test_type{t}"), get(&self.sr_test_by_type, &t.to_string())));
+        }
+        for p in PREDICATES {
+            let v = get(&self.sr_train_by_predicate, p);
+            out.push((format!("sr_train_{}", p.to_lowercase()), v));
+        }
+        let a = self.adaptation.as_ref();
+        out.push(("adapt_water".into(), a.map_or(nan, |a| a.water)));
+        out.push(("adapt_food".into(), a.map_or(nan, |a| a.food)));
+        out
+    }
+
     /// A human-readable table: SR by predicate, by type, and the goals that failed most.
     pub fn table(&self) -> String {
         let mut s = String::new();
@@ -331,18 +296,13 @@ impl EvalReport {
             s += &format!("  {k}: {}", f(*v));
         }
         s += "\n";
-        for (name, a) in [
-            ("test", &self.adaptation),
-            ("type-5 test", &self.adaptation_type5),
-        ] {
-            if a.episodes > 0 {
-                s += &format!(
-                    "plant-growing {name} goals: water touched the target in {:.1}% of {} episodes, food in {:.1}%\n",
-                    100.0 * a.water,
-                    a.episodes,
-                    100.0 * a.food
-                );
-            }
+        if let Some(a) = &self.adaptation {
+            s += &format!(
+                "type-5 plant-growing test goals: water touched the target in {:.1}% of {} episodes, food in {:.1}%\n",
+                100.0 * a.water,
+                a.episodes,
+                100.0 * a.food
+            );
         }
         let mut failures: Vec<(&String, &f64)> =
             self.per_goal.iter().filter(|(_, v)| **v < 1.0).collect();
@@ -368,6 +328,8 @@ impl EvalReport {
 mod tests {
     use super::*;
     use imagine_common::nets::EMBED_DIM;
+    use imagine_env::playground::STATE_DIM;
+    use imagine_env::social_partner::is_plant_growing_goal;
 
     /// Heads for the zone its goal names; embeds a goal as the target point.
     struct GoScript;
@@ -415,15 +377,22 @@ mod tests {
         assert!(r.sr_train_by_predicate["Grasp"] < 0.05);
         assert_eq!(r.episodes, 191 * 2 + 64);
         assert_eq!(r.per_goal.len(), 255);
-        // Batch independence: the same scenes give the same outcomes.
+        // Shares independence: the same scenes give the same outcomes whichever actor's
+        // batch steps them (this policy treats rows independently).
         let r2 = evaluate(
             &GoScript,
             &EvalConfig {
-                batch: 7,
+                actors: 7,
                 ..cfg.clone()
             },
         );
         assert_eq!(r.per_goal, r2.per_goal);
+        // The row's columns are the report's numbers.
+        let row: BTreeMap<String, f64> = r.row().into_iter().collect();
+        assert_eq!(row["sr_train_go"], 1.0);
+        assert_eq!(row["sr_test"], r.sr_test);
+        assert_eq!(row.len(), 12);
+        assert!(r.adaptation.is_some());
     }
 
     #[test]

@@ -290,6 +290,43 @@ pub fn load_checkpoint_dir(dir: &Path, device: &Device) -> Result<BurnPolicy, Bu
     Ok(BurnPolicy::new(actor, encoder, device.clone()))
 }
 
+/// A run's inference networks as its actors use them: the policy network of the run's
+/// architecture loaded from `actor.bpk` (the bytes the learner broadcasts) and acting through
+/// the actors' call, goals embedded by the checkpoint's encoder.
+pub struct RunPolicy {
+    actor: imagine_common::nets::ActorNet,
+    goals: BurnPolicy,
+}
+
+impl RunPolicy {
+    /// Load `actor.bpk` and the encoder of a run's checkpoint directory (see
+    /// [`load_checkpoint_dir`]) for a policy of architecture `arch`.
+    pub fn load(
+        dir: &Path,
+        arch: imagine_common::config::Architecture,
+        device: &Device,
+    ) -> Result<RunPolicy, BuildError> {
+        let goals = load_checkpoint_dir(dir, device)?;
+        let path = dir.join("actor.bpk");
+        let bytes = std::fs::read(&path).map_err(|e| BuildError::Net(path.clone(), e.into()))?;
+        let actor = arch
+            .policy(device)
+            .load(&bytes)
+            .map_err(|e| BuildError::Net(path, e))?;
+        Ok(RunPolicy { actor, goals })
+    }
+}
+
+impl Policy for RunPolicy {
+    fn embed(&self, goals: &[&str]) -> Vec<Vec<f32>> {
+        self.goals.embed(goals)
+    }
+
+    fn act(&self, states: &[f32], goals: &[f32], _n: usize) -> Vec<f32> {
+        self.actor.act(states, goals, &self.goals.device)
+    }
+}
+
 /// A deterministic [`Policy`] over our burn [`Actor`] and [`LanguageEncoder`]: inference copies
 /// (no autodiff), one batched forward per step.
 #[derive(Debug)]

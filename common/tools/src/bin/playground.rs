@@ -3,11 +3,16 @@
 //!
 //! Bad input prints one line naming the field and exits with code 2.
 
-use std::path::PathBuf;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 
 use burn::prelude::Device;
 use clap::{Parser, Subcommand, ValueEnum};
+use imagine_common::config::{Architecture, Config};
+use imagine_common::metrics::Real;
+use imagine_common::run_dir::{Manifest, RunPaths};
+use imagine_env::evaluation::evaluated_sets;
 use imagine_env::grammar::{Split, catalog};
 use imagine_env::imagination::{
     ImaginationConfig, ImaginationMethod, coverage_precision, imagine_from_train,
@@ -15,8 +20,12 @@ use imagine_env::imagination::{
 use imagine_env::playground::Obs;
 use imagine_env::scenario::{SCENARIO_STEPS, Scenario};
 use imagine_env::social_partner::{Descriptions, describe};
-use imagine_tools::evaluation::{EvalConfig, Policy, evaluate, record_episode};
-use imagine_tools::import::{AuthorsAgent, BurnPolicy, load_checkpoint_dir, save_checkpoint_dir};
+use imagine_tools::evaluation::{
+    EvalConfig, EvalReport, Policy, evaluate, evaluate_sets, record_episode,
+};
+use imagine_tools::import::{
+    AuthorsAgent, BurnPolicy, RunPolicy, load_checkpoint_dir, save_checkpoint_dir,
+};
 use imagine_tools::render::{RenderOptions, render_episode};
 
 #[derive(Parser)]
@@ -78,23 +87,28 @@ enum Command {
         goal: Option<String>,
     },
     /// Evaluate a trained agent: deterministic episodes with the social partner's scene
-    /// organisation on all train and test goals, oracle success on the final state.
+    /// organisation on all train and test goals, oracle success on the final state. With a
+    /// run's checkpoint directory (`runs/<id>/checkpoints`, which has a manifest.json) it is
+    /// the evaluation of the epoch that checkpoint closes, with the run's config (seed, goal
+    /// sets, episodes, actors), and prints that epoch's metrics-row columns as epochs.csv does
+    /// (docs/evaluation.md).
     Evaluate {
         /// The authors' checkpoint directory (safetensors + reference.json).
         #[arg(long)]
         authors_checkpoint: Option<PathBuf>,
-        /// Our checkpoint directory (actor.bpk + encoder.bpk or reward.bpk).
+        /// Our checkpoint directory (actor.bpk + encoder.bpk or reward.bpk), or a run's
+        /// `checkpoints/` directory.
         #[arg(long)]
         checkpoint: Option<PathBuf>,
-        /// Episodes per train goal.
-        #[arg(long, default_value_t = 10)]
-        train_episodes: usize,
-        /// Episodes per test goal.
-        #[arg(long, default_value_t = 30)]
-        test_episodes: usize,
-        /// Seed of the scenes.
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
+        /// Episodes per train goal [default: 10; a run's: its config's].
+        #[arg(long)]
+        train_episodes: Option<usize>,
+        /// Episodes per test goal [default: 30; a run's: its config's].
+        #[arg(long)]
+        test_episodes: Option<usize>,
+        /// Seed of the scenes [default: 0; a run's: its run seed].
+        #[arg(long)]
+        seed: Option<u64>,
         /// Write the report as JSON to this file.
         #[arg(long)]
         json: Option<PathBuf>,
@@ -139,6 +153,70 @@ enum Command {
 
 /// A user error: one line on stderr, exit code 2.
 struct UserError(String);
+
+/// `evaluate --json`: the report, and for a run's checkpoint the epoch it closes and that
+/// epoch's metrics-row cells as epochs.csv writes them.
+#[derive(serde::Serialize)]
+struct JsonReport<'a> {
+    #[serde(flatten)]
+    report: &'a EvalReport,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    epoch: Option<u64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    row: Option<&'a BTreeMap<String, Real>>,
+}
+
+/// A run's checkpoint directory: the run's files, its config and the epoch whose metrics row
+/// the networks in it were evaluated for.
+struct RunCheckpoint {
+    paths: RunPaths,
+    cfg: Config,
+    epoch: u64,
+}
+
+/// `dir` as a run's `checkpoints/` directory (or the run directory itself), `None` when it is
+/// a plain networks directory (no manifest.json). The networks there are the ones the
+/// learner wrote with its last checkpoint; at the end of epoch e (the manifest then says
+/// epoch e + 1, cycle (e + 1) · cycles_per_epoch) they are the policy and encoder epoch e's
+/// evaluation used. A checkpoint inside an epoch (a stopped run) holds networks no row
+/// evaluated, and is refused.
+fn run_checkpoint(dir: &Path) -> Result<Option<RunCheckpoint>, UserError> {
+    let root = if dir.join("manifest.json").is_file() {
+        dir.parent().unwrap_or(Path::new("."))
+    } else if dir.join("checkpoints").join("manifest.json").is_file() {
+        dir
+    } else {
+        return Ok(None);
+    };
+    let paths = RunPaths::new(root);
+    let Some(m) = Manifest::read(&paths).map_err(UserError)? else {
+        return Ok(None);
+    };
+    let cfg = Config::load(&paths.config()).map_err(|e| UserError(e.to_string()))?;
+    let boundary = m.epoch * cfg.run.cycles_per_epoch;
+    if m.epoch == 0 || m.cycle != boundary {
+        return Err(UserError(format!(
+            "{}: the checkpoint is at cycle {} of epoch {} (a stopped run), not at an epoch's \
+             end: its networks were not evaluated by any metrics row (resume the run to the \
+             epoch's end)",
+            paths.manifest().display(),
+            m.cycle,
+            m.epoch
+        )));
+    }
+    if cfg.policy.arch != Architecture::Modular {
+        return Err(UserError(format!(
+            "{}: policy.arch is {:?}; the learner writes the networks of modular policies only",
+            paths.config().display(),
+            cfg.policy.arch
+        )));
+    }
+    Ok(Some(RunCheckpoint {
+        paths,
+        cfg,
+        epoch: m.epoch - 1,
+    }))
+}
 
 fn read(path: &PathBuf) -> Result<String, UserError> {
     std::fs::read_to_string(path).map_err(|e| UserError(format!("{}: {e}", path.display())))
@@ -278,18 +356,74 @@ fn run(cli: Cli) -> Result<(), UserError> {
             quiet,
         } => {
             let device = Device::flex();
-            let policy = load_policy(authors_checkpoint.as_ref(), checkpoint.as_ref(), &device)?;
-            let cfg = EvalConfig {
-                train_episodes,
-                test_episodes,
-                seed,
-                progress: !quiet,
-                ..EvalConfig::default()
+            let run = match (&authors_checkpoint, &checkpoint) {
+                (None, Some(d)) => run_checkpoint(d)?,
+                _ => None,
             };
-            let report = evaluate(&policy as &dyn Policy, &cfg);
+            let (report, run_row) = if let Some(run) = run {
+                for (given, flag) in [
+                    (train_episodes.is_some(), "--train-episodes"),
+                    (test_episodes.is_some(), "--test-episodes"),
+                    (seed.is_some(), "--seed"),
+                ] {
+                    if given {
+                        return Err(UserError(format!(
+                            "{flag}: a run's checkpoint is evaluated with its config ({})",
+                            run.paths.config().display()
+                        )));
+                    }
+                }
+                let dir = run.paths.checkpoints();
+                let policy = RunPolicy::load(&dir, run.cfg.policy.arch, &device)
+                    .map_err(|e| UserError(e.to_string()))?;
+                let (r, e) = (&run.cfg.run, &run.cfg.eval);
+                let cfg = EvalConfig {
+                    train_episodes: e.train_episodes,
+                    test_episodes: e.test_episodes,
+                    seed: r.seed,
+                    epoch: run.epoch,
+                    actors: r.actors as u32,
+                    progress: !quiet,
+                };
+                let (train, test) =
+                    evaluated_sets(run.epoch, r.epochs, e.train_every, e.test_every);
+                let report = evaluate_sets(&policy, &cfg, train, test);
+                (report, Some(run.epoch))
+            } else {
+                let policy =
+                    load_policy(authors_checkpoint.as_ref(), checkpoint.as_ref(), &device)?;
+                let cfg = EvalConfig {
+                    train_episodes: train_episodes.unwrap_or(10),
+                    test_episodes: test_episodes.unwrap_or(30),
+                    seed: seed.unwrap_or(0),
+                    progress: !quiet,
+                    ..EvalConfig::default()
+                };
+                (evaluate(&policy as &dyn Policy, &cfg), None)
+            };
             print!("{}", report.table());
+            // The row's cells as epochs.csv writes them (Real: 6 decimals, NaN empty).
+            let row: BTreeMap<String, Real> =
+                report.row().into_iter().map(|(k, v)| (k, Real(v))).collect();
+            if let Some(epoch) = run_row {
+                let mut names = vec!["epoch".to_string()];
+                let mut cells = vec![epoch.to_string()];
+                for (k, _) in report.row() {
+                    let cell = serde_json::to_value(row[&k]).expect("a cell");
+                    cells.push(cell.as_str().unwrap_or_default().to_string());
+                    names.push(k);
+                }
+                println!("epoch {epoch}: the columns of its metrics/epochs.csv row");
+                println!("{}", names.join(","));
+                println!("{}", cells.join(","));
+            }
             if let Some(path) = json {
-                let text = serde_json::to_string_pretty(&report).expect("serialisable report");
+                let out = JsonReport {
+                    report: &report,
+                    epoch: run_row,
+                    row: run_row.map(|_| &row),
+                };
+                let text = serde_json::to_string_pretty(&out).expect("serialisable report");
                 std::fs::write(&path, text + "\n")
                     .map_err(|e| UserError(format!("{}: {e}", path.display())))?;
                 println!("wrote {}", path.display());
