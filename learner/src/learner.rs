@@ -395,7 +395,10 @@ mod tests {
         assert!(!order.check(&status(49, 2), Some(2)));
         assert!(order.check(&status(49, 2), Some(3)));
         assert!(!order.check(&status(50, 3), Some(3)));
-        assert!(!order.check(&status(51, 4), Some(3)), "a status ahead of the model");
+        assert!(
+            !order.check(&status(51, 4), Some(3)),
+            "a status ahead of the model"
+        );
         assert!(order.check(&status(49, 2), Some(3)));
         assert_eq!(order.stale, 2);
     }

@@ -83,7 +83,10 @@ fn playground_evaluate_reproduces_the_checkpoints_epoch_row() {
     let o = playground(&["--seed", "3"], &ck);
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("--seed: a run's checkpoint is evaluated with its config"), "{err}");
+    assert!(
+        err.contains("--seed: a run's checkpoint is evaluated with its config"),
+        "{err}"
+    );
 
     // A checkpoint inside an epoch (what a stopped run leaves) holds networks no row
     // evaluated: refused with one line naming the manifest.

@@ -59,7 +59,10 @@ reward_f1_zs_type5,adapt_water,adapt_food,policy_lag_mean,episodes_skipped,learn
     // checkpoints) and at the last epoch (2), so the test-set measures are in those rows only.
     assert_eq!(m[1][col("imagination_active")], "0");
     assert_eq!(m[3][col("imagination_active")], "1");
-    assert!(!m[1][col("adapt_water")].is_empty(), "epoch 0 evaluates the test goals");
+    assert!(
+        !m[1][col("adapt_water")].is_empty(),
+        "epoch 0 evaluates the test goals"
+    );
     assert!(m[2][col("reward_f1_zs_test")].is_empty());
     assert!(m[2][col("adapt_water")].is_empty());
     assert!(m[2][col("sr_test")].is_empty());

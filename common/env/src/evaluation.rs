@@ -191,11 +191,7 @@ impl SuccessRates {
             .collect();
         let by_predicate = PREDICATES
             .iter()
-            .map(|p| {
-                sr(&|g| {
-                    c.split(g) == Split::Train && c.text(g).split(' ').next() == Some(*p)
-                })
-            })
+            .map(|p| sr(&|g| c.split(g) == Split::Train && c.text(g).split(' ').next() == Some(*p)))
             .collect();
         SuccessRates {
             per_goal,

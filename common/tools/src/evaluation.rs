@@ -171,12 +171,20 @@ fn evaluate_ids(policy: &dyn Policy, goals: &[(DescrId, usize)], cfg: &EvalConfi
     let c = catalog();
     let start = Instant::now();
     let texts: Vec<&str> = goals.iter().map(|g| c.text(g.0)).collect();
-    let embeddings: BTreeMap<DescrId, Vec<f32>> =
-        goals.iter().map(|g| g.0).zip(policy.embed(&texts)).collect();
+    let embeddings: BTreeMap<DescrId, Vec<f32>> = goals
+        .iter()
+        .map(|g| g.0)
+        .zip(policy.embed(&texts))
+        .collect();
     let jobs = eval::jobs(cfg.seed, cfg.epoch, goals);
     let batches: Vec<Vec<usize>> = eval::shares(jobs.len(), cfg.actors)
         .into_iter()
-        .flat_map(|share| share.chunks(CHUNK).map(<[usize]>::to_vec).collect::<Vec<_>>())
+        .flat_map(|share| {
+            share
+                .chunks(CHUNK)
+                .map(<[usize]>::to_vec)
+                .collect::<Vec<_>>()
+        })
         .collect();
     let bar = cfg.progress.then(|| {
         let b = indicatif::ProgressBar::new(jobs.len() as u64);
@@ -215,8 +223,10 @@ fn evaluate_ids(policy: &dyn Policy, goals: &[(DescrId, usize)], cfg: &EvalConfi
         b.finish_and_clear();
     }
     let seconds = start.elapsed().as_secs_f64();
-    let outcomes: Vec<(DescrId, Outcome)> =
-        outcomes.into_iter().map(|(k, o)| (jobs[k].goal, o)).collect();
+    let outcomes: Vec<(DescrId, Outcome)> = outcomes
+        .into_iter()
+        .map(|(k, o)| (jobs[k].goal, o))
+        .collect();
     let summary = eval::summarise(&outcomes);
     let r = &summary.rates;
     let defined = |v: &[f64], names: &mut dyn Iterator<Item = String>| {
@@ -260,7 +270,10 @@ impl EvalReport {
             ("sr_test".to_string(), self.sr_test),
         ];
         for t in 1..=5 {
-            out.push((format!("sr_test_type{t}"), get(&self.sr_test_by_type, &t.to_string())));
+            out.push((
+                format!("sr_test_type{t}"),
+                get(&self.sr_test_by_type, &t.to_string()),
+            ));
         }
         for p in PREDICATES {
             let v = get(&self.sr_train_by_predicate, p);

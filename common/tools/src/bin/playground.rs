@@ -403,8 +403,11 @@ fn run(cli: Cli) -> Result<(), UserError> {
             };
             print!("{}", report.table());
             // The row's cells as epochs.csv writes them (Real: 6 decimals, NaN empty).
-            let row: BTreeMap<String, Real> =
-                report.row().into_iter().map(|(k, v)| (k, Real(v))).collect();
+            let row: BTreeMap<String, Real> = report
+                .row()
+                .into_iter()
+                .map(|(k, v)| (k, Real(v)))
+                .collect();
             if let Some(epoch) = run_row {
                 let mut names = vec!["epoch".to_string()];
                 let mut cells = vec![epoch.to_string()];
