@@ -33,12 +33,13 @@ fn playground(args: &[&str], checkpoint: &Path) -> Output {
         .expect("playground runs")
 }
 
-#[test]
-fn playground_evaluate_reproduces_the_checkpoints_epoch_row() {
-    let run = format!("e2e-eval-{}", std::process::id());
-    let out = launch(&run, &["--preset", "smoke", "--actors", "2"]);
+/// Launch a run, evaluate its checkpoint with `playground evaluate`, and check that the
+/// checkpoint closes epoch `last` and that the 12 cells equal that row's, in the JSON report
+/// and on stdout. Returns the run directory.
+fn reproduces_the_last_row(run: &str, args: &[&str], last: usize) -> std::path::PathBuf {
+    let out = launch(run, args);
     assert!(out.status.success(), "run failed: {}", out.stderr);
-    let d = &out.dir;
+    let d = out.dir;
     let ck = d.join("checkpoints");
     let json = d.join("eval.json");
     let o = playground(&["--json", json.to_str().unwrap()], &ck);
@@ -49,14 +50,15 @@ fn playground_evaluate_reproduces_the_checkpoints_epoch_row() {
         String::from_utf8_lossy(&o.stderr)
     );
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(&json).unwrap()).unwrap();
-    // The smoke run has 3 epochs: its checkpoint closes epoch 2, the last, which evaluates
-    // the train and the test goals once each (1 episode per goal).
-    assert_eq!(report["epoch"], 2, "{report}");
+    // The last epoch evaluates the train and the test goals once each (smoke: 1 episode per
+    // goal).
+    assert_eq!(report["epoch"], last, "{report}");
     assert_eq!(report["episodes"], 191 + 64);
-    let m = metrics(d);
+    let m = metrics(&d);
+    assert_eq!(m.len(), last + 2, "header + {} epochs", last + 1);
     let col = |name: &str| m[0].iter().position(|h| h == name).unwrap();
-    let row = &m[3];
-    assert_eq!(row[col("epoch")], "2");
+    let row = &m[last + 1];
+    assert_eq!(row[col("epoch")], last.to_string());
     for c in COLUMNS {
         let printed = report["row"][c]
             .as_str()
@@ -71,6 +73,7 @@ fn playground_evaluate_reproduces_the_checkpoints_epoch_row() {
         .unwrap_or_else(|| panic!("no row header in {stdout}"));
     let names: Vec<&str> = lines[at].split(',').collect();
     let cells: Vec<&str> = lines[at + 1].split(',').collect();
+    assert_eq!(names.len(), 1 + COLUMNS.len(), "{}", lines[at]);
     for (n, v) in names.iter().zip(&cells) {
         assert_eq!(*v, row[col(n)], "{n} on stdout");
     }
@@ -78,6 +81,14 @@ fn playground_evaluate_reproduces_the_checkpoints_epoch_row() {
     for c in ["sr_train", "sr_test", "adapt_water"] {
         assert!(!row[col(c)].is_empty(), "{c} empty in the row");
     }
+    d
+}
+
+#[test]
+fn playground_evaluate_reproduces_the_checkpoints_epoch_row() {
+    let run = format!("e2e-eval-{}", std::process::id());
+    let d = reproduces_the_last_row(&run, &["--preset", "smoke", "--actors", "2"], 2);
+    let ck = d.join("checkpoints");
 
     // The run's config fixes the evaluation: overriding it is refused.
     let o = playground(&["--seed", "3"], &ck);
@@ -108,6 +119,24 @@ fn playground_evaluate_reproduces_the_checkpoints_epoch_row() {
         err.contains("manifest.json: the checkpoint is at cycle 5 of epoch 3"),
         "{err}"
     );
+    assert_nothing_left(&run);
+    let _ = std::fs::remove_dir_all(d);
+}
+
+/// Free-running with 3 actors (other shares of the jobs, other batches): the same holds.
+#[test]
+fn playground_evaluate_reproduces_a_free_running_row() {
+    let run = format!("e2e-eval-free-{}", std::process::id());
+    let args = [
+        "--preset",
+        "smoke",
+        "--actors",
+        "3",
+        "--epochs",
+        "4",
+        "--free-running",
+    ];
+    let d = reproduces_the_last_row(&run, &args, 3);
     assert_nothing_left(&run);
     let _ = std::fs::remove_dir_all(d);
 }
