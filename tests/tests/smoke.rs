@@ -137,6 +137,49 @@ f1_type4,f1_type5,epochs_trained,best_epoch,seconds"
         learner.contains("grad_shards=1"),
         "the host kernels run the preset's one pass over each update's batch"
     );
+    // The last lines: the final rates and wall time of epochs.csv, then the commands to run
+    // next, which must work as printed.
+    let tail: Vec<&str> = out.stderr.lines().rev().take(4).collect();
+    let [render, report, rates, finished] = tail[..] else {
+        panic!("fewer than 4 lines: {}", out.stderr)
+    };
+    assert!(
+        finished.starts_with(&format!("run {run} finished: metrics in ")),
+        "{}",
+        out.stderr
+    );
+    let num = |c: &str| m[3][col(c)].parse::<f64>().unwrap();
+    let (sr_train, sr_test) = (num("sr_train"), num("sr_test"));
+    assert!(
+        rates.starts_with(&format!(
+            "  epoch 2: SR_train {sr_train:.3}, SR_test {sr_test:.3}; wall time "
+        )),
+        "{rates}"
+    );
+    if wall[2] < 59.9 {
+        assert!(rates.ends_with(&format!(" {:.1} s", wall[2])), "{rates}");
+    }
+    let words: Vec<&str> = report.split_whitespace().collect();
+    assert_eq!(words.len(), 3, "{report}");
+    assert_eq!(words[0], "next:", "{report}");
+    assert!(words[1].ends_with("deploy/report"), "{report}");
+    let st = std::process::Command::new(words[1])
+        .arg(words[2])
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success(), "{report}");
+    assert!(d.join("report.md").exists(), "{report}");
+    let (bin, rest) = render.trim().split_once(" render --checkpoint ").unwrap();
+    let (ckpt, rest) = rest.split_once(" --goal \"").unwrap();
+    let (goal, watch) = rest.split_once("\" --out ").unwrap();
+    let st = std::process::Command::new(bin)
+        .args(["render", "--checkpoint", ckpt, "--goal", goal, "--out", watch])
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(st.success(), "{render}");
+    assert!(std::path::Path::new(watch).join("episode.gif").exists(), "{render}");
     // Nothing left behind.
     assert_nothing_left(&run);
     let _ = std::fs::remove_dir_all(d);

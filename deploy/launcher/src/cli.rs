@@ -64,8 +64,9 @@ pub struct Args {
     /// Seconds the learner gets to checkpoint and exit after SIGTERM, SIGINT, SIGHUP or SIGQUIT.
     #[arg(long, value_name = "SECONDS", default_value_t = 120.0, value_parser = parse_seconds)]
     pub stop_grace: f64,
-    /// Handled by run_local.sh (skip the build); accepted here so a direct call does not fail.
-    #[arg(long, hide = true)]
+    /// Skip the build and run the binaries already in target/release (run_local.sh acts on it;
+    /// the launcher itself never builds).
+    #[arg(long)]
     pub no_build: bool,
     /// Where the role binaries and imagine-config are (default: next to this binary, or
     /// $IMAGINE_BIN_DIR).

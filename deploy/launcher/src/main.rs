@@ -12,6 +12,7 @@ mod log;
 mod progress;
 mod roles;
 mod signals;
+mod summary;
 mod supervise;
 
 use std::io::Write;
@@ -139,7 +140,16 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
     };
     let outcome = Supervisor::new(&plan, log, signals).run();
     clean_after(&run, &ipc, log);
-    log.last(&last_line(&outcome, &run, args, settings.epochs));
+    let mut last = last_line(&outcome, &run, args, settings.epochs);
+    if matches!(outcome, Outcome::Finished) {
+        // What a user reads at the end: the final rates and what to run next.
+        let report = env.repo.join("deploy/report");
+        for line in summary::lines(&run.dir, &report, &env.bin_dir.join("playground")) {
+            last.push('\n');
+            last.push_str(&line);
+        }
+    }
+    log.last(&last);
     Ok(outcome.code())
 }
 

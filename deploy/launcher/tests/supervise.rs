@@ -348,11 +348,14 @@ learner and the reward-trainer from their checkpoints in 2 s"
     );
     assert_eq!(f.starts("learner-0"), 3);
     assert_eq!(f.launched("reward-trainer"), 3);
-    let line = last_line(&out);
+    // The finished line, then the indented lines of the final figures and the next commands.
+    let err = stderr(&out);
+    let line = err.lines().rev().find(|l| !l.starts_with("  ")).unwrap();
     assert!(
         line.starts_with(&format!("run {} finished: metrics in ", f.id)),
-        "{line}"
+        "{err}"
     );
+    assert!(last_line(&out).contains(" render --checkpoint "), "{err}");
     // At the end the others got SIGTERM (the actors had long set their traps; the last
     // reward-trainer may not have, so only its stop is checked).
     let ev = f.events();
