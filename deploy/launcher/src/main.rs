@@ -144,7 +144,15 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
     if matches!(outcome, Outcome::Finished) {
         // What a user reads at the end: the final rates and what to run next.
         let report = env.repo.join("deploy/report");
-        for line in summary::lines(&run.dir, &report, &env.bin_dir.join("playground")) {
+        // The binaries as the user knows them (target/release/), not where a symlinked target
+        // directory resolves to.
+        let usual = env.repo.join("target/release");
+        let bin_dir = if usual.canonicalize().ok() == env.bin_dir.canonicalize().ok() {
+            usual
+        } else {
+            env.bin_dir.clone()
+        };
+        for line in summary::lines(&run.dir, &report, &bin_dir.join("playground")) {
             last.push('\n');
             last.push_str(&line);
         }
