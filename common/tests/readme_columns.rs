@@ -1,16 +1,16 @@
-//! The README's table of `epochs.csv` columns lists exactly the columns the learner writes, in
+//! The table of `epochs.csv` columns in docs/metrics.md lists exactly the columns the learner writes, in
 //! file order (the columns come from `EpochRow`; `sr_test_type1…5` stands for five columns).
 
 use imagine_common::metrics::EpochRow;
 use imagine_common::metrics::rows::header_of;
 
-/// The column names of the first cells of the README's `epochs.csv` table.
+/// The column names of the first cells of the `epochs.csv` table of docs/metrics.md.
 fn readme_columns() -> Vec<String> {
-    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../README.md");
-    let text = std::fs::read_to_string(path).expect("README.md beside the workspace");
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../docs/metrics.md");
+    let text = std::fs::read_to_string(path).expect("docs/metrics.md beside the workspace");
     let start = text
         .find("**`runs/<id>/metrics/epochs.csv`**")
-        .expect("the README has the epochs.csv section");
+        .expect("docs/metrics.md has the epochs.csv section");
     let mut names = Vec::new();
     for line in text[start..].lines().skip(1) {
         if line.trim().is_empty() && !names.is_empty() {
