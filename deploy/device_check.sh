@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The device check: measure in one go, on the machine at hand, what README "Compute" tabulates —
+# The device check: measure in one go, on the machine at hand, what docs/compute.md describes and docs/results.md records —
 # the GPU parity tests, the DDPG update, hindsight scoring and reward-training benches on the
 # device, seconds per lock-step cycle (`--preset cycle-timing`), the CPU update at 1…N threads
 # (one pass against gradient shards) and PyTorch at the same thread counts and on CUDA.
@@ -8,7 +8,7 @@
 #       Build the release binaries with --features wgpu (roles, launcher, parity tests, benches,
 #       matmul probe) and collect them, stripped, in target/device-kit/ with the PyTorch
 #       baseline and Debian's libvulkan1 package, then archive it as target/device-kit.tar.xz
-#       (≈ 47 MB): a kit to copy to a machine without cargo. --no-archive: the folder only (to
+#       (its size: docs/results.md#device-check-2026-12-16): a kit to copy to a machine without cargo. --no-archive: the folder only (to
 #       run the check here; the archive takes minutes).
 #   deploy/device_check.sh run [--device D] [--out DIR] [--budget SECONDS] [--quick]
 #                              [--phases LIST]
@@ -102,8 +102,8 @@ EOF
     return
   fi
   # One archive to carry: the binaries share most of their code (burn, cubecl, wgpu), so a
-  # dictionary larger than one binary stores it about once (≈ 620 MB → ≈ 47 MB; minutes on two
-  # cores). xz, since every Linux has it or Python's lzma to read it.
+  # dictionary larger than one binary stores it about once (the sizes and the time it took:
+  # docs/results.md#device-check-2026-12-16). xz, since every Linux has it or Python's lzma to read it.
   echo "compressing the kit ($(du -sh "$kit" | cut -f1))…" >&2
   tar -C "$kit" -cf - MANIFEST.txt bin bench deb |
     xz -T1 --lzma2=preset=6,dict=1GiB >"$kit.tar.xz.part" || die "compressing the kit failed"

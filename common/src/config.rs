@@ -104,8 +104,9 @@ impl RunConfig {
 
 /// How long each wait for a peer may take: `run.peer_timeout_seconds` plus a generous bound on
 /// the peer's work for that wait, from the config's sizes and per-unit costs about 10× those
-/// measured on the 2-core development machine (a reward batch of 512 goals 25 ms, an evaluation
-/// episode 2 ms, a DDPG update of 6 × 256 transitions 0.2 s).
+/// measured on the 2-core development machines (a reward batch of 512 goals 25 ms, an evaluation
+/// episode 2 ms, a DDPG update of 6 × 256 transitions 0.2 s: docs/results.md#small-timings,
+/// #compute-2026-12-15 and the 2026-12-24 entries).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Deadlines {
     /// A cycle's episodes or the reward-trainer's report of a cycle (ms of work: the floor).
@@ -542,17 +543,19 @@ pub struct LearnerConfig {
     /// software adapter, e.g. Mesa's lavapipe: for tests). The actors always run on the CPU.
     pub device: String,
     /// On the CPU, compute the MA update with the host kernels (`learner/src/ddpg/host.rs`:
-    /// the same function as burn autodiff up to float rounding, ≈ 1.25× faster; ours). Default
-    /// true; false gives burn autodiff, the reference (over 20 paired `learn-go` seeds the two
-    /// reached the learning check equally fast, README "Learning"). No effect on other
+    /// the same function as burn autodiff up to float rounding and faster,
+    /// docs/results.md#ddpg-update-2026-12-15; ours). Default true; false gives burn autodiff,
+    /// the reference (over 20 paired `learn-go` seeds the two reached the learning check
+    /// equally fast, docs/results.md#learning-2026-12-15). No effect on other
     /// devices or for FA.
     pub host_kernels: bool,
     /// With the host kernels: each update's transitions split into this many consecutive
     /// shards whose gradients are computed in parallel (one core each, as many at once as the
     /// learner has cores) and added in shard order. Default 6: one logical worker's
     /// transitions per shard, as the authors' 6 MPI workers each computed and then summed
-    /// theirs; 4–10 % faster than one pass in the 2-core learner on 2026-12-16 (README "The
-    /// DDPG update"). 1: one pass over the batch with the two sides as two concurrent steps
+    /// theirs; faster than one pass at the paper's batch in the 2-core learner
+    /// (docs/results.md#gradient-shards-2026-12-16). 1: one pass over the batch with the two
+    /// sides as two concurrent steps
     /// (faster for small batches: the shards' fixed costs). The update depends on this value
     /// (float sums in another order) but never on the number of cores.
     pub grad_shards: usize,

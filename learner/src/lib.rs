@@ -54,7 +54,8 @@ pub fn tune_allocator() -> bool {
 /// want, but an epoch's end leaves transients of the replay's size: encoding a checkpoint
 /// takes ≈ 2× its bytes, decoding one on a restart as much. Freed into the heap, their pages
 /// stayed resident: at a full run's replay (0.4 GB) a restored learner held 712 MiB after its
-/// first checkpoint against the original's 436 MiB; trimmed, 439 and 431 MiB. Called after
+/// first checkpoint against the original's 436 MiB; trimmed, 439 and 431 MiB (2026-12-24,
+/// docs/results.md, "Learner memory over a long run"). Called after
 /// each checkpoint write and restore; the next update faults its buffers in again, once.
 pub fn trim_allocator() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
@@ -68,8 +69,9 @@ pub fn trim_allocator() {
 ///
 /// Without gradient shards (`learner.grad_shards = 1`, or burn autodiff) each DDPG update runs
 /// its critic side and its actor step on two OS threads (concurrent steps), both calling gemm
-/// through the global rayon pool. On the 2-core machine a one-thread pool is fastest (182 vs
-/// 205 ms per update of 6 × 256, hindsight unchanged), so the pool gets half the cores. The
+/// through the global rayon pool. On a 2-core machine a one-thread pool was fastest (182 vs
+/// 205 ms per update of 6 × 256 on 2026-12-13's AMD EPYC, hindsight unchanged; docs/ddpg.md §3,
+/// docs/results.md), so the pool gets half the cores. The
 /// sharded host path runs its shards on threads of its own, one per core, each shard's gemm on
 /// its thread. RAYON_NUM_THREADS overrides.
 pub fn gemm_threads() {

@@ -26,7 +26,8 @@ const RUN_DIR: &str = "IMAGINE_MEMORY_TEST_DIR";
 /// Cycles the long-running process does after its first (each with the paper's 50 updates of
 /// 6 × 256 transitions and a checkpoint: one cycle per epoch, the epoch-end path every cycle).
 const CYCLES: u64 = 6;
-/// How long one child may take (the whole test took 82–147 s on the 2-core machine, busy).
+/// How long one child may take (the whole test took 82–147 s on the busy 2-core EPYC of
+/// 2026-12-24; the figures below: docs/results.md, "Learner memory over a long run").
 const CHILD_DEADLINE: Duration = Duration::from_secs(600);
 
 /// What a child measured after each of its cycles (or checkpoints), in MiB: resident memory and

@@ -1,13 +1,10 @@
 //! Learning check: the policy, trained by the full system (actors, learner, reward-trainer over
 //! iceoryx2, with the learned reward function), reaches SR ≥ 0.8 on the 9 Go goals. The run uses
 //! the `learn-go` preset and stops as soon as an epoch's evaluation (3 episodes per train goal)
-//! gets there; it fails if the preset's 60 epochs or 15 minutes run out first. Measured on a
-//! 2-core Intel Xeon with AVX-512 (2026-12-16, a VM with steal time): 0.815 at epoch 26 after
-//! 266 s with the defaults (host kernels, 6 gradient shards, the type block as a row index);
-//! before the row index 17 and 113 s with 6 shards and 36 and 252 s in one pass, 23 and 144 s
-//! with burn autodiff. The run is deterministic for a given seed, build and CPU, so the curve
-//! repeats there; over 15–20 seeds per path the epoch ranged from 11 to 39, README "Learning",
-//! so the epoch budget is the margin.
+//! gets there; it fails if the preset's 60 epochs or 15 minutes run out first. The run is
+//! deterministic for a given seed, build and CPU, so the curve repeats there; over 15–20 seeds
+//! per update path the epoch ranged from 11 to 39, so the epoch budget is the margin (the
+//! measured epochs and seconds: docs/results.md#learning-2026-12-15 and #learning-2026-12-16).
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};

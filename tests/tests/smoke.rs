@@ -126,13 +126,13 @@ f1_type4,f1_type5,epochs_trained,best_epoch,seconds"
         "learner saw reward update 1"
     );
     assert!(learner.contains("training finished epochs=3"));
-    // The host kernels are the CPU default (learner.host_kernels, README "Learning").
+    // The host kernels are the CPU default (learner.host_kernels, docs/networks.md).
     assert!(
         learner.contains("host_kernels=true"),
         "the default DDPG path on the CPU is the host kernels"
     );
-    // … in one pass, as the smoke preset asks (learner.grad_shards, default 6: README "The
-    // DDPG update").
+    // … in one pass, as the smoke preset asks (learner.grad_shards, default 6: docs/networks.md,
+    // "The DDPG update").
     assert!(
         learner.contains("grad_shards=1"),
         "the host kernels run the preset's one pass over each update's batch"

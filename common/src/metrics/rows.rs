@@ -1,5 +1,5 @@
 //! The rows of the metrics files, one serde struct each: the field order is the CSV column
-//! order, the field names are the CSV header (the README's tables are checked against them by
+//! order, the field names are the CSV header (docs/metrics.md's table is checked against them by
 //! a test), and [`EpochRow::scalars`] gives the TensorBoard points. Tools read columns by name.
 //!
 //! Cells: integers as integers; reals ([`Real`]) with 6 decimals, and an empty cell for "not

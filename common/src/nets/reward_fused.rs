@@ -196,9 +196,9 @@ pub(crate) fn blocks(v: &[f32]) -> Vec<[f32; B]> {
 /// Probabilities of every pair, on `threads` threads (this one and `threads − 1` scoped
 /// helpers; 1: this thread only). The pairs go out in chunks of [`CHUNK_PAIRS`] to whichever
 /// thread is free, so a thread that the OS starts late or runs on a busy core delays the call
-/// by about one chunk, not by half the query: with fixed halves, the same call took 15–29 ms
-/// inside the learner (median 20.4) against 14–15 ms alone; with chunks, median 15.4 (the
-/// cause of the delays was not pinned down). Each pair is scored on its own, so the values do
+/// by about one chunk, not by half the query: with fixed halves the call was slower inside the
+/// learner than alone, with chunks it ran at its speed alone (docs/results.md#compute-2026-12-15;
+/// the cause of the delays was not pinned down). Each pair is scored on its own, so the values do
 /// not depend on the split.
 pub(crate) fn score(
     w: &FusedWeights,
@@ -230,7 +230,8 @@ pub(crate) fn score(
     out
 }
 
-/// Pairs per unit of work of [`score`] (≈ 0.7 ms on one core; one update's query of 78,336 pairs has 39).
+/// Pairs per unit of work of [`score`] (one update's query of 78,336 pairs has 39; its time:
+/// docs/results.md#compute-2026-12-15).
 const CHUNK_PAIRS: usize = 2048;
 
 #[cfg(test)]

@@ -31,7 +31,7 @@ struct Cli {
 /// Which sweep: a file, or the same on the command line.
 #[derive(Args, Clone)]
 struct SweepOpts {
-    /// The sweep file (TOML; see README "Sweeps").
+    /// The sweep file (TOML; see docs/sweeps.md).
     file: Option<PathBuf>,
     /// No file: one condition per preset, named after it (e.g. paper,no-imagination).
     #[arg(long, value_name = "A,B,…")]

@@ -11,7 +11,7 @@ use serde::Deserialize;
 
 use crate::error::{Error, IoContext};
 
-/// Cores per run when the sweep does not say (the 2-core machine the README's timings come from).
+/// Cores per run when the sweep does not say (the 2-core machines of docs/results.md).
 pub const DEFAULT_CORES: usize = 2;
 /// Seconds between Slurm's warning SIGTERM and the end of a task's time (`--signal=B:TERM@…`):
 /// the launcher waits up to its stop grace (120 s) for the learner's checkpoint, then 5 s more.

@@ -416,7 +416,8 @@ fn both<A: Send, B>(
 /// process-wide table that only the end of a backward pass sweeps. The host kernels run no
 /// backward pass, so every update left its 20 parameter graphs behind: ≈ 23 kB per update,
 /// 55 MiB per paper epoch of 2,500 updates (issue 21). A backward pass on a one-float tensor
-/// runs that sweep (tens of µs against an update's ≈ 200 ms).
+/// runs that sweep (under 0.1 ms against an update's hundreds: docs/results.md, "Learner
+/// memory over a long run").
 fn free_orphaned_graphs(device: &Device) {
     let probe = Tensor::<1>::zeros([1], device).require_grad();
     drop(probe.sum().backward());
