@@ -174,12 +174,23 @@ f1_type4,f1_type5,epochs_trained,best_epoch,seconds"
     let (ckpt, rest) = rest.split_once(" --goal \"").unwrap();
     let (goal, watch) = rest.split_once("\" --out ").unwrap();
     let st = std::process::Command::new(bin)
-        .args(["render", "--checkpoint", ckpt, "--goal", goal, "--out", watch])
+        .args([
+            "render",
+            "--checkpoint",
+            ckpt,
+            "--goal",
+            goal,
+            "--out",
+            watch,
+        ])
         .stdout(std::process::Stdio::null())
         .status()
         .unwrap();
     assert!(st.success(), "{render}");
-    assert!(std::path::Path::new(watch).join("episode.gif").exists(), "{render}");
+    assert!(
+        std::path::Path::new(watch).join("episode.gif").exists(),
+        "{render}"
+    );
     // Nothing left behind.
     assert_nothing_left(&run);
     let _ = std::fs::remove_dir_all(d);

@@ -180,11 +180,17 @@ mod tests {
         let d = run_with("epoch,sr_train,sr_test,wall_seconds\n0,0.1,,1\n1,0.2x,,2\n");
         let e = read(&d.path().join("metrics/epochs.csv")).unwrap_err();
         assert!(
-            e.ends_with("epochs.csv (row 3): column \"sr_train\": expected a number, found \"0.2x\""),
+            e.ends_with(
+                "epochs.csv (row 3): column \"sr_train\": expected a number, found \"0.2x\""
+            ),
             "{e}"
         );
         // The commands are printed even when the figures cannot be read.
-        let l = lines(d.path(), Path::new("deploy/report"), Path::new("playground"));
+        let l = lines(
+            d.path(),
+            Path::new("deploy/report"),
+            Path::new("playground"),
+        );
         assert!(l[0].starts_with("  final figures unknown: "), "{}", l[0]);
         assert!(l[1].starts_with("  next: deploy/report "), "{}", l[1]);
     }
