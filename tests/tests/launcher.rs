@@ -208,3 +208,34 @@ fn the_launcher_and_the_roles_agree_on_run_ids() {
     }
     assert!(!runs.exists(), "a refused launch made the runs directory");
 }
+
+/// `deploy/run_local.sh --help` describes every option its usage comment names, `--no-build`
+/// (which only the script acts on) included.
+#[test]
+fn the_help_describes_every_option_of_run_local_sh() {
+    imagine_e2e::build_binaries();
+    let script = repo_root().join("deploy/run_local.sh");
+    let text = std::fs::read_to_string(&script).unwrap();
+    // The usage block: the comment lines from `#   deploy/run_local.sh` to the next blank one.
+    let usage: Vec<&str> = text
+        .lines()
+        .skip_while(|l| !l.starts_with("#   deploy/run_local.sh"))
+        .take_while(|l| l.trim() != "#")
+        .collect();
+    let options: Vec<&str> = usage
+        .iter()
+        .flat_map(|l| l.split(|c: char| !(c.is_ascii_alphanumeric() || c == '-')))
+        .filter(|w| w.starts_with("--") && w.len() > 2)
+        .collect();
+    assert!(options.contains(&"--no-build"), "{usage:?}");
+    assert!(options.len() >= 10, "{options:?}");
+    let out = Command::new(&script).arg("--help").output().unwrap();
+    assert!(out.status.success());
+    let help = String::from_utf8_lossy(&out.stdout);
+    for o in options {
+        assert!(
+            help.lines().any(|l| l.split_whitespace().next() == Some(o)),
+            "{o} is not described by --help:\n{help}"
+        );
+    }
+}
