@@ -31,7 +31,8 @@ pub use ddpg::{Batch, Ddpg, DdpgError, PhaseTimes, UpdateOptions, UpdateStats};
 ///
 /// burn allocates and frees multi-MB buffers on every operation. With glibc's defaults these
 /// come from fresh `mmap`s (or are trimmed back to the OS), so each one is page-faulted and
-/// zeroed again: ~150k page faults and ~7 % of the CPU time of a B = 1536 update. Raising the
+/// zeroed again: ~150k page faults and ~7 % of the CPU time of a B = 1536 update (profiled:
+/// docs/ddpg.md). Raising the
 /// mmap and trim thresholds (to 256 MiB / 1 GiB) makes the heap reuse them. Call once at
 /// process start, before the first tensor operation. Returns false if glibc refused.
 pub fn tune_allocator() -> bool {

@@ -43,7 +43,7 @@ use imagine_env::playground::{ACTION_DIM, N_OBJECTS};
 /// Object rows of a block: the per-object layers run block by block so that each block's
 /// products are still in L2 when the fused pass after the gemm reads them (the whole-batch
 /// arrays, 4.7 MB each at B = 1536, came back from memory: the passes cost a seventh of an
-/// update), and the backward pass needs no whole-batch array of per-object gradients.
+/// update, docs/ddpg.md), and the backward pass needs no whole-batch array of per-object gradients.
 const BLOCK_ROWS: usize = 3 * 128;
 
 thread_local! {
@@ -135,7 +135,7 @@ fn tr(cols: usize) -> (usize, usize) {
 }
 
 /// A whole-batch buffer that gemm fills block by block before anything reads it: not
-/// zero-filled first (a memset per output was 6 % of an update).
+/// zero-filled first (a memset per output was 6 % of an update's profile: docs/ddpg.md).
 struct Filling {
     buf: Vec<std::mem::MaybeUninit<f32>>,
 }
