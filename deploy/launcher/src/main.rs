@@ -12,6 +12,7 @@ mod log;
 mod progress;
 mod roles;
 mod signals;
+mod summary;
 mod supervise;
 
 use std::io::Write;
@@ -139,7 +140,24 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
     };
     let outcome = Supervisor::new(&plan, log, signals).run();
     clean_after(&run, &ipc, log);
-    log.last(&last_line(&outcome, &run, args, settings.epochs));
+    let mut last = last_line(&outcome, &run, args, settings.epochs);
+    if matches!(outcome, Outcome::Finished) {
+        // What a user reads at the end: the final rates and what to run next.
+        let report = env.repo.join("deploy/report");
+        // The binaries as the user knows them (target/release/), not where a symlinked target
+        // directory resolves to.
+        let usual = env.repo.join("target/release");
+        let bin_dir = if usual.canonicalize().ok() == env.bin_dir.canonicalize().ok() {
+            usual
+        } else {
+            env.bin_dir.clone()
+        };
+        for line in summary::lines(&run.dir, &report, &bin_dir.join("playground")) {
+            last.push('\n');
+            last.push_str(&line);
+        }
+    }
+    log.last(&last);
     Ok(outcome.code())
 }
 
