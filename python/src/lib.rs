@@ -1,0 +1,699 @@
+//! `imagine_playground._native`: the Playground of `imagine-env` for Python. The gymnasium
+//! classes (`imagine_playground/`) are thin Python over [`Worlds`]: N worlds stepped here with
+//! the interpreter released, their states written straight into new numpy arrays. Also the goal
+//! sets, the goal encoding, CGH imagination, the scenario replay and, with the `agent` feature,
+//! a trained agent ([`agent::Agent`]).
+
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray, PyUntypedArrayMethods,
+};
+use pyo3::create_exception;
+use pyo3::exceptions::{PyFileNotFoundError, PyIndexError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+use imagine_env::grammar::{MAX_TOKENS, Split, VOCAB_SIZE, catalog, encode_goal, vocabulary};
+use imagine_env::imagination::{self, ImaginationConfig, ImaginationMethod};
+use imagine_env::playground::{
+    ACTION_DIM, ARENA, EPISODE_STEPS, N_OBJECTS, OBS_DIM, Object, Obs, Playground, STATE_DIM,
+};
+use imagine_env::reference_data;
+use imagine_env::rng::Rng;
+use imagine_env::scenario::Scenario;
+use imagine_env::social_partner::{Descriptions, describe, oracle_success, organise_scene};
+
+#[cfg(feature = "agent")]
+mod agent;
+
+create_exception!(
+    _native,
+    GoalError,
+    PyValueError,
+    "A goal with a word outside the grammar's vocabulary, more than 4 words or none, or an unknown goal set."
+);
+create_exception!(
+    _native,
+    ActionError,
+    PyValueError,
+    "An action of the wrong shape or dtype, or with a value that is not finite."
+);
+create_exception!(
+    _native,
+    EpisodeOverError,
+    PyRuntimeError,
+    "step() after the episode's 50 steps (or before the first reset()): call reset()."
+);
+create_exception!(
+    _native,
+    SceneError,
+    PyValueError,
+    "A scene given to reset() that is not three valid objects."
+);
+
+/// The stream the env draws goals from, apart from the scene stream, so that a seeded reset with
+/// a given goal organises the scene exactly as an actor's seeded episode does
+/// (`EpisodeSpec::seeded`: the scene from `Rng::new(seed)`).
+const GOAL_STREAM: u64 = 0x60a1_5eed;
+
+/// The token ids of a goal (vocabulary indices, 0-padded to 4), or the [`GoalError`] that names
+/// the offending word.
+fn goal_tokens(goal: &str) -> PyResult<[i64; MAX_TOKENS]> {
+    let words: Vec<&str> = goal.split_whitespace().collect();
+    if words.is_empty() {
+        return Err(GoalError::new_err("goal '': a goal has 1 to 4 words"));
+    }
+    encode_goal(goal).map_err(|e| GoalError::new_err(format!("goal {goal:?}: {e}")))?;
+    let mut t = [0i64; MAX_TOKENS];
+    for (k, w) in words.iter().enumerate() {
+        t[k] = imagine_env::grammar::word_index(w).expect("encode_goal checked every word") as i64;
+    }
+    Ok(t)
+}
+
+/// The goals of a split (`train`, `test`, `extra`), optionally only the test goals of one
+/// generalisation type (1–5), in catalog (sorted) order.
+fn goals_of(split: &str, generalisation_type: Option<u8>) -> PyResult<Vec<String>> {
+    let c = catalog();
+    let split = match split {
+        "train" => Split::Train,
+        "test" => Split::Test,
+        "extra" => Split::Extra,
+        other => {
+            return Err(GoalError::new_err(format!(
+                "goal set {other:?}: expected \"train\", \"test\" or \"extra\""
+            )));
+        }
+    };
+    if let Some(t) = generalisation_type
+        && (split != Split::Test || !(1..=5).contains(&t))
+    {
+        return Err(GoalError::new_err(format!(
+            "generalisation type {t}: only the test set has types, 1 to 5"
+        )));
+    }
+    Ok(c.ids(split)
+        .filter(|&id| generalisation_type.is_none() || c.test_type(id) == generalisation_type)
+        .map(|id| c.text(id).to_string())
+        .collect())
+}
+
+/// A scene from the scenario format's `objects` list (JSON text), checked like a scenario file
+/// and describable by the social partner.
+fn parse_scene(json: &str) -> PyResult<[Object; N_OBJECTS]> {
+    let objects: serde_json::Value = serde_json::from_str(json)
+        .map_err(|e| SceneError::new_err(format!("scene: malformed JSON: {e}")))?;
+    let v = serde_json::json!({"objects": objects, "actions": []});
+    let s =
+        Scenario::from_value(&v, None).map_err(|e| SceneError::new_err(format!("scene: {e}")))?;
+    let pg = Playground::new(s.objects);
+    describe(pg.initial_observation(), pg.initial_observation())
+        .map_err(|e| SceneError::new_err(format!("scene: {e}")))?;
+    Ok(s.objects)
+}
+
+/// A scene as the scenario format's `objects` list (JSON text).
+fn scene_json(objects: &[Object; N_OBJECTS]) -> String {
+    let v: Vec<serde_json::Value> = objects
+        .iter()
+        .map(|o| {
+            serde_json::json!({
+                "type": o.ty.name(), "color": o.colour.name(), "rgb": o.rgb,
+                "size": o.size, "position": o.pos,
+            })
+        })
+        .collect();
+    serde_json::Value::Array(v).to_string()
+}
+
+fn descriptions_dict<'py>(py: Python<'py>, d: &Descriptions) -> PyResult<Bound<'py, PyDict>> {
+    let out = PyDict::new(py);
+    for split in [Split::Train, Split::Test, Split::Extra] {
+        out.set_item(split.name(), d.sorted_strings(split))?;
+    }
+    Ok(out)
+}
+
+/// One world of [`Worlds`] and its episode.
+struct World {
+    /// `None` until the first reset.
+    pg: Option<Playground>,
+    goal: String,
+    tokens: [i64; MAX_TOKENS],
+    scene_rng: Rng,
+    goal_rng: Rng,
+}
+
+impl World {
+    fn new() -> World {
+        World {
+            pg: None,
+            goal: String::new(),
+            tokens: [0; MAX_TOKENS],
+            scene_rng: Rng::new(0),
+            goal_rng: Rng::derive(0, GOAL_STREAM),
+        }
+    }
+
+    fn over(&self) -> bool {
+        self.pg.as_ref().is_some_and(|p| p.steps() >= EPISODE_STEPS)
+    }
+
+    /// Start an episode. `goal` is already checked; `None` draws one from `goals`.
+    fn reset(
+        &mut self,
+        goals: &[String],
+        seed: Option<u64>,
+        goal: Option<String>,
+        scene: Option<[Object; N_OBJECTS]>,
+    ) {
+        if let Some(s) = seed {
+            self.scene_rng = Rng::new(s);
+            self.goal_rng = Rng::derive(s, GOAL_STREAM);
+        }
+        self.goal = goal.unwrap_or_else(|| self.goal_rng.choose(goals).clone());
+        self.tokens = goal_tokens(&self.goal).expect("goals are checked before a reset");
+        let objects = scene.unwrap_or_else(|| organise_scene(&self.goal, &mut self.scene_rng));
+        match &mut self.pg {
+            Some(pg) => pg.reset(objects),
+            None => self.pg = Some(Playground::new(objects)),
+        }
+    }
+
+    fn pg(&self) -> &Playground {
+        self.pg.as_ref().expect("worlds are reset before use")
+    }
+
+    /// Write s_t = [o_t, o_t − o_0] (f32) and the goal tokens; return whether the goal holds now.
+    fn write(&self, state: &mut [f32], tokens: &mut [i64]) -> bool {
+        let pg = self.pg();
+        let mut o: Obs = [0.0; OBS_DIM];
+        pg.observe(&mut o);
+        imagine_env::state::write(&o, pg.initial_observation(), state, |x| x as f32);
+        tokens.copy_from_slice(&self.tokens);
+        oracle_success(&self.goal, pg.initial_observation(), &o)
+            .expect("scenes are checked describable at reset")
+    }
+}
+
+/// What one step of every world writes (one row per world).
+struct StepOut<'a> {
+    states: &'a mut [f32],
+    tokens: &'a mut [i64],
+    rewards: &'a mut [f64],
+    truncated: &'a mut [bool],
+    autoreset: &'a mut [bool],
+}
+
+/// N Playground worlds stepped together: the native side of `PlaygroundEnv` (N = 1, no
+/// autoreset) and `PlaygroundVectorEnv` (next-step autoreset).
+#[pyclass(module = "imagine_playground._native")]
+struct Worlds {
+    worlds: Vec<World>,
+    /// The goal set a reset without a goal draws from.
+    goals: Vec<String>,
+    autoreset: bool,
+}
+
+impl Worlds {
+    fn world(&self, i: usize) -> PyResult<&World> {
+        let w = self.worlds.get(i).ok_or_else(|| {
+            PyIndexError::new_err(format!("world {i}: there are {}", self.worlds.len()))
+        })?;
+        if w.pg.is_none() {
+            return Err(EpisodeOverError::new_err(format!(
+                "world {i}: call reset() first"
+            )));
+        }
+        Ok(w)
+    }
+
+    fn check_steppable(&self) -> PyResult<()> {
+        for (i, w) in self.worlds.iter().enumerate() {
+            if w.pg.is_none() {
+                return Err(EpisodeOverError::new_err(
+                    "step() before reset(): call reset() first",
+                ));
+            }
+            if !self.autoreset && w.over() {
+                let which = if self.worlds.len() == 1 {
+                    String::new()
+                } else {
+                    format!("world {i}: ")
+                };
+                return Err(EpisodeOverError::new_err(format!(
+                    "{which}step() after the episode ended ({EPISODE_STEPS} steps, truncated): call reset()"
+                )));
+            }
+        }
+        Ok(())
+    }
+
+    /// Step every world with its action (or, when its episode ended last step and autoreset is
+    /// on, start its next episode and ignore the action).
+    fn advance(&mut self, actions: &[f64], out: StepOut<'_>) {
+        let goals = &self.goals;
+        for (k, w) in self.worlds.iter_mut().enumerate() {
+            let reset = w.over();
+            if reset {
+                w.reset(goals, None, None, None);
+            } else {
+                let a = &actions[k * ACTION_DIM..(k + 1) * ACTION_DIM];
+                w.pg.as_mut().expect("checked").step([a[0], a[1], a[2]]);
+            }
+            let hit = w.write(
+                &mut out.states[k * STATE_DIM..(k + 1) * STATE_DIM],
+                &mut out.tokens[k * MAX_TOKENS..(k + 1) * MAX_TOKENS],
+            );
+            out.rewards[k] = if hit && !reset { 1.0 } else { 0.0 };
+            out.truncated[k] = w.over();
+            out.autoreset[k] = reset;
+        }
+    }
+}
+
+/// The actions of one step as f64, checked: a float32 or float64 numpy array of `shape`, every
+/// value finite.
+fn read_actions(actions: &Bound<'_, PyAny>, shape: &[usize]) -> PyResult<Vec<f64>> {
+    let Ok(arr) = actions.cast::<PyUntypedArray>() else {
+        return Err(ActionError::new_err(format!(
+            "action: expected a numpy array of shape {shape:?} and dtype float32, got {}",
+            actions.get_type().name()?
+        )));
+    };
+    if arr.shape() != shape {
+        return Err(ActionError::new_err(format!(
+            "action: expected shape {shape:?}, got {:?}",
+            arr.shape()
+        )));
+    }
+    let values: Vec<f64> = if let Ok(a) = actions.extract::<PyReadonlyArrayDyn<'_, f32>>() {
+        a.as_array().iter().map(|&x| x as f64).collect()
+    } else if let Ok(a) = actions.extract::<PyReadonlyArrayDyn<'_, f64>>() {
+        a.as_array().iter().copied().collect()
+    } else {
+        return Err(ActionError::new_err(format!(
+            "action: expected dtype float32 (or float64), got {}",
+            arr.dtype().str()?
+        )));
+    };
+    if let Some(k) = values.iter().position(|x| !x.is_finite()) {
+        let at = if shape.len() == 1 {
+            format!("action[{k}]")
+        } else {
+            format!("actions[{}, {}]", k / ACTION_DIM, k % ACTION_DIM)
+        };
+        return Err(ActionError::new_err(format!(
+            "{at} is {}: actions must be finite",
+            values[k]
+        )));
+    }
+    Ok(values)
+}
+
+#[pymethods]
+impl Worlds {
+    /// `n` worlds; resets without a goal draw from `goals`; `autoreset`: next-step autoreset.
+    #[new]
+    fn new(n: usize, goals: Vec<String>, autoreset: bool) -> PyResult<Worlds> {
+        if n == 0 {
+            return Err(PyValueError::new_err("num_envs: at least 1 world"));
+        }
+        if goals.is_empty() {
+            return Err(GoalError::new_err("goals: the goal set is empty"));
+        }
+        for g in &goals {
+            goal_tokens(g)?;
+        }
+        Ok(Worlds {
+            worlds: (0..n).map(|_| World::new()).collect(),
+            goals,
+            autoreset,
+        })
+    }
+
+    /// Number of worlds.
+    fn __len__(&self) -> usize {
+        self.worlds.len()
+    }
+
+    /// Start world `i`'s next episode: `seed` restarts its streams, `goal` (checked) or one drawn
+    /// from the goal set, `scene` (the scenario format's objects as JSON text) or the social
+    /// partner's organisation for the goal. Returns the goal.
+    #[pyo3(signature = (i, seed=None, goal=None, scene=None))]
+    fn reset(
+        &mut self,
+        i: usize,
+        seed: Option<u64>,
+        goal: Option<String>,
+        scene: Option<&str>,
+    ) -> PyResult<String> {
+        if i >= self.worlds.len() {
+            return Err(PyIndexError::new_err(format!(
+                "world {i}: there are {}",
+                self.worlds.len()
+            )));
+        }
+        if let Some(g) = &goal {
+            goal_tokens(g)?;
+        }
+        let scene = scene.map(parse_scene).transpose()?;
+        let w = &mut self.worlds[i];
+        w.reset(&self.goals, seed, goal, scene);
+        Ok(w.goal.clone())
+    }
+
+    /// The states (n×240 float32) and goal tokens (n×4 int64) now.
+    fn observe<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<i64>>)> {
+        for i in 0..self.worlds.len() {
+            self.world(i)?;
+        }
+        let n = self.worlds.len();
+        let states = PyArray2::<f32>::zeros(py, [n, STATE_DIM], false);
+        let tokens = PyArray2::<i64>::zeros(py, [n, MAX_TOKENS], false);
+        {
+            let mut s = states.readwrite();
+            let mut t = tokens.readwrite();
+            let (s, t) = (s.as_slice_mut()?, t.as_slice_mut()?);
+            for (k, w) in self.worlds.iter().enumerate() {
+                w.write(
+                    &mut s[k * STATE_DIM..(k + 1) * STATE_DIM],
+                    &mut t[k * MAX_TOKENS..(k + 1) * MAX_TOKENS],
+                );
+            }
+        }
+        Ok((states, tokens))
+    }
+
+    /// One step of every world: `actions` n×3 (float32 or float64, finite). Returns states
+    /// (n×240 float32), tokens (n×4 int64), rewards (float64), truncated and autoreset (bool).
+    #[allow(clippy::type_complexity)]
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        actions: &Bound<'py, PyAny>,
+    ) -> PyResult<(
+        Bound<'py, PyArray2<f32>>,
+        Bound<'py, PyArray2<i64>>,
+        Bound<'py, PyArray1<f64>>,
+        Bound<'py, PyArray1<bool>>,
+        Bound<'py, PyArray1<bool>>,
+    )> {
+        let n = self.worlds.len();
+        let a = read_actions(actions, &[n, ACTION_DIM])?;
+        self.check_steppable()?;
+        let states = PyArray2::<f32>::zeros(py, [n, STATE_DIM], false);
+        let tokens = PyArray2::<i64>::zeros(py, [n, MAX_TOKENS], false);
+        let rewards = PyArray1::<f64>::zeros(py, [n], false);
+        let truncated = PyArray1::<bool>::zeros(py, [n], false);
+        let autoreset = PyArray1::<bool>::zeros(py, [n], false);
+        {
+            let (mut s, mut t, mut r) =
+                (states.readwrite(), tokens.readwrite(), rewards.readwrite());
+            let (mut tr, mut ar) = (truncated.readwrite(), autoreset.readwrite());
+            let out = StepOut {
+                states: s.as_slice_mut()?,
+                tokens: t.as_slice_mut()?,
+                rewards: r.as_slice_mut()?,
+                truncated: tr.as_slice_mut()?,
+                autoreset: ar.as_slice_mut()?,
+            };
+            py.detach(|| self.advance(&a, out));
+        }
+        Ok((states, tokens, rewards, truncated, autoreset))
+    }
+
+    /// One step of the single world: `action` of shape (3,). Returns the state (240 float32),
+    /// the tokens (4 int64), the reward and whether the episode ended (truncated at 50 steps).
+    #[allow(clippy::type_complexity)]
+    fn step_one<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: &Bound<'py, PyAny>,
+    ) -> PyResult<(
+        Bound<'py, PyArray1<f32>>,
+        Bound<'py, PyArray1<i64>>,
+        f64,
+        bool,
+    )> {
+        if self.worlds.len() != 1 {
+            return Err(PyValueError::new_err("step_one: only for a single world"));
+        }
+        let a = read_actions(action, &[ACTION_DIM])?;
+        self.check_steppable()?;
+        let state = PyArray1::<f32>::zeros(py, [STATE_DIM], false);
+        let tokens = PyArray1::<i64>::zeros(py, [MAX_TOKENS], false);
+        let (mut reward, mut truncated, mut autoreset) = ([0.0], [false], [false]);
+        {
+            let (mut s, mut t) = (state.readwrite(), tokens.readwrite());
+            self.advance(
+                &a,
+                StepOut {
+                    states: s.as_slice_mut()?,
+                    tokens: t.as_slice_mut()?,
+                    rewards: &mut reward,
+                    truncated: &mut truncated,
+                    autoreset: &mut autoreset,
+                },
+            );
+        }
+        Ok((state, tokens, reward[0], truncated[0]))
+    }
+
+    /// World `i`'s goal.
+    fn goal(&self, i: usize) -> PyResult<String> {
+        Ok(self.world(i)?.goal.clone())
+    }
+
+    /// Steps world `i` has taken in its episode.
+    fn steps(&self, i: usize) -> PyResult<usize> {
+        Ok(self.world(i)?.pg().steps())
+    }
+
+    /// The social partner's descriptions of world `i`'s scene now against its first
+    /// observation (sorted, unique): `{"train": [...], "test": [...], "extra": [...]}`.
+    fn descriptions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
+        let pg = self.world(i)?.pg();
+        let d = describe(pg.initial_observation(), &pg.observation())
+            .expect("scenes are checked describable at reset");
+        descriptions_dict(py, &d)
+    }
+
+    /// World `i`'s observation o_t in the world's float64 (120 values).
+    fn world_observation(&self, i: usize) -> PyResult<Vec<f64>> {
+        Ok(self.world(i)?.pg().observation().to_vec())
+    }
+
+    /// World `i`'s scene now, in the scenario format's objects list (JSON text).
+    fn scene(&self, i: usize) -> PyResult<String> {
+        Ok(scene_json(self.world(i)?.pg().objects()))
+    }
+}
+
+/// The goals of a split (`"train"`, `"test"`, `"extra"`), or of one generalisation type (1–5) of
+/// the test set, sorted.
+#[pyfunction]
+#[pyo3(signature = (split, generalisation_type=None))]
+fn goal_set(split: &str, generalisation_type: Option<u8>) -> PyResult<Vec<String>> {
+    goals_of(split, generalisation_type)
+}
+
+/// `"train"`, `"test"` or `"extra"`, and for a test goal its generalisation type (1–5); a
+/// sentence that is not a description gives `(None, None)`.
+#[pyfunction]
+fn goal_split(goal: &str) -> (Option<&'static str>, Option<u8>) {
+    let c = catalog();
+    match c.id(goal) {
+        Some(id) => (Some(c.split(id).name()), c.test_type(id)),
+        None => (None, None),
+    }
+}
+
+/// The token ids (vocabulary indices, 0-padded to 4) of a goal; [`GoalError`] names a word
+/// outside the vocabulary.
+#[pyfunction]
+fn encode_tokens(goal: &str) -> PyResult<Vec<i64>> {
+    Ok(goal_tokens(goal)?.to_vec())
+}
+
+/// The goal sentence of token ids (the inverse of [`encode_tokens`]).
+#[pyfunction]
+fn decode_tokens(tokens: Vec<i64>) -> PyResult<String> {
+    let v = vocabulary();
+    let words: PyResult<Vec<&str>> = tokens
+        .iter()
+        .filter(|&&t| t != 0)
+        .map(|&t| {
+            v.get(t as usize).map(String::as_str).ok_or_else(|| {
+                GoalError::new_err(format!("token {t}: the vocabulary has {VOCAB_SIZE} words"))
+            })
+        })
+        .collect();
+    // Goal words are lower-case in the vocabulary; the grammar capitalises the predicate.
+    let mut s = words?.join(" ");
+    if let Some(first) = s.get(0..1) {
+        s = first.to_uppercase() + &s[1..];
+    }
+    Ok(s)
+}
+
+fn method_named(name: &str) -> PyResult<ImaginationMethod> {
+    ImaginationMethod::ALL
+        .into_iter()
+        .find(|m| m.name() == name)
+        .ok_or_else(|| {
+            let names: Vec<&str> = ImaginationMethod::ALL.iter().map(|m| m.name()).collect();
+            PyValueError::new_err(format!(
+                "imagination method {name:?}: expected one of {}",
+                names.join(", ")
+            ))
+        })
+}
+
+/// Goal imagination (the construction-grammar heuristic and its variants): feed known goals,
+/// get the cumulative imagined list.
+#[pyclass(module = "imagine_playground._native")]
+struct GoalGenerator {
+    inner: imagination::GoalGenerator,
+}
+
+#[pymethods]
+impl GoalGenerator {
+    /// A generator with order seed `seed` and filter `method` (`"cgh"`, `"low_coverage"`, …).
+    #[new]
+    #[pyo3(signature = (seed=0, method="cgh"))]
+    fn new(seed: u64, method: &str) -> PyResult<GoalGenerator> {
+        let config = ImaginationConfig {
+            variant: method_named(method)?,
+            ..ImaginationConfig::default()
+        };
+        Ok(GoalGenerator {
+            inner: imagination::GoalGenerator::new(config, seed),
+        })
+    }
+
+    /// Feed known goals and return everything imagined so far (generation order).
+    fn imagine(&mut self, py: Python<'_>, known: Vec<String>) -> Vec<String> {
+        py.detach(|| self.inner.imagine(&known))
+    }
+
+    /// Every sentence fed so far.
+    fn known(&self) -> Vec<String> {
+        self.inner.known().iter().cloned().collect()
+    }
+}
+
+/// Coverage (imagined test goals / 64) and precision (achievable / imagined) of imagined goals.
+#[pyfunction]
+fn coverage_precision(imagined: Vec<String>) -> (f64, f64) {
+    imagination::coverage_precision(&imagined)
+}
+
+/// Replay a scenario (the reference file's JSON: objects and actions) in the Rust world: its
+/// actions as read (float64), its observations o_0 … o_T (float64) and the final descriptions.
+#[pyfunction]
+fn replay_scenario<'py>(py: Python<'py>, json: &str) -> PyResult<Bound<'py, PyDict>> {
+    let s = Scenario::parse(json, None).map_err(|e| SceneError::new_err(e.to_string()))?;
+    let r = s.replay().map_err(|e| SceneError::new_err(e.to_string()))?;
+    let out = PyDict::new(py);
+    let obs: Vec<Vec<f64>> = r.observations.iter().map(|o| o.to_vec()).collect();
+    out.set_item("observations", obs)?;
+    out.set_item(
+        "actions",
+        s.actions.iter().map(|a| a.to_vec()).collect::<Vec<_>>(),
+    )?;
+    out.set_item("descriptions", descriptions_dict(py, &r.descriptions)?)?;
+    Ok(out)
+}
+
+/// A file under the shared reference folder (`$IMAGINE_SHARED`, else `shared/` beside the
+/// checkout this module was built from).
+#[pyfunction]
+fn shared_file(rel: &str) -> PyResult<String> {
+    reference_data::shared_file(rel)
+        .map(|p| p.display().to_string())
+        .map_err(PyFileNotFoundError::new_err)
+}
+
+/// The Rust world's own speed, for the benchmark: `worlds` worlds on the train goals, `steps`
+/// steps each with seeded uniform actions, new episodes every 50 steps. `full`: also write each
+/// state and judge the goal, as the env does every step; otherwise the physics step alone.
+/// Returns world-steps per second (one thread, the interpreter released).
+#[pyfunction]
+#[pyo3(signature = (worlds, steps, seed=0, full=true))]
+fn rust_world_steps_per_second(
+    py: Python<'_>,
+    worlds: usize,
+    steps: usize,
+    seed: u64,
+    full: bool,
+) -> PyResult<f64> {
+    if worlds == 0 || steps == 0 {
+        return Err(PyValueError::new_err("worlds and steps: at least 1"));
+    }
+    let goals = goals_of("train", None)?;
+    Ok(py.detach(|| {
+        let mut rng = Rng::new(seed);
+        let mut ws: Vec<World> = (0..worlds).map(|_| World::new()).collect();
+        for (k, w) in ws.iter_mut().enumerate() {
+            w.reset(&goals, Some(seed + k as u64), None, None);
+        }
+        let mut state = vec![0.0f32; STATE_DIM];
+        let mut tokens = [0i64; MAX_TOKENS];
+        let mut hits = 0usize;
+        let start = std::time::Instant::now();
+        for _ in 0..steps {
+            for w in ws.iter_mut() {
+                if w.over() {
+                    w.reset(&goals, None, None, None);
+                }
+                let a = [
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                    rng.range(-1.0, 1.0),
+                ];
+                w.pg.as_mut().expect("reset above").step(a);
+                if full {
+                    hits += w.write(&mut state, &mut tokens) as usize;
+                }
+            }
+        }
+        let s = start.elapsed().as_secs_f64();
+        std::hint::black_box(hits);
+        (worlds * steps) as f64 / s
+    }))
+}
+
+/// The native module.
+#[pymodule]
+fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    let py = m.py();
+    m.add("GoalError", py.get_type::<GoalError>())?;
+    m.add("ActionError", py.get_type::<ActionError>())?;
+    m.add("EpisodeOverError", py.get_type::<EpisodeOverError>())?;
+    m.add("SceneError", py.get_type::<SceneError>())?;
+    m.add("OBS_DIM", OBS_DIM)?;
+    m.add("STATE_DIM", STATE_DIM)?;
+    m.add("ACTION_DIM", ACTION_DIM)?;
+    m.add("EPISODE_STEPS", EPISODE_STEPS)?;
+    m.add("ARENA", ARENA)?;
+    m.add("MAX_TOKENS", MAX_TOKENS)?;
+    m.add("VOCAB_SIZE", VOCAB_SIZE)?;
+    m.add("VOCABULARY", vocabulary().to_vec())?;
+    m.add("HAS_AGENT", cfg!(feature = "agent"))?;
+    m.add_class::<Worlds>()?;
+    m.add_class::<GoalGenerator>()?;
+    m.add_function(wrap_pyfunction!(goal_set, m)?)?;
+    m.add_function(wrap_pyfunction!(goal_split, m)?)?;
+    m.add_function(wrap_pyfunction!(encode_tokens, m)?)?;
+    m.add_function(wrap_pyfunction!(decode_tokens, m)?)?;
+    m.add_function(wrap_pyfunction!(coverage_precision, m)?)?;
+    m.add_function(wrap_pyfunction!(replay_scenario, m)?)?;
+    m.add_function(wrap_pyfunction!(shared_file, m)?)?;
+    m.add_function(wrap_pyfunction!(rust_world_steps_per_second, m)?)?;
+    #[cfg(feature = "agent")]
+    agent::register(m)?;
+    Ok(())
+}
