@@ -6,7 +6,8 @@ Playground in the same run.
     python python/bench.py [--authors-checkout DIR --authors-python PY] [--json OUT] [--svg OUT]
 
 A step of ours: the physics, the agent's state [o_t, o_t - o_0] written as float32, the goal's
-tokens and the reward (whether the goal holds now). A step of theirs: `env.step` of
+tokens and the reward: with reward="step" whether the goal holds now (a description of the
+scene every step), with reward="final" only at the 50th step. A step of theirs: `env.step` of
 `PlayGroundNavigationV1` (physics and its observation; their reward comes from elsewhere).
 Every figure is world-steps per second, the best of `--repeat` timings."""
 
@@ -17,10 +18,15 @@ import subprocess
 import sys
 import time
 
-import gymnasium as gym
-import numpy as np
+# The script sits beside the package's sources (which lack the built module): import the
+# installed package, not python/imagine_playground.
+HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path = [p for p in sys.path if os.path.abspath(p or ".") != HERE]
 
-import imagine_playground as ip
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+import imagine_playground as ip  # noqa: E402
 
 STEPS = ip.EPISODE_STEPS
 
@@ -51,8 +57,8 @@ def best_of(repeat, f):
     return max(f() for _ in range(repeat))
 
 
-def single_env(episodes, make=False):
-    env = gym.make(ip.ENV_ID) if make else ip.PlaygroundEnv()
+def single_env(episodes, make=False, reward="step"):
+    env = gym.make(ip.ENV_ID, reward=reward) if make else ip.PlaygroundEnv(reward=reward)
     actions = np.random.default_rng(0).uniform(-1, 1, (STEPS, 3)).astype(np.float32)
     env.reset(seed=0)
     t = time.perf_counter()
@@ -63,8 +69,8 @@ def single_env(episodes, make=False):
     return episodes * STEPS / (time.perf_counter() - t)
 
 
-def vector_env(n, calls):
-    env = ip.PlaygroundVectorEnv(n)
+def vector_env(n, calls, reward):
+    env = ip.PlaygroundVectorEnv(n, reward=reward)
     actions = np.random.default_rng(0).uniform(-1, 1, (64, n, 3)).astype(np.float32)
     env.reset(seed=0)
     t = time.perf_counter()
@@ -128,13 +134,18 @@ def main():
     res = {}
     res["single env (PlaygroundEnv)"] = best_of(a.repeat, lambda: single_env(s(400)))
     res["single env (gymnasium.make)"] = best_of(a.repeat, lambda: single_env(s(200), make=True))
-    for n in (1, 8, 64):
-        res[f"vector env, {n} worlds"] = best_of(a.repeat, lambda: vector_env(n, s(400_000 // n if n > 1 else 40_000)))
-        res[f"Rust world, {n} worlds"] = best_of(
-            a.repeat, lambda: ip.rust_world_steps_per_second(n, s(2_000_000 // n), seed=0, full=True)
-        )
-    res["Rust world physics only, 64 worlds"] = best_of(
-        a.repeat, lambda: ip.rust_world_steps_per_second(64, s(4_000_000 // 64), seed=0, full=False)
+    res["single env, reward=final"] = best_of(a.repeat, lambda: single_env(s(400), reward="final"))
+    for reward in ("step", "final"):
+        for n in (1, 8, 64):
+            calls = s(400_000 // n if n > 1 else 40_000)
+            res[f"vector env, {n} worlds, reward={reward}"] = best_of(
+                a.repeat, lambda: vector_env(n, calls, reward)
+            )
+            res[f"Rust world, {n} worlds, reward={reward}"] = best_of(
+                a.repeat, lambda: ip.rust_world_steps_per_second(n, s(2_000_000 // n), 0, reward)
+            )
+    res["Rust world, 64 worlds, physics only"] = best_of(
+        a.repeat, lambda: ip.rust_world_steps_per_second(64, s(4_000_000 // 64), 0, None)
     )
     if a.authors_checkout:
         res["authors' env (PlayGroundNavigationV1)"] = authors_env(
@@ -145,10 +156,15 @@ def main():
     width = max(len(k) for k in res)
     for k, v in res.items():
         print(f"{k:<{width}}  {v:>14,.0f} steps/s")
-    ratios = {"vector 64 / Rust world 64": res["vector env, 64 worlds"] / res["Rust world, 64 worlds"]}
+    ratios = {}
+    for reward in ("step", "final"):
+        v = res[f"vector env, 64 worlds, reward={reward}"]
+        ratios[f"vector 64 / Rust world 64, reward={reward}"] = v / res[f"Rust world, 64 worlds, reward={reward}"]
+        ratios[f"vector 64 / Rust physics only 64, reward={reward}"] = v / res["Rust world, 64 worlds, physics only"]
     if a.authors_checkout:
         theirs = res["authors' env (PlayGroundNavigationV1)"]
-        for k in ("single env (PlaygroundEnv)", "vector env, 64 worlds"):
+        for k in ("single env (PlaygroundEnv)", "vector env, 64 worlds, reward=step",
+                  "vector env, 64 worlds, reward=final"):
             ratios[f"{k} / authors'"] = res[k] / theirs
     for k, v in ratios.items():
         print(f"{k}: {v:,.2f}")

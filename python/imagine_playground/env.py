@@ -31,16 +31,17 @@ class PlaygroundEnv(gym.Env):
     """IMAGINE's Playground: 50 steps per episode, reward 1 while the goal holds in the scene.
 
     `goals`: the set a reset without a goal draws from ("train", "test", "extra" or a list of
-    sentences). Reset options: `goal` (a sentence of the grammar's words) and `scene` (three
+    sentences). `reward`: "step" (after every step, whether the goal holds now) or "final" (only
+    the 50th step is judged; the steps before get 0 and skip the description). Reset options: `goal` (a sentence of the grammar's words) and `scene` (three
     objects in the scenario format; default: the social partner organises the scene for the goal).
     """
 
     metadata = {"render_modes": []}
 
-    def __init__(self, goals="train", render_mode=None):
+    def __init__(self, goals="train", reward="step", render_mode=None):
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r}: the environment does not render")
-        self._worlds = _native.Worlds(1, goal_list(goals), False)
+        self._worlds = _native.Worlds(1, goal_list(goals), False, reward)
         self.observation_space = observation_space()
         self.action_space = action_space()
         self._goal = None

@@ -25,7 +25,7 @@ def _per_world(name, value, n):
 class PlaygroundVectorEnv(gym.vector.VectorEnv):
     """`num_envs` Playground worlds stepped together in Rust with the interpreter released.
 
-    A world whose episode ended (truncated after 50 steps) starts its next one on the next
+    `reward` as for `PlaygroundEnv` ("step" or "final"). A world whose episode ended (truncated after 50 steps) starts its next one on the next
     step, which ignores its action and returns the new episode's first observation with reward 0
     (gymnasium's next-step autoreset). Reset options: `goal` (every world), `goals` and `scenes`
     (one per world). `info["descriptions"]` holds the social partner's descriptions of the
@@ -36,11 +36,11 @@ class PlaygroundVectorEnv(gym.vector.VectorEnv):
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs=1, goals="train", render_mode=None):
+    def __init__(self, num_envs=1, goals="train", reward="step", render_mode=None):
         if render_mode is not None:
             raise ValueError(f"render_mode {render_mode!r}: the environment does not render")
         self.num_envs = int(num_envs)
-        self._worlds = _native.Worlds(self.num_envs, goal_list(goals), True)
+        self._worlds = _native.Worlds(self.num_envs, goal_list(goals), True, reward)
         self.single_observation_space = observation_space()
         self.single_action_space = action_space()
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)

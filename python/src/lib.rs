@@ -183,15 +183,17 @@ impl World {
         self.pg.as_ref().expect("worlds are reset before use")
     }
 
-    /// Write s_t = [o_t, o_t − o_0] (f32) and the goal tokens; return whether the goal holds now.
-    fn write(&self, state: &mut [f32], tokens: &mut [i64]) -> bool {
+    /// Write s_t = [o_t, o_t − o_0] (f32) and the goal tokens; with `judge`, return whether the
+    /// goal holds now (the social partner's rule: it costs a description of the scene).
+    fn write(&self, state: &mut [f32], tokens: &mut [i64], judge: bool) -> bool {
         let pg = self.pg();
         let mut o: Obs = [0.0; OBS_DIM];
         pg.observe(&mut o);
         imagine_env::state::write(&o, pg.initial_observation(), state, |x| x as f32);
         tokens.copy_from_slice(&self.tokens);
-        oracle_success(&self.goal, pg.initial_observation(), &o)
-            .expect("scenes are checked describable at reset")
+        judge
+            && oracle_success(&self.goal, pg.initial_observation(), &o)
+                .expect("scenes are checked describable at reset")
     }
 }
 
@@ -212,6 +214,9 @@ struct Worlds {
     /// The goal set a reset without a goal draws from.
     goals: Vec<String>,
     autoreset: bool,
+    /// Judge the goal after every step (`reward="step"`), or only after the last one
+    /// (`reward="final"`: the steps before get 0 and skip the description).
+    every_step: bool,
 }
 
 impl Worlds {
@@ -260,14 +265,26 @@ impl Worlds {
                 let a = &actions[k * ACTION_DIM..(k + 1) * ACTION_DIM];
                 w.pg.as_mut().expect("checked").step([a[0], a[1], a[2]]);
             }
+            let judge = !reset && (self.every_step || w.over());
             let hit = w.write(
                 &mut out.states[k * STATE_DIM..(k + 1) * STATE_DIM],
                 &mut out.tokens[k * MAX_TOKENS..(k + 1) * MAX_TOKENS],
+                judge,
             );
-            out.rewards[k] = if hit && !reset { 1.0 } else { 0.0 };
+            out.rewards[k] = if hit { 1.0 } else { 0.0 };
             out.truncated[k] = w.over();
             out.autoreset[k] = reset;
         }
+    }
+}
+
+fn every_step(reward: &str) -> PyResult<bool> {
+    match reward {
+        "step" => Ok(true),
+        "final" => Ok(false),
+        other => Err(PyValueError::new_err(format!(
+            "reward {other:?}: expected \"step\" (after every step) or \"final\" (after the last)"
+        ))),
     }
 }
 
@@ -312,9 +329,12 @@ fn read_actions(actions: &Bound<'_, PyAny>, shape: &[usize]) -> PyResult<Vec<f64
 
 #[pymethods]
 impl Worlds {
-    /// `n` worlds; resets without a goal draw from `goals`; `autoreset`: next-step autoreset.
+    /// `n` worlds; resets without a goal draw from `goals`; `autoreset`: next-step autoreset;
+    /// `reward`: `"step"` (whether the goal holds after every step) or `"final"` (after the last).
     #[new]
-    fn new(n: usize, goals: Vec<String>, autoreset: bool) -> PyResult<Worlds> {
+    #[pyo3(signature = (n, goals, autoreset, reward="step"))]
+    fn new(n: usize, goals: Vec<String>, autoreset: bool, reward: &str) -> PyResult<Worlds> {
+        let every_step = every_step(reward)?;
         if n == 0 {
             return Err(PyValueError::new_err("num_envs: at least 1 world"));
         }
@@ -328,6 +348,7 @@ impl Worlds {
             worlds: (0..n).map(|_| World::new()).collect(),
             goals,
             autoreset,
+            every_step,
         })
     }
 
@@ -381,6 +402,7 @@ impl Worlds {
                 w.write(
                     &mut s[k * STATE_DIM..(k + 1) * STATE_DIM],
                     &mut t[k * MAX_TOKENS..(k + 1) * MAX_TOKENS],
+                    false,
                 );
             }
         }
@@ -618,18 +640,19 @@ fn shared_file(rel: &str) -> PyResult<String> {
 }
 
 /// The Rust world's own speed, for the benchmark: `worlds` worlds on the train goals, `steps`
-/// steps each with seeded uniform actions, new episodes every 50 steps. `full`: also write each
-/// state and judge the goal, as the env does every step; otherwise the physics step alone.
-/// Returns world-steps per second (one thread, the interpreter released).
+/// steps each with seeded uniform actions, new episodes every 50 steps. `reward`: also write
+/// each state and tokens and judge the goal as the env does (`"step"` or `"final"`); `None`: the
+/// physics step alone. Returns world-steps per second (one thread, the interpreter released).
 #[pyfunction]
-#[pyo3(signature = (worlds, steps, seed=0, full=true))]
+#[pyo3(signature = (worlds, steps, seed=0, reward=Some("step")))]
 fn rust_world_steps_per_second(
     py: Python<'_>,
     worlds: usize,
     steps: usize,
     seed: u64,
-    full: bool,
+    reward: Option<&str>,
 ) -> PyResult<f64> {
+    let judge_every_step = reward.map(every_step).transpose()?;
     if worlds == 0 || steps == 0 {
         return Err(PyValueError::new_err("worlds and steps: at least 1"));
     }
@@ -655,8 +678,8 @@ fn rust_world_steps_per_second(
                     rng.range(-1.0, 1.0),
                 ];
                 w.pg.as_mut().expect("reset above").step(a);
-                if full {
-                    hits += w.write(&mut state, &mut tokens) as usize;
+                if let Some(every) = judge_every_step {
+                    hits += w.write(&mut state, &mut tokens, every || w.over()) as usize;
                 }
             }
         }

@@ -112,3 +112,23 @@ def test_imagined_goals_equal_the_cli(playground_bin):
         assert imagined == [x["goal"] for x in cli["imagined"]]
         assert ip.coverage_precision(imagined) == pytest.approx((cli["coverage"], cli["precision"]), abs=0)
         assert len(imagined) > 50
+
+
+def test_final_reward_mode_judges_only_the_last_step():
+    rng = np.random.default_rng(3)
+    actions = rng.uniform(-1, 1, (50, 3)).astype(np.float32)
+    actions[:, 0] = -1  # heads left: "Go left" holds from some step on
+    runs = {}
+    for mode in ("step", "final"):
+        env = ip.PlaygroundEnv(reward=mode)
+        env.reset(seed=4, options={"goal": "Go left"})
+        runs[mode] = [env.step(a) for a in actions]
+    step_rewards = [r[1] for r in runs["step"]]
+    final_rewards = [r[1] for r in runs["final"]]
+    assert step_rewards.count(1.0) > 5
+    assert final_rewards[:-1] == [0.0] * 49 and final_rewards[-1] == step_rewards[-1] == 1.0
+    for a, b in zip(runs["step"], runs["final"]):
+        assert np.array_equal(a[0]["observation"], b[0]["observation"])
+    assert runs["final"][-1][4]["descriptions"] == runs["step"][-1][4]["descriptions"]
+    with pytest.raises(ValueError, match='reward "dense"'):
+        ip.PlaygroundEnv(reward="dense")

@@ -63,9 +63,15 @@ fn python_package_installs_and_its_tests_pass() {
         Duration::from_secs(120),
     );
     let python = venv.join("bin/python");
+    // The venv's bin/ first, as `activate` would: the build backend runs its `maturin` there.
+    let path = std::env::join_paths(std::iter::once(venv.join("bin")).chain(
+        std::env::split_paths(&std::env::var_os("PATH").unwrap_or_default()),
+    ))
+    .expect("PATH entries");
     let pip = |args: &[&str], what: &str, log: &str, limit: u64| {
         let mut cmd = Command::new(&python);
         cmd.current_dir(&root)
+            .env("PATH", &path)
             .env("PIP_DISABLE_PIP_VERSION_CHECK", "1")
             .args(["-m", "pip"])
             .args(args);
