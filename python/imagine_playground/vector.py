@@ -72,26 +72,26 @@ class PlaygroundVectorEnv(gym.vector.VectorEnv):
     def step(self, actions):
         if not isinstance(actions, np.ndarray):
             actions = np.asarray(actions)
-        states, tokens, rewards, truncated, autoreset = self._worlds.step(actions)
+        states, tokens, rewards, truncated, ended, started = self._worlds.step(actions)
         info = {}
-        ended = np.flatnonzero(truncated)
-        if ended.size:
+        if ended:
             # gymnasium's layout for a dict in the info of some worlds (as SyncVectorEnv builds
             # it): one object array per key, None where the episode goes on, and masks.
             d = {split: np.full(self.num_envs, None, dtype=object) for split in SPLITS}
             for i in ended:
-                for split, texts in self._worlds.descriptions(int(i)).items():
+                for split, texts in self._worlds.descriptions(i).items():
                     d[split][i] = texts
             for split in SPLITS:
                 d[f"_{split}"] = truncated
             info["descriptions"], info["_descriptions"] = d, truncated
             info["is_success"], info["_is_success"] = truncated & (rewards == 1.0), truncated
-        started = np.flatnonzero(autoreset)
-        if started.size:
+        if started:
             g = np.full(self.num_envs, None, dtype=object)
+            mask = np.zeros(self.num_envs, dtype=bool)
             for i in started:
-                g[i] = self._worlds.goal(int(i))
-            info["goal"], info["_goal"] = g, autoreset
+                g[i] = self._worlds.goal(i)
+            mask[started] = True
+            info["goal"], info["_goal"] = g, mask
         terminated = np.zeros(self.num_envs, dtype=bool)
         return {"observation": states, "goal": tokens}, rewards, terminated, truncated, info
 

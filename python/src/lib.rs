@@ -5,7 +5,7 @@
 //! a trained agent ([`agent::Agent`]).
 
 use numpy::{
-    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArrayDyn, PyUntypedArray, PyUntypedArrayMethods,
+    PyArray1, PyArray2, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods,
 };
 use pyo3::create_exception;
 use pyo3::exceptions::{PyFileNotFoundError, PyIndexError, PyRuntimeError, PyValueError};
@@ -48,6 +48,22 @@ create_exception!(
     SceneError,
     PyValueError,
     "A scene given to reset() that is not three valid objects."
+);
+
+/// A new numpy array, one row per world.
+type Rows<'py, T> = Bound<'py, PyArray2<T>>;
+/// A new numpy vector (one entry per world, or one world's row).
+type Column<'py, T> = Bound<'py, PyArray1<T>>;
+
+/// What `Worlds.step` returns: states, tokens, rewards, truncated, and the indices of the
+/// worlds whose episode ended and of those that started one (autoreset).
+type Stepped<'py> = (
+    Rows<'py, f32>,
+    Rows<'py, i64>,
+    Column<'py, f64>,
+    Column<'py, bool>,
+    Vec<usize>,
+    Vec<usize>,
 );
 
 /// The stream the env draws goals from, apart from the scene stream, so that a seeded reset with
@@ -288,6 +304,28 @@ fn every_step(reward: &str) -> PyResult<bool> {
     }
 }
 
+/// An array's values in order, through `f`.
+fn values_of<T: numpy::Element + Copy>(
+    a: &Bound<'_, PyArrayDyn<T>>,
+    f: impl Fn(T) -> f64,
+) -> Vec<f64> {
+    // SAFETY: read at once with the interpreter held (no Python code runs meanwhile) and no Rust
+    // borrow of the caller's array exists; numpy's borrow tracking costs more than the copy.
+    match unsafe { a.as_slice() } {
+        Ok(v) => v.iter().map(|&x| f(x)).collect(),
+        Err(_) => a.to_owned_array().iter().map(|&x| f(x)).collect(),
+    }
+}
+
+/// A slice of an array this module has just created and not yet handed to Python.
+fn fresh<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
+    a: &'a Bound<'_, numpy::PyArray<T, D>>,
+) -> &'a mut [T] {
+    // SAFETY: the array was created contiguous by the caller a moment ago; nothing else, in
+    // Python or Rust, refers to it until the caller returns it.
+    unsafe { a.as_slice_mut() }.expect("a new array is contiguous")
+}
+
 /// The actions of one step as f64, checked: a float32 or float64 numpy array of `shape`, every
 /// value finite.
 fn read_actions(actions: &Bound<'_, PyAny>, shape: &[usize]) -> PyResult<Vec<f64>> {
@@ -303,10 +341,10 @@ fn read_actions(actions: &Bound<'_, PyAny>, shape: &[usize]) -> PyResult<Vec<f64
             arr.shape()
         )));
     }
-    let values: Vec<f64> = if let Ok(a) = actions.extract::<PyReadonlyArrayDyn<'_, f32>>() {
-        a.as_array().iter().map(|&x| x as f64).collect()
-    } else if let Ok(a) = actions.extract::<PyReadonlyArrayDyn<'_, f64>>() {
-        a.as_array().iter().copied().collect()
+    let values: Vec<f64> = if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {
+        values_of(a, |x| x as f64)
+    } else if let Ok(a) = actions.cast::<PyArrayDyn<f64>>() {
+        values_of(a, |x| x)
     } else {
         return Err(ActionError::new_err(format!(
             "action: expected dtype float32 (or float64), got {}",
@@ -384,10 +422,7 @@ impl Worlds {
     }
 
     /// The states (n×240 float32) and goal tokens (n×4 int64) now.
-    fn observe<'py>(
-        &self,
-        py: Python<'py>,
-    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray2<i64>>)> {
+    fn observe<'py>(&self, py: Python<'py>) -> PyResult<(Rows<'py, f32>, Rows<'py, i64>)> {
         for i in 0..self.worlds.len() {
             self.world(i)?;
         }
@@ -395,9 +430,7 @@ impl Worlds {
         let states = PyArray2::<f32>::zeros(py, [n, STATE_DIM], false);
         let tokens = PyArray2::<i64>::zeros(py, [n, MAX_TOKENS], false);
         {
-            let mut s = states.readwrite();
-            let mut t = tokens.readwrite();
-            let (s, t) = (s.as_slice_mut()?, t.as_slice_mut()?);
+            let (s, t) = (fresh(&states), fresh(&tokens));
             for (k, w) in self.worlds.iter().enumerate() {
                 w.write(
                     &mut s[k * STATE_DIM..(k + 1) * STATE_DIM],
@@ -410,19 +443,13 @@ impl Worlds {
     }
 
     /// One step of every world: `actions` n×3 (float32 or float64, finite). Returns states
-    /// (n×240 float32), tokens (n×4 int64), rewards (float64), truncated and autoreset (bool).
-    #[allow(clippy::type_complexity)]
+    /// (n×240 float32), tokens (n×4 int64), rewards (float64), truncated (bool), the worlds
+    /// whose episode ended and those that started their next one instead of stepping.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
         actions: &Bound<'py, PyAny>,
-    ) -> PyResult<(
-        Bound<'py, PyArray2<f32>>,
-        Bound<'py, PyArray2<i64>>,
-        Bound<'py, PyArray1<f64>>,
-        Bound<'py, PyArray1<bool>>,
-        Bound<'py, PyArray1<bool>>,
-    )> {
+    ) -> PyResult<Stepped<'py>> {
         let n = self.worlds.len();
         let a = read_actions(actions, &[n, ACTION_DIM])?;
         self.check_steppable()?;
@@ -430,36 +457,34 @@ impl Worlds {
         let tokens = PyArray2::<i64>::zeros(py, [n, MAX_TOKENS], false);
         let rewards = PyArray1::<f64>::zeros(py, [n], false);
         let truncated = PyArray1::<bool>::zeros(py, [n], false);
-        let autoreset = PyArray1::<bool>::zeros(py, [n], false);
-        {
-            let (mut s, mut t, mut r) =
-                (states.readwrite(), tokens.readwrite(), rewards.readwrite());
-            let (mut tr, mut ar) = (truncated.readwrite(), autoreset.readwrite());
-            let out = StepOut {
-                states: s.as_slice_mut()?,
-                tokens: t.as_slice_mut()?,
-                rewards: r.as_slice_mut()?,
-                truncated: tr.as_slice_mut()?,
-                autoreset: ar.as_slice_mut()?,
-            };
-            py.detach(|| self.advance(&a, out));
+        let mut autoreset = vec![false; n];
+        let out = StepOut {
+            states: fresh(&states),
+            tokens: fresh(&tokens),
+            rewards: fresh(&rewards),
+            truncated: fresh(&truncated),
+            autoreset: &mut autoreset,
+        };
+        py.detach(|| self.advance(&a, out));
+        let (mut ended, mut started) = (Vec::new(), Vec::new());
+        for (k, (&t, &r)) in fresh(&truncated).iter().zip(&autoreset).enumerate() {
+            if t {
+                ended.push(k);
+            }
+            if r {
+                started.push(k);
+            }
         }
-        Ok((states, tokens, rewards, truncated, autoreset))
+        Ok((states, tokens, rewards, truncated, ended, started))
     }
 
     /// One step of the single world: `action` of shape (3,). Returns the state (240 float32),
     /// the tokens (4 int64), the reward and whether the episode ended (truncated at 50 steps).
-    #[allow(clippy::type_complexity)]
     fn step_one<'py>(
         &mut self,
         py: Python<'py>,
         action: &Bound<'py, PyAny>,
-    ) -> PyResult<(
-        Bound<'py, PyArray1<f32>>,
-        Bound<'py, PyArray1<i64>>,
-        f64,
-        bool,
-    )> {
+    ) -> PyResult<(Column<'py, f32>, Column<'py, i64>, f64, bool)> {
         if self.worlds.len() != 1 {
             return Err(PyValueError::new_err("step_one: only for a single world"));
         }
@@ -468,19 +493,16 @@ impl Worlds {
         let state = PyArray1::<f32>::zeros(py, [STATE_DIM], false);
         let tokens = PyArray1::<i64>::zeros(py, [MAX_TOKENS], false);
         let (mut reward, mut truncated, mut autoreset) = ([0.0], [false], [false]);
-        {
-            let (mut s, mut t) = (state.readwrite(), tokens.readwrite());
-            self.advance(
-                &a,
-                StepOut {
-                    states: s.as_slice_mut()?,
-                    tokens: t.as_slice_mut()?,
-                    rewards: &mut reward,
-                    truncated: &mut truncated,
-                    autoreset: &mut autoreset,
-                },
-            );
-        }
+        self.advance(
+            &a,
+            StepOut {
+                states: fresh(&state),
+                tokens: fresh(&tokens),
+                rewards: &mut reward,
+                truncated: &mut truncated,
+                autoreset: &mut autoreset,
+            },
+        );
         Ok((state, tokens, reward[0], truncated[0]))
     }
 
