@@ -47,7 +47,8 @@ class PlaygroundVectorEnv(gym.vector.VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
     def reset(self, *, seed=None, options=None):
-        super().reset(seed=seed)
+        # gymnasium seeds the vector env's own generator from an int only.
+        super().reset(seed=seed if isinstance(seed, int) else None)
         n = self.num_envs
         options = check_options(options, VECTOR_RESET_OPTIONS)
         if seed is None:

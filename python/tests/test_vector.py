@@ -3,6 +3,7 @@ SyncVectorEnv over the single environment (seeds, rewards, next-step autoreset, 
 
 import gymnasium as gym
 import numpy as np
+import pytest
 
 import imagine_playground as ip
 
@@ -85,3 +86,13 @@ def test_sixty_four_worlds_step_and_reset():
         seen |= set(r.tolist())
         assert obs in env.observation_space
     assert seen <= {0.0, 1.0}
+
+
+def test_seeds_per_world_as_a_list():
+    a = ip.PlaygroundVectorEnv(3)
+    oa, _ = a.reset(seed=[5, 6, 7])
+    b = ip.PlaygroundVectorEnv(3)
+    ob, _ = b.reset(seed=5)  # world i gets 5 + i
+    assert np.array_equal(oa["observation"], ob["observation"])
+    with pytest.raises(ValueError, match="one per world"):
+        a.reset(seed=[1, 2])
