@@ -304,6 +304,21 @@ fn every_step(reward: &str) -> PyResult<bool> {
     }
 }
 
+/// A shape as Python writes it: `(3,)`, `(4, 3)`.
+fn py_shape(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!(
+            "({})",
+            shape
+                .iter()
+                .map(|n| n.to_string())
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+    }
+}
+
 /// An array's values in order, through `f`.
 fn values_of<T: numpy::Element + Copy>(
     a: &Bound<'_, PyArrayDyn<T>>,
@@ -331,14 +346,16 @@ fn fresh<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
 fn read_actions(actions: &Bound<'_, PyAny>, shape: &[usize]) -> PyResult<Vec<f64>> {
     let Ok(arr) = actions.cast::<PyUntypedArray>() else {
         return Err(ActionError::new_err(format!(
-            "action: expected a numpy array of shape {shape:?} and dtype float32, got {}",
+            "action: expected a numpy array of shape {} and dtype float32, got {}",
+            py_shape(shape),
             actions.get_type().name()?
         )));
     };
     if arr.shape() != shape {
         return Err(ActionError::new_err(format!(
-            "action: expected shape {shape:?}, got {:?}",
-            arr.shape()
+            "action: expected shape {}, got {}",
+            py_shape(shape),
+            py_shape(arr.shape())
         )));
     }
     let values: Vec<f64> = if let Ok(a) = actions.cast::<PyArrayDyn<f32>>() {

@@ -40,9 +40,9 @@ def test_imagined_nonsense_of_known_words_is_a_goal_never_rewarded(env):
 
 
 def test_wrong_action_shape_or_dtype(env):
-    with pytest.raises(ip.ActionError, match=r"shape \[3\], got \[2\]"):
+    with pytest.raises(ip.ActionError, match=r"shape \(3,\), got \(2,\)"):
         env.step(np.zeros(2, np.float32))
-    with pytest.raises(ip.ActionError, match=r"got \[1, 3\]"):
+    with pytest.raises(ip.ActionError, match=r"got \(1, 3\)"):
         env.step(np.zeros((1, 3), np.float32))
     with pytest.raises(ip.ActionError, match="dtype float32.*int64"):
         env.step(np.zeros(3, np.int64))
@@ -50,7 +50,7 @@ def test_wrong_action_shape_or_dtype(env):
         env.step(np.array(["a", "b", "c"]))
     venv = ip.PlaygroundVectorEnv(4)
     venv.reset(seed=0)
-    with pytest.raises(ip.ActionError, match=r"shape \[4, 3\], got \[3, 3\]"):
+    with pytest.raises(ip.ActionError, match=r"shape \(4, 3\), got \(3, 3\)"):
         venv.step(np.zeros((3, 3), np.float32))
     assert issubclass(ip.ActionError, ValueError)
 
