@@ -332,15 +332,6 @@ fn values_of<T: numpy::Element + Copy>(
     }
 }
 
-/// A slice of an array this module has just created and not yet handed to Python.
-fn fresh<'a, T: numpy::Element, D: numpy::ndarray::Dimension>(
-    a: &'a Bound<'_, numpy::PyArray<T, D>>,
-) -> &'a mut [T] {
-    // SAFETY: the array was created contiguous by the caller a moment ago; nothing else, in
-    // Python or Rust, refers to it until the caller returns it.
-    unsafe { a.as_slice_mut() }.expect("a new array is contiguous")
-}
-
 /// The actions of one step as f64, checked: a float32 or float64 numpy array of `shape`, every
 /// value finite.
 fn read_actions(actions: &Bound<'_, PyAny>, shape: &[usize]) -> PyResult<Vec<f64>> {
@@ -447,7 +438,10 @@ impl Worlds {
         let states = PyArray2::<f32>::zeros(py, [n, STATE_DIM], false);
         let tokens = PyArray2::<i64>::zeros(py, [n, MAX_TOKENS], false);
         {
-            let (s, t) = (fresh(&states), fresh(&tokens));
+            // SAFETY: both arrays were created above (contiguous) and reach Python only after this
+            // block; no other slice of them is alive (numpy's borrow tracking costs more than
+            // the copy).
+            let (s, t) = unsafe { (states.as_slice_mut()?, tokens.as_slice_mut()?) };
             for (k, w) in self.worlds.iter().enumerate() {
                 w.write(
                     &mut s[k * STATE_DIM..(k + 1) * STATE_DIM],
@@ -475,16 +469,22 @@ impl Worlds {
         let rewards = PyArray1::<f64>::zeros(py, [n], false);
         let truncated = PyArray1::<bool>::zeros(py, [n], false);
         let mut autoreset = vec![false; n];
-        let out = StepOut {
-            states: fresh(&states),
-            tokens: fresh(&tokens),
-            rewards: fresh(&rewards),
-            truncated: fresh(&truncated),
-            autoreset: &mut autoreset,
+        // SAFETY: four distinct arrays created above, returned only at the end; the slices of
+        // `out` end with `advance`, before `truncated` is read again.
+        let out = unsafe {
+            StepOut {
+                states: states.as_slice_mut()?,
+                tokens: tokens.as_slice_mut()?,
+                rewards: rewards.as_slice_mut()?,
+                truncated: truncated.as_slice_mut()?,
+                autoreset: &mut autoreset,
+            }
         };
         py.detach(|| self.advance(&a, out));
         let (mut ended, mut started) = (Vec::new(), Vec::new());
-        for (k, (&t, &r)) in fresh(&truncated).iter().zip(&autoreset).enumerate() {
+        // SAFETY: as above; no other slice of `truncated` is alive now.
+        let truncated_now = unsafe { truncated.as_slice()? };
+        for (k, (&t, &r)) in truncated_now.iter().zip(&autoreset).enumerate() {
             if t {
                 ended.push(k);
             }
@@ -510,11 +510,13 @@ impl Worlds {
         let state = PyArray1::<f32>::zeros(py, [STATE_DIM], false);
         let tokens = PyArray1::<i64>::zeros(py, [MAX_TOKENS], false);
         let (mut reward, mut truncated, mut autoreset) = ([0.0], [false], [false]);
+        // SAFETY: both arrays were created above and are returned only after `advance`.
+        let (s, t) = unsafe { (state.as_slice_mut()?, tokens.as_slice_mut()?) };
         self.advance(
             &a,
             StepOut {
-                states: fresh(&state),
-                tokens: fresh(&tokens),
+                states: s,
+                tokens: t,
                 rewards: &mut reward,
                 truncated: &mut truncated,
                 autoreset: &mut autoreset,
