@@ -63,3 +63,21 @@ def test_success_rates_equal_playground_evaluate(authors, playground_bin, tmp_pa
     assert py["sr_test"] == pytest.approx(cli["sr_test"], abs=1e-12)
     # The published agent solves most train goals (a check that the comparison is not 0 = 0).
     assert py["sr_train"] > 0.5
+
+
+def test_a_runs_checkpoint_evaluates_as_playground_evaluate(playground_bin, run_checkpoint, tmp_path):
+    agent = ip.Agent.from_checkpoint(run_checkpoint)
+    out = tmp_path / "run-eval.json"
+    subprocess.run(
+        [playground_bin, "evaluate", "--checkpoint", str(run_checkpoint), "--train-episodes", "2",
+         "--test-episodes", "2", "--seed", "5", "--quiet", "--json", str(out)],
+        check=True, capture_output=True,
+    )
+    cli = json.loads(out.read_text())
+    py = ip.evaluate(agent, episodes=2, seed=5)
+    assert py["per_goal"] == cli["per_goal"]
+    assert py["sr_train"] == pytest.approx(cli["sr_train"], abs=1e-12)
+    # A smoke run's agent is not the published one: its actions differ.
+    env = ip.PlaygroundEnv()
+    obs, _ = env.reset(seed=0, options={"goal": "Go left"})
+    assert not np.array_equal(agent.act(obs), ip.Agent.from_authors().act(obs))
