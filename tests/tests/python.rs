@@ -1,8 +1,9 @@
 //! The Python package (`python/`, issue 23): installed into a fresh virtual environment under
 //! `target/` exactly as docs/python.md says (`pip install ./python`), then its pytest suite
 //! (`python/tests`: gymnasium's checker, the vector env against SyncVectorEnv, seeding within and
-//! across processes, the reference scenarios, the agent against `playground evaluate`, every bad
-//! input). Needs python3 (3.11+) and PyPI; fails, never skips, when either is missing.
+//! across processes, the reference scenarios, the authors' agent and a smoke run's checkpoint
+//! against `playground evaluate`, every bad input). Needs python3 (3.11+) and PyPI; fails, never
+//! skips, when either is missing.
 
 use std::fs::File;
 use std::path::Path;
