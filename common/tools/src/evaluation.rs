@@ -12,7 +12,9 @@ use rayon::prelude::*;
 
 use imagine_env::evaluation::{self as eval, CHUNK, Outcome, PREDICATES};
 use imagine_env::grammar::{DescrId, catalog};
-use imagine_env::playground::{OBS_DIM, Obs};
+use imagine_env::playground::{N_OBJECTS, OBS_DIM, Object, Obs};
+use imagine_env::rng::Rng;
+use imagine_env::social_partner::organise_scene;
 
 /// A deterministic goal-conditioned policy that acts on batches.
 pub trait Policy: Sync {
@@ -105,9 +107,9 @@ pub struct RecordedEpisode {
     pub success: bool,
 }
 
-/// Replay evaluation episode `rep` of `goal` exactly as [`evaluate`] runs it with `seed`
+/// The scene seed of evaluation episode `rep` of `goal` as [`evaluate`] runs it with `seed`
 /// (epoch 0, every train and test goal). An extra goal gets the stream of an index after them.
-pub fn record_episode(policy: &dyn Policy, goal: &str, seed: u64, rep: usize) -> RecordedEpisode {
+fn episode_seed(goal: &str, seed: u64, rep: usize) -> u64 {
     let c = catalog();
     let mut goals = eval::goal_list(true, true, rep + 1, rep + 1);
     let id = c.id(goal).expect("a catalogue goal");
@@ -116,9 +118,20 @@ pub fn record_episode(policy: &dyn Policy, goal: &str, seed: u64, rep: usize) ->
         goals.len() - 1
     });
     let before: usize = goals[..index].iter().map(|g| g.1).sum();
-    let job = eval::jobs(seed, 0, &goals)[before + rep];
+    eval::jobs(seed, 0, &goals)[before + rep].seed
+}
+
+/// The scene of evaluation episode `rep` of `goal` as [`evaluate`] runs it with `seed`.
+pub fn episode_scene(goal: &str, seed: u64, rep: usize) -> [Object; N_OBJECTS] {
+    organise_scene(goal, &mut Rng::new(episode_seed(goal, seed, rep)))
+}
+
+/// Replay evaluation episode `rep` of `goal` exactly as [`evaluate`] runs it with `seed`
+/// (epoch 0, every train and test goal). An extra goal gets the stream of an index after them.
+pub fn record_episode(policy: &dyn Policy, goal: &str, seed: u64, rep: usize) -> RecordedEpisode {
+    let job_seed = episode_seed(goal, seed, rep);
     let emb = policy.embed(&[goal]).concat();
-    let mut r = eval::run_episodes(&[(goal, &emb, job.seed)], |s, g, n| policy.act(s, g, n));
+    let mut r = eval::run_episodes(&[(goal, &emb, job_seed)], |s, g, n| policy.act(s, g, n));
     let r = r.pop().expect("one episode");
     let observations = r
         .observations
