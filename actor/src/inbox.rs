@@ -10,6 +10,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::ipc;
 
 use imagine_common::config::Config;
+use imagine_common::contract::streak::BadStreak;
 use imagine_common::exit::RoleError;
 use imagine_common::ipc::{BlobService, BlobSubscriber, Ipc, WaitError};
 use imagine_common::nets::{ActorNet, all_finite};
@@ -47,9 +48,6 @@ pub struct CycleWork {
     pub slots: Vec<SlotOrder>,
 }
 
-/// Bad orders or policies in a row after which the actor gives up.
-const BAD_MESSAGES: u64 = 64;
-
 /// The actor's subscriptions and what it has done with them.
 pub struct Inbox {
     orders: BlobSubscriber,
@@ -68,7 +66,8 @@ pub struct Inbox {
     /// (incarnation, id) of the last cycle and evaluation handed out.
     done_cycle: Option<(u64, u64)>,
     done_eval: Option<(u64, u64)>,
-    bad: u64,
+    /// Bad orders or policies in a row (the contract's rule ends the actor).
+    bad: BadStreak,
 }
 
 impl Inbox {
@@ -88,7 +87,7 @@ impl Inbox {
             free: None,
             done_cycle: None,
             done_eval: None,
-            bad: 0,
+            bad: BadStreak::default(),
         })
     }
 
@@ -226,7 +225,7 @@ impl Inbox {
             Ok(net) => {
                 self.net = net;
                 self.version = Some(v);
-                self.bad = 0;
+                self.bad.good();
                 tracing::debug!(version = v, "policy loaded");
             }
             Err(e) => self.bad_message(&format!("bad policy message dropped: {e}"))?,
@@ -244,7 +243,7 @@ impl Inbox {
         for o in got {
             let o = o.and_then(|(_, o)| o.validate().map(|()| o));
             if o.is_ok() {
-                self.bad = 0;
+                self.bad.good();
             }
             match o {
                 Ok(o @ Order::Eval { .. }) => self.eval = Some(o),
@@ -264,14 +263,10 @@ impl Inbox {
     }
 
     fn bad_message(&mut self, what: &str) -> Result<(), RoleError> {
-        self.bad += 1;
-        tracing::error!(bad = self.bad, "{what}");
-        if self.bad >= BAD_MESSAGES {
-            return Err(RoleError::crash(format!(
-                "{} bad messages from the learner; stopping",
-                self.bad
-            )));
-        }
-        Ok(())
+        let streak = self.bad.bad();
+        tracing::error!(bad = self.bad.get(), "{what}");
+        streak.map(|_| ()).map_err(|e| {
+            RoleError::crash(format!("{} bad messages from the learner; stopping", e.0))
+        })
     }
 }

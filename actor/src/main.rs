@@ -12,25 +12,27 @@ use clap::Parser;
 use imagine_common::config::{Config, Deadlines};
 use imagine_common::exit::RoleError;
 use imagine_common::ipc::{Ipc, Wake, hello};
+use imagine_common::contract::roles::{Role, arg};
 use imagine_common::role::{RoleArgs, role_main};
 
 use inbox::{Inbox, Work};
 use work::Worker;
 
 #[derive(Parser)]
-#[command(name = "imagine-actor", version, about = "IMAGINE actor process")]
+#[command(name = Role::Actor(0).binary(), version, about = "IMAGINE actor process")]
 struct Args {
     #[command(flatten)]
     role: RoleArgs,
     /// This actor's index (0-based).
-    #[arg(long)]
+    #[arg(long = arg::ACTOR)]
     actor: u32,
 }
 
 fn main() -> ExitCode {
     let args = Args::parse();
-    let name = format!("actor-{}", args.actor);
-    role_main("imagine-actor", &name, &args.role, |cfg| {
+    let role = Role::Actor(args.actor);
+    let name = role.stem();
+    role_main(role, &args.role, |cfg| {
         run(&args, &name, cfg)
     })
 }

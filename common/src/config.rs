@@ -696,6 +696,28 @@ impl Config {
         toml::to_string_pretty(self).expect("config serialises")
     }
 
+    /// Apply the overrides of a launch (`--epochs`, `--seed`, …: the contract's
+    /// [`imagine_contract::overrides::Overrides`]); validate afterwards.
+    pub fn apply(&mut self, o: &imagine_contract::overrides::Overrides) {
+        if let Some(e) = o.epochs {
+            self.run.epochs = e;
+        }
+        if let Some(s) = o.seed {
+            self.run.seed = s;
+        }
+        if let Some(n) = o.actors {
+            // Beyond usize: too many actors all the same, which validate() refuses.
+            self.run.actors = usize::try_from(n).unwrap_or(usize::MAX);
+        }
+        if o.free_running {
+            self.run.schedule = Schedule::FreeRunning;
+        }
+        if let Some(d) = &o.device {
+            self.learner.device = d.clone();
+            self.reward.device = d.clone();
+        }
+    }
+
     /// Check ranges; returns the offending key and the reason.
     pub fn validate(&self) -> Result<(), (String, String)> {
         type Check = Result<(), (String, String)>;

@@ -1,7 +1,9 @@
-//! How a role process ends, as its exit status (the contract with the launcher,
-//! docs/processes.md): 0 finished, 1 crash, 2 refused, 3 stopped, 4 deadline, 5 disk.
+//! How a role process ends, as its exit status: the contract's [`RoleStatus`]
+//! (docs/processes.md).
 
 use std::process::ExitCode;
+
+pub use imagine_contract::status::{RoleStatus, ToolStatus};
 
 use crate::durable::WriteError;
 use crate::ipc::{IpcError, OpenError, WaitError};
@@ -29,19 +31,19 @@ pub enum RoleError {
 
 impl RoleError {
     /// The process exit status of this outcome.
-    pub fn status(&self) -> u8 {
+    pub fn status(&self) -> RoleStatus {
         match self {
-            RoleError::Crash(_) => 1,
-            RoleError::Refused(_) => 2,
-            RoleError::Stopped => 3,
-            RoleError::Deadline(_) => 4,
-            RoleError::Disk(_) => 5,
+            RoleError::Crash(_) => RoleStatus::Crash,
+            RoleError::Refused(_) => RoleStatus::Refused,
+            RoleError::Stopped => RoleStatus::Stopped,
+            RoleError::Deadline(_) => RoleStatus::Deadline,
+            RoleError::Disk(_) => RoleStatus::Disk,
         }
     }
 
     /// As an [`ExitCode`].
     pub fn exit_code(&self) -> ExitCode {
-        ExitCode::from(self.status())
+        self.status().into()
     }
 
     /// A crash with a message.

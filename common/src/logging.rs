@@ -18,7 +18,7 @@ pub struct LogGuard(#[allow(dead_code)] tracing_appender::non_blocking::WorkerGu
 /// panics when stderr cannot be written either, so that report is off on both layers (a line
 /// that cannot be written is lost; the role's exit status still says why it ended).
 pub fn init(run_dir: &Path, name: &str) -> std::io::Result<LogGuard> {
-    let dir = run_dir.join("logs");
+    let dir = imagine_contract::layout::RunPaths::new(run_dir).logs();
     std::fs::create_dir_all(&dir)?;
     let file = std::fs::OpenOptions::new()
         .create(true)

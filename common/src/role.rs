@@ -5,6 +5,8 @@
 use std::path::PathBuf;
 use std::process::ExitCode;
 
+use imagine_contract::roles::{Role, arg, parse_launch_token};
+
 use crate::config::Config;
 use crate::exit::RoleError;
 
@@ -12,23 +14,18 @@ use crate::exit::RoleError;
 #[derive(clap::Args, Debug, Clone)]
 pub struct RoleArgs {
     /// Run id (namespaces shared memory).
-    #[arg(long)]
+    #[arg(long = arg::RUN_ID)]
     pub run_id: String,
     /// Run directory (logs in <run-dir>/logs/, metrics, checkpoints).
-    #[arg(long)]
+    #[arg(long = arg::RUN_DIR)]
     pub run_dir: PathBuf,
     /// The run's resolved config.toml.
-    #[arg(long)]
+    #[arg(long = arg::CONFIG)]
     pub config: PathBuf,
     /// This launch's token (16 hex digits, drawn by the launcher): every message is stamped
     /// with it, and messages of other launches of the run are dropped (`imagine_common::ipc`).
-    #[arg(long, value_parser = parse_launch)]
+    #[arg(long = arg::LAUNCH, value_parser = parse_launch_token)]
     pub launch: u64,
-}
-
-/// A launch token as the launcher writes it: 1–16 hex digits.
-fn parse_launch(s: &str) -> Result<u64, String> {
-    u64::from_str_radix(s, 16).map_err(|e| format!("{s:?}: not a launch token (hex): {e}"))
 }
 
 /// The pid of actor `k` of the run in `run_dir` that the launcher of this process started: a
@@ -48,6 +45,7 @@ pub fn sibling_actor(run_dir: &std::path::Path, k: u32) -> Option<i32> {
 fn actor_child_of(parent: i32, run_dir: &std::path::Path, k: u32) -> Option<i32> {
     use std::os::unix::ffi::OsStrExt;
     let (dir, index) = (run_dir.as_os_str().as_bytes(), k.to_string());
+    let (run_dir_flag, actor_flag) = (format!("--{}", arg::RUN_DIR), format!("--{}", arg::ACTOR));
     for e in std::fs::read_dir("/proc").ok()?.flatten() {
         let Some(pid) = e.file_name().to_str().and_then(|n| n.parse::<i32>().ok()) else {
             continue;
@@ -64,10 +62,11 @@ fn actor_child_of(parent: i32, run_dir: &std::path::Path, k: u32) -> Option<i32>
         let cmdline = std::fs::read(e.path().join("cmdline")).unwrap_or_default();
         let args: Vec<&[u8]> = cmdline.split(|&b| b == 0).collect();
         let value = |flag: &[u8]| args.windows(2).find(|w| w[0] == flag).map(|w| w[1]);
-        let is_actor = args.first().is_some_and(|a| a.ends_with(b"imagine-actor"));
+        let binary = Role::Actor(k).binary().as_bytes();
+        let is_actor = args.first().is_some_and(|a| a.ends_with(binary));
         if is_actor
-            && value(b"--run-dir") == Some(dir)
-            && value(b"--actor") == Some(index.as_bytes())
+            && value(run_dir_flag.as_bytes()) == Some(dir)
+            && value(actor_flag.as_bytes()) == Some(index.as_bytes())
         {
             return Some(pid);
         }
@@ -75,16 +74,16 @@ fn actor_child_of(parent: i32, run_dir: &std::path::Path, k: u32) -> Option<i32>
     None
 }
 
-/// What every role process's `main` does around its work: log to `<run_dir>/logs/<name>.log`,
-/// load the run's resolved config, run `work` on it, and end with the contract's status. An
-/// early end is logged; unless a stop signal caused it, it is also printed on stderr as
-/// `<binary>: <why>`, the line the launcher reports.
+/// What every role process's `main` does around its work: log to
+/// `<run_dir>/logs/<stem>.log`, load the run's resolved config, run `work` on it, and end with
+/// the contract's status. An early end is logged; unless a stop signal caused it, it is also
+/// printed on stderr as `<binary>: <why>`, the line the launcher reports.
 pub fn role_main(
-    binary: &str,
-    name: &str,
+    role: Role,
     args: &RoleArgs,
     work: impl FnOnce(Config) -> Result<(), RoleError>,
 ) -> ExitCode {
+    let (binary, name) = (role.binary(), &role.stem());
     let (run_dir, config) = (&args.run_dir, &args.config);
     // Kept to the end: dropping it flushes the log.
     let _log = match crate::logging::init(run_dir, name) {
@@ -245,15 +244,15 @@ mod tests {
             launch: 1,
         };
         let mut ran = false;
-        let code = role_main("imagine-test", "tester-0", &args, |_| {
+        let code = role_main(Role::Actor(7), &args, |_| {
             ran = true;
             Ok(())
         });
         assert_eq!(code, ExitCode::from(2));
         assert!(!ran, "the work ran without a config");
-        let log = std::fs::read_to_string(dir.path().join("logs/tester-0.log")).unwrap();
+        let log = std::fs::read_to_string(dir.path().join("logs/actor-7.log")).unwrap();
         assert!(
-            log.contains("tester-0 failed") && log.contains("missing.toml"),
+            log.contains("actor-7 failed") && log.contains("missing.toml"),
             "{log}"
         );
     }

@@ -154,12 +154,9 @@ impl EpisodeMsg {
 pub struct EpisodeCheck {
     per_cycle: usize,
     dropped: std::cell::Cell<u64>,
-    in_a_row: std::cell::Cell<u64>,
+    in_a_row: imagine_contract::streak::BadStreak,
     logged: std::cell::RefCell<std::collections::BTreeSet<String>>,
 }
-
-/// Bad episodes in a row after which a receiver gives up.
-pub const BAD_EPISODES_IN_A_ROW: u64 = 64;
 
 impl EpisodeCheck {
     /// A check for cycles of `episodes_per_cycle` episodes.
@@ -179,11 +176,12 @@ impl EpisodeCheck {
         extra: impl Fn(&EpisodeMsg) -> Option<String>,
     ) -> bool {
         let Some(why) = m.problem(self.per_cycle).or_else(|| extra(m)) else {
-            self.in_a_row.set(0);
+            self.in_a_row.good();
             return true;
         };
         self.dropped.set(self.dropped.get() + 1);
-        self.in_a_row.set(self.in_a_row.get() + 1);
+        // Past the limit the receiver's next `too_many` ends it.
+        let _ = self.in_a_row.bad();
         // Each kind of problem is logged once (its text up to the first number).
         let kind: String = why.chars().take_while(|c| !c.is_ascii_digit()).collect();
         if self.logged.borrow_mut().insert(kind) {
@@ -208,16 +206,16 @@ impl EpisodeCheck {
         self.dropped.get()
     }
 
-    /// An error once [`BAD_EPISODES_IN_A_ROW`] bad episodes came in a row.
+    /// An error once the contract's streak of bad episodes
+    /// ([`imagine_contract::streak::BadStreak::LIMIT`] in a row) is reached.
     pub fn too_many(&self) -> Result<(), crate::ipc::WaitError> {
-        if self.in_a_row.get() >= BAD_EPISODES_IN_A_ROW {
-            return Err(crate::ipc::WaitError::Other(format!(
+        self.in_a_row.check().map_err(|e| {
+            crate::ipc::WaitError::Other(format!(
                 "{} bad episodes in a row (the first ones are in this log): a process of another \
                  build or a broken actor",
-                self.in_a_row.get()
-            )));
-        }
-        Ok(())
+                e.0
+            ))
+        })
     }
 }
 
@@ -560,7 +558,7 @@ impl Services {
     /// whose directory is `run_dir` (the tag is taken from its canonical path, so the directory
     /// or at least its parent must exist).
     pub fn new(run_id: &str, run_dir: &std::path::Path) -> Result<Services, String> {
-        crate::run_dir::check_run_id(run_id)?;
+        crate::run_dir::check_run_id(run_id).map_err(|e| format!("run id {e}"))?;
         let canonical =
             run_dir
                 .canonicalize()

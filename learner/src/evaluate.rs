@@ -215,7 +215,8 @@ impl Learner {
         let free = self.cfg.run.schedule == Schedule::FreeRunning;
         let what = format!("evaluation results of epoch {epoch} ({n} episodes)");
         let deadline = self.deadlines.evaluation;
-        let mut bad = 0u64;
+        // The contract's bad-message rule: a valid result ends the streak.
+        let bad = imagine_common::contract::streak::BadStreak::default();
         // A second wait after the actors that owe results were replaced (peers.rs).
         for replaced in [false, true] {
             let waited = ports
@@ -232,6 +233,7 @@ impl Learner {
                         .drain(|b| match decode::<EvalResult>(BlobKind::Eval, b) {
                             Ok((_, r)) if r.id == id => match r.validate(n) {
                                 Ok(()) => {
+                                    bad.good();
                                     answers.outcomes.extend(
                                         r.outcomes.iter().map(|&(k, s, w, f)| (k, (s, w, f))),
                                     );
@@ -240,7 +242,7 @@ impl Learner {
                                         .extend(r.finals.into_iter().map(|f| (f.job, f)));
                                 }
                                 Err(e) => {
-                                    bad += 1;
+                                    let _ = bad.bad();
                                     tracing::error!(
                                         actor = r.actor,
                                         "bad evaluation result dropped: {e}"
@@ -249,15 +251,13 @@ impl Learner {
                             },
                             Ok(_) => {}
                             Err(e) => {
-                                bad += 1;
+                                let _ = bad.bad();
                                 tracing::error!("bad evaluation result dropped: {e}");
                             }
                         })?;
-                    if bad > 64 {
-                        return Err(WaitError::Other(format!(
-                            "{bad} bad evaluation results; stopping"
-                        )));
-                    }
+                    bad.check().map_err(|e| {
+                        WaitError::Other(format!("{} bad evaluation results in a row; stopping", e.0))
+                    })?;
                     Ok((answers.outcomes.len() == n).then_some(()))
                 });
             match waited {

@@ -4,11 +4,12 @@
 use std::process::ExitCode;
 
 use clap::Parser;
+use imagine_common::contract::roles::Role;
 use imagine_common::role::{RoleArgs, role_main};
 use imagine_learner::learner::Learner;
 
 #[derive(Parser)]
-#[command(name = "imagine-learner", version, about = "IMAGINE learner process")]
+#[command(name = Role::Learner.binary(), version, about = "IMAGINE learner process")]
 struct Args {
     #[command(flatten)]
     role: RoleArgs,
@@ -17,7 +18,7 @@ struct Args {
 fn main() -> ExitCode {
     let args = Args::parse();
     let role = &args.role;
-    role_main("imagine-learner", "learner-0", role, |cfg| {
+    role_main(Role::Learner, role, |cfg| {
         imagine_learner::gemm_threads();
         Learner::new(cfg, &role.run_dir)?.run(&role.run_id, role.launch)
     })

@@ -9,6 +9,7 @@ use imagine_common::ipc::{
     BlobPublisher, BlobService, BlobSubscriber, EpisodeSubscriber, Ipc, IpcError, Wake, Woken,
     hello, wake,
 };
+use imagine_common::contract::streak::BadStreak;
 use imagine_common::wire::{BlobKind, GoalBook, Order, TrainerStatus, decode, encode};
 
 /// Every port the learner uses (and its node, dropped last).
@@ -36,7 +37,7 @@ pub struct Ports {
     /// The learner's node of the run.
     pub ipc: Ipc,
     /// Bad messages received so far.
-    bad: std::cell::Cell<u64>,
+    bad: BadStreak,
 }
 
 /// The newest message of each reward-trainer service, decoded (or why it did not decode).
@@ -65,7 +66,7 @@ impl Ports {
             wake_trainer: ipc.notifier(Wake::RewardTrainer)?,
             listener: ipc.listener(Wake::Learner)?,
             ipc,
-            bad: std::cell::Cell::new(0),
+            bad: BadStreak::default(),
         })
     }
 
@@ -100,7 +101,7 @@ impl Ports {
 
     /// The newest valid goal book, reward model and status the reward-trainer published since
     /// the last call. A message that does not decode or validate is logged, counted and
-    /// dropped; [`BAD_MESSAGES`] of them in a row end the learner (a broken or foreign
+    /// dropped; [`BadStreak::LIMIT`] of them in a row end the learner (a broken or foreign
     /// reward-trainer).
     ///
     /// The status is read first: the trainer sends its model and book before the status that
@@ -144,7 +145,7 @@ impl Ports {
         }
         let good = book.is_some() || model.is_some() || status.is_some();
         if good {
-            self.bad.set(0);
+            self.bad.good();
         }
         Ok(TrainerNews {
             book,
@@ -158,19 +159,12 @@ impl Ports {
         match got {
             Ok(v) => Ok(Some(v)),
             Err(e) => {
-                self.bad.set(self.bad.get() + 1);
+                let streak = self.bad.bad();
                 tracing::error!(bad = self.bad.get(), "bad {service} message dropped: {e}");
-                if self.bad.get() >= BAD_MESSAGES {
-                    return Err(format!(
-                        "{} bad messages from the reward-trainer",
-                        self.bad.get()
-                    ));
-                }
-                Ok(None)
+                streak
+                    .map(|_| None)
+                    .map_err(|e| format!("{} bad messages from the reward-trainer", e.0))
             }
         }
     }
 }
-
-/// Bad messages in a row from the reward-trainer after which the learner gives up.
-pub const BAD_MESSAGES: u64 = 64;

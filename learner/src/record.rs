@@ -64,7 +64,7 @@ impl Recorder {
     /// the first bad row); rows and points of later epochs (written after its checkpoint) are
     /// dropped.
     pub fn open(paths: &RunPaths, cfg: &Config, epochs_done: u64) -> Result<Recorder, RoleError> {
-        let csv = paths.metrics("epochs.csv");
+        let csv = paths.metrics_of::<EpochRow>();
         std::fs::create_dir_all(csv.parent().expect("metrics dir"))
             .map_err(|e| WriteError::at(&csv, e))?;
         let covered: Vec<RowKey> = (0..epochs_done).map(RowKey::epoch).collect();
@@ -76,7 +76,8 @@ impl Recorder {
             .unwrap_or(0.0);
         // TensorBoard's step is the episode count at the end of each epoch.
         let last_step = (epochs_done * cfg.run.episodes_per_epoch()) as i64;
-        let tb = EventWriter::resume_until(&paths.tensorboard("learner"), "learner", last_step);
+        let learner = imagine_common::contract::roles::Role::Learner;
+        let tb = EventWriter::resume_until(&paths.tensorboard(learner), learner.name(), last_step);
         Ok(Recorder {
             epochs,
             tb,

@@ -8,12 +8,14 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use imagine_common::config::Architecture;
+use imagine_common::contract::roles::{Role, SERVE};
+use imagine_common::exit::ToolStatus;
 use imagine_common::role::{RoleArgs, role_main};
 use imagine_reward_trainer::offline::{OfflineConfig, run};
 
 #[derive(Parser)]
 #[command(
-    name = "imagine-reward-trainer",
+    name = Role::Trainer.binary(),
     version,
     about = "IMAGINE reward-function trainer"
 )]
@@ -26,6 +28,7 @@ struct Cli {
 enum Command {
     /// Serve a run: ingest episodes over iceoryx2, keep goals and reward data, imagine goals,
     /// retrain every second epoch, publish the goal book and the reward model.
+    #[command(name = SERVE)]
     Serve(RoleArgs),
     /// Collect scripted episodes, train the reward function on train goals, report F1 per goal
     /// on states of held-out episodes.
@@ -99,7 +102,7 @@ fn main() -> ExitCode {
 /// The process of a run: logs to `<run-dir>/logs/reward-trainer-0.log`, exit status per
 /// docs/processes.md.
 fn serve_main(role: &RoleArgs) -> ExitCode {
-    role_main("imagine-reward-trainer", "reward-trainer-0", role, |cfg| {
+    role_main(Role::Trainer, role, |cfg| {
         imagine_reward_trainer::serve::serve(cfg, &role.run_id, &role.run_dir, role.launch)
     })
 }
@@ -115,13 +118,13 @@ fn offline_main(cfg: &OfflineConfig, out: &Path) -> ExitCode {
         .init();
     if cfg.episodes < 10 {
         eprintln!("imagine-reward-trainer: --episodes: at least 10 episodes are needed");
-        return ExitCode::from(2);
+        return ToolStatus::Refused.into();
     }
     let report = run(cfg);
     let json = serde_json::to_string_pretty(&report).expect("report serialises");
     if let Err(e) = std::fs::write(out, &json) {
         eprintln!("imagine-reward-trainer: {}: {e}", out.display());
-        return ExitCode::from(2);
+        return ToolStatus::Refused.into();
     }
     println!(
         "f1_train {:.3}  f1_test {:.3}  by type {:?}  ({} episodes, {:.0} s) -> {}",

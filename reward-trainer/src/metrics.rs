@@ -92,8 +92,8 @@ impl RewardMetrics {
         next_update: u64,
         last_step: i64,
     ) -> Result<RewardMetrics, RoleError> {
-        let main = paths.metrics("reward.csv");
-        let goals = paths.metrics("reward_goals.csv");
+        let main = paths.metrics_of::<RewardRow>();
+        let goals = paths.metrics_of::<RewardGoalRow>();
         let dir = main.parent().expect("metrics dir");
         std::fs::create_dir_all(dir)
             .map_err(|e| imagine_common::durable::WriteError::at(dir, e))?;
@@ -105,11 +105,8 @@ impl RewardMetrics {
             .flat_map(|u| reported.iter().map(move |&g| RowKey::goal(u, c.text(g))))
             .collect();
         let (goals, _) = CsvAppender::resume(&goals, &update_goals)?;
-        let tb = EventWriter::resume_until(
-            &paths.tensorboard("reward-trainer"),
-            "reward-trainer",
-            last_step,
-        );
+        let trainer = imagine_common::contract::roles::Role::Trainer;
+        let tb = EventWriter::resume_until(&paths.tensorboard(trainer), trainer.name(), last_step);
         Ok(RewardMetrics { main, goals, tb })
     }
 

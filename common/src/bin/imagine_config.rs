@@ -6,7 +6,9 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use imagine_common::config::{Available, Config, MemoryNeed, Schedule};
+use imagine_common::config::{Available, Config, MemoryNeed};
+use imagine_common::contract::overrides::Overrides;
+use imagine_common::exit::ToolStatus;
 
 #[derive(Parser)]
 #[command(
@@ -18,21 +20,8 @@ struct Args {
     /// Preset or config file (TOML); omitted = all defaults.
     #[arg(long)]
     file: Option<PathBuf>,
-    /// Override run.epochs.
-    #[arg(long)]
-    epochs: Option<u64>,
-    /// Override run.seed.
-    #[arg(long)]
-    seed: Option<u64>,
-    /// Override run.actors.
-    #[arg(long)]
-    actors: Option<usize>,
-    /// Use the free-running schedule.
-    #[arg(long)]
-    free_running: bool,
-    /// Override learner.device and reward.device (cpu, cuda[:N], wgpu[:N], wgpu-cpu).
-    #[arg(long, value_name = "D")]
-    device: Option<String>,
+    #[command(flatten)]
+    overrides: Overrides,
     /// Where to write the resolved config (atomically: a kill or a full disk leaves the old
     /// file or the new one, never a torn one).
     #[arg(long, required_unless_present_any = ["ipc_paths", "check_memory"])]
@@ -59,7 +48,7 @@ fn main() -> ExitCode {
                 "imagine-config: {}",
                 first.trim_start_matches("error: ")
             ));
-            return ExitCode::from(2);
+            return ToolStatus::Refused.into();
         }
     };
     if let Some(dir) = &a.ipc_paths {
@@ -72,7 +61,7 @@ fn main() -> ExitCode {
             }
             Err(e) => {
                 say(&format!("imagine-config: --ipc-paths: {e}"));
-                ExitCode::from(2)
+                ToolStatus::Refused.into()
             }
         };
     }
@@ -84,42 +73,27 @@ fn main() -> ExitCode {
         Ok(c) => c,
         Err(e) => {
             say(&format!("imagine-config: {e}"));
-            return ExitCode::from(2);
+            return ToolStatus::Refused.into();
         }
     };
-    if let Some(e) = a.epochs {
-        cfg.run.epochs = e;
-    }
-    if let Some(s) = a.seed {
-        cfg.run.seed = s;
-    }
-    if let Some(n) = a.actors {
-        cfg.run.actors = n;
-    }
-    if a.free_running {
-        cfg.run.schedule = Schedule::FreeRunning;
-    }
-    if let Some(d) = &a.device {
-        cfg.learner.device = d.clone();
-        cfg.reward.device = d.clone();
-    }
+    cfg.apply(&a.overrides);
     if let Err((key, why)) = cfg.validate() {
         say(&format!("imagine-config: {key}: {why}"));
-        return ExitCode::from(2);
+        return ToolStatus::Refused.into();
     }
     if a.check_memory
         && let Some(available) = Available::now()
         && let Some(why) = MemoryNeed::of(&cfg).refusal(&cfg, &available)
     {
         say(&format!("imagine-config: {why}"));
-        return ExitCode::from(2);
+        return ToolStatus::Refused.into();
     }
     let Some(out) = &a.out else {
         return ExitCode::SUCCESS;
     };
     if let Err(e) = imagine_common::durable::write_atomic(out, cfg.to_toml().as_bytes()) {
         say(&format!("imagine-config: {e}"));
-        return ExitCode::from(2);
+        return ToolStatus::Refused.into();
     }
     ExitCode::SUCCESS
 }

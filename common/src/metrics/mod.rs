@@ -13,8 +13,12 @@
 //! whose F1 is defined; NaN (an empty CSV cell) when there is none.
 
 pub mod files;
-pub mod rows;
 pub mod tensorboard;
+
+/// The rows of the metrics files: the contract's ([`imagine_contract::metrics`]).
+pub mod rows {
+    pub use imagine_contract::metrics::*;
+}
 
 pub use files::{CsvAppender, ResumeError, read_rows};
 pub use rows::{EpochRow, MetricsRow, Real, RewardGoalRow, RewardRow, RowKey};

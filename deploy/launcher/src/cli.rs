@@ -5,6 +5,9 @@ use std::path::PathBuf;
 use std::io::Write;
 
 use clap::Parser;
+use imagine_contract::overrides::Overrides;
+use imagine_contract::run_id::check_run_id;
+use imagine_contract::status::ToolStatus;
 
 /// The preset a fresh run uses when neither `--preset` nor `--config` is given.
 pub const DEFAULT_PRESET: &str = "smoke";
@@ -31,15 +34,10 @@ pub struct Args {
     /// A config file (TOML), relative to the current directory.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Override run.actors.
-    #[arg(long, value_name = "N")]
-    pub actors: Option<u64>,
-    /// Override run.epochs.
-    #[arg(long, value_name = "E")]
-    pub epochs: Option<u64>,
-    /// Override run.seed (0 to 9223372036854775807: TOML integers are 64-bit signed).
-    #[arg(long, value_name = "S")]
-    pub seed: Option<u64>,
+    /// The config's values this launch changes (`--actors`, `--epochs`, `--seed`,
+    /// `--free-running`, `--device`: the contract's).
+    #[command(flatten)]
+    pub overrides: Overrides,
     /// The run id (1 to 64 letters, digits, '-', '_', not starting with '-'; default:
     /// <preset>-<date>-<time>).
     #[arg(long, value_name = "ID", value_parser = parse_run_id)]
@@ -51,13 +49,6 @@ pub struct Args {
     /// Continue the run in an existing run directory from its checkpoint.
     #[arg(long)]
     pub resume: bool,
-    /// Use the free-running schedule.
-    #[arg(long)]
-    pub free_running: bool,
-    /// Override learner.device and reward.device: cpu (flex), cuda[:N], wgpu[:N] or wgpu-cpu
-    /// (the GPU ones need binaries built with --features cuda / wgpu; run_local.sh builds so).
-    #[arg(long, value_name = "D")]
-    pub device: Option<String>,
     /// At most this many restarts of each process kind in any sliding hour.
     #[arg(long, value_name = "K", default_value_t = 5)]
     pub max_restarts: u32,
@@ -88,38 +79,16 @@ impl Args {
                     "imagine-launch: {} (see --help)",
                     first.trim_start_matches("error: ")
                 );
-                std::process::exit(2);
+                ToolStatus::Refused.exit();
             }
         }
     }
-
-    /// True when an option changes a value of the resolved config.
-    pub fn has_overrides(&self) -> bool {
-        self.actors.is_some()
-            || self.epochs.is_some()
-            || self.seed.is_some()
-            || self.free_running
-            || self.device.is_some()
-    }
 }
 
-/// Run ids name directories and shared-memory prefixes, and are on every role's command line.
-///
-/// The rule is `imagine_common::run_dir::check_run_id`'s (the one definition: the roles and the
-/// IPC names use it), restated here because the launcher does not link imagine-common and
-/// checks its arguments before it runs anything; `tests/tests/launcher.rs`
-/// (`the_launcher_and_the_roles_agree_on_run_ids`) checks that both accept the same ids.
+/// A run id by the contract's rule (`imagine_contract::run_id`, which the roles and the IPC
+/// names use too).
 pub fn parse_run_id(s: &str) -> Result<String, String> {
-    let alphabet = s
-        .chars()
-        .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_');
-    if s.is_empty() || s.len() > 64 || !alphabet {
-        return Err(format!("{s:?}: use 1 to 64 letters, digits, '-' or '_'"));
-    }
-    // `--run-id=-x` would reach each role as `--run-id -x`, an option.
-    if s.starts_with('-') {
-        return Err(format!("{s:?}: must not start with '-'"));
-    }
+    check_run_id(s).map_err(|e| e.to_string())?;
     Ok(s.to_string())
 }
 
@@ -153,7 +122,7 @@ mod tests {
         assert_eq!(a.config, None);
         assert_eq!(a.max_restarts, 5);
         assert_eq!(a.stop_grace, 120.0);
-        assert!(!a.resume && !a.free_running && !a.has_overrides());
+        assert!(!a.resume && !a.overrides.free_running && !a.overrides.any());
     }
 
     #[test]
@@ -183,13 +152,14 @@ mod tests {
         ])
         .unwrap();
         assert_eq!(a.preset.as_deref(), Some("paper"));
-        assert_eq!((a.actors, a.epochs, a.seed), (Some(6), Some(167), Some(3)));
+        let o = &a.overrides;
+        assert_eq!((o.actors, o.epochs, o.seed), (Some(6), Some(167), Some(3)));
         assert_eq!(a.run_id.as_deref(), Some("p-3"));
         assert_eq!(a.runs_dir, Some(PathBuf::from("/data/runs")));
-        assert!(a.resume && a.free_running && a.no_build && a.has_overrides());
+        assert!(a.resume && o.free_running && a.no_build && o.any());
         assert_eq!((a.max_restarts, a.stop_grace), (2, 0.5));
-        assert_eq!(a.device.as_deref(), Some("cuda"));
-        assert!(parse(&["--device", "wgpu-cpu"]).unwrap().has_overrides());
+        assert_eq!(o.device.as_deref(), Some("cuda"));
+        assert!(parse(&["--device", "wgpu-cpu"]).unwrap().overrides.any());
     }
 
     #[test]

@@ -6,22 +6,8 @@ use std::collections::{BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use imagine_contract::overrides::Overrides;
 use toml::Value;
-
-/// The overrides `imagine-config` applies on top of a file.
-#[derive(Debug, Default, Clone, PartialEq)]
-pub struct Overrides {
-    /// run.actors.
-    pub actors: Option<u64>,
-    /// run.epochs.
-    pub epochs: Option<u64>,
-    /// run.seed.
-    pub seed: Option<u64>,
-    /// run.schedule = "free_running".
-    pub free_running: bool,
-    /// learner.device and reward.device.
-    pub device: Option<String>,
-}
 
 /// Resolve `file` plus `overrides` with `imagine-config`, validate it, check the memory its
 /// run needs against this machine's, and write it (atomically) to `out` when given; the error
@@ -32,21 +18,7 @@ pub fn resolve(tool: &Path, file: &Path, o: &Overrides, out: Option<&Path>) -> R
     if let Some(out) = out {
         cmd.arg("--out").arg(out);
     }
-    for (flag, v) in [
-        ("--actors", o.actors),
-        ("--epochs", o.epochs),
-        ("--seed", o.seed),
-    ] {
-        if let Some(v) = v {
-            cmd.arg(flag).arg(v.to_string());
-        }
-    }
-    if o.free_running {
-        cmd.arg("--free-running");
-    }
-    if let Some(d) = &o.device {
-        cmd.arg("--device").arg(d);
-    }
+    cmd.args(o.to_args());
     let output = cmd
         .output()
         .map_err(|e| format!("cannot run {}: {e}", tool.display()))?;

@@ -7,7 +7,6 @@ mod budget;
 mod cleanup;
 mod cli;
 mod config;
-mod lock;
 mod log;
 mod progress;
 mod roles;
@@ -22,8 +21,10 @@ use std::time::Duration;
 
 use cleanup::IpcPaths;
 use cli::Args;
-use config::{Overrides, RunSettings, TempConfig};
-use lock::{LockError, RunLock};
+use config::{RunSettings, TempConfig};
+use imagine_contract::layout::{self, RunPaths};
+use imagine_contract::lock::{self, Lock, LockError};
+use imagine_contract::status::ToolStatus;
 use log::{Log, shown};
 use supervise::{Outcome, Plan, Supervisor, TERM_GRACE};
 
@@ -47,10 +48,10 @@ fn disk(path: &Path, e: impl std::fmt::Display) -> Fatal {
 }
 
 impl Fatal {
-    fn code(&self) -> u8 {
+    fn status(&self) -> ToolStatus {
         match self {
-            Fatal::Refused(_) => 2,
-            Fatal::Failed(_) => 1,
+            Fatal::Refused(_) => ToolStatus::Refused,
+            Fatal::Failed(_) => ToolStatus::Failed,
         }
     }
 }
@@ -64,23 +65,22 @@ fn main() -> ExitCode {
                 std::io::stderr(),
                 "imagine-launch: cannot install the signal handlers: {e}"
             );
-            return ExitCode::from(1);
+            return ToolStatus::Failed.into();
         }
     };
     let args = Args::from_env();
     let mut log = Log::new();
-    let code = match launch(&args, &signals, &mut log) {
-        Ok(code) => code,
+    match launch(&args, &signals, &mut log) {
+        Ok(status) => status.into(),
         Err(e) => {
             log.last(&format!("imagine-launch: {e}"));
-            e.code()
+            e.status().into()
         }
-    };
-    ExitCode::from(code)
+    }
 }
 
 /// One launch, top to bottom; returns the exit status of a run that got to start.
-fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fatal> {
+fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<ToolStatus, Fatal> {
     let env = Env::discover(args).map_err(Fatal::Failed)?;
     // Checked before anything is made: a typo in a preset name, a bad value, a run too big for
     // this machine's memory leave no run directory.
@@ -89,11 +89,11 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
         let file = source
             .as_deref()
             .expect("a fresh launch has a config source");
-        config::resolve(&env.tool("imagine-config"), file, &overrides(args), None)
+        config::resolve(&env.tool("imagine-config"), file, &args.overrides, None)
             .map_err(Fatal::Refused)?;
     }
     let run = RunDir::open(args, &env)?;
-    let _lock = RunLock::acquire(&run.dir).map_err(|e| lock_refusal(&run, e))?;
+    let _lock = Lock::run(&run.dir).map_err(|e| lock_refusal(&run, e))?;
     if !args.resume {
         run.refuse_if_used()?;
     }
@@ -101,13 +101,14 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
     let ipc = IpcPaths::query(&env.tool("imagine-config"), &run.dir).map_err(Fatal::Refused)?;
     let dead_neighbour = refuse_a_colliding_run(&run, &ipc)?;
     prepare_config(args, &env, &run, source.as_deref(), log)?;
-    let launcher_log = run.dir.join("logs/launcher.log");
+    let paths = RunPaths::new(&run.dir);
+    let launcher_log = paths.launcher_log();
     log.attach(&launcher_log)
         .map_err(|e| disk(&launcher_log, e))?;
-    let config = run.dir.join("config.toml");
+    let config = paths.config();
     let text = std::fs::read_to_string(&config).map_err(|e| disk(&config, e))?;
     let settings = RunSettings::parse(&text, &shown(&config)).map_err(Fatal::Refused)?;
-    for d in ["logs", "metrics", "checkpoints"] {
+    for d in layout::DIRS {
         let p = run.dir.join(d);
         std::fs::create_dir_all(&p).map_err(|e| disk(&p, e))?;
     }
@@ -124,7 +125,7 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
         settings.actors,
         settings.epochs,
         progress::epochs_done(&run.dir),
-        shown(&run.dir.join("logs"))
+        shown(&paths.logs())
     ));
     let plan = Plan {
         run_id: run.id.clone(),
@@ -140,7 +141,7 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<u8, Fat
     let outcome = Supervisor::new(&plan, log, signals).run();
     clean_after(&run, &ipc, log);
     log.last(&last_line(&outcome, &run, args, settings.epochs));
-    Ok(outcome.code())
+    Ok(outcome.status())
 }
 
 /// Where things are: the role binaries, the repository (presets, default runs directory) and
@@ -233,7 +234,7 @@ impl RunDir {
         let used = std::fs::read_dir(&self.dir)
             .map_err(|e| disk(&self.dir, e))?
             .flatten()
-            .any(|e| e.file_name() != lock::LOCK_FILE);
+            .any(|e| e.file_name() != layout::LOCK);
         if used {
             return Err(Fatal::Refused(format!(
                 "{} exists; continue it with --resume or pick another --run-id",
@@ -265,21 +266,10 @@ fn lock_refusal(run: &RunDir, e: LockError) -> Fatal {
             "run {} is live: its launcher{} holds {}",
             run.id,
             pid.map(|p| format!(" (pid {p})")).unwrap_or_default(),
-            shown(&run.dir.join(lock::LOCK_FILE))
+            shown(&RunPaths::new(&run.dir).lock())
         )),
         // Cannot be made or written: a read-only or full disk, named by the error.
         LockError::Io { path, source } => disk(&path, source),
-    }
-}
-
-/// The overrides of the config the options ask for.
-fn overrides(args: &Args) -> Overrides {
-    Overrides {
-        actors: args.actors,
-        epochs: args.epochs,
-        seed: args.seed,
-        free_running: args.free_running,
-        device: args.device.clone(),
     }
 }
 
@@ -316,12 +306,12 @@ fn prepare_config(
     source: Option<&Path>,
     log: &mut Log,
 ) -> Result<(), Fatal> {
-    let stored = run.dir.join("config.toml");
+    let stored = RunPaths::new(&run.dir).config();
     let tool = env.tool("imagine-config");
-    let overrides = overrides(args);
+    let overrides = &args.overrides;
     if !args.resume {
         let file = source.expect("a fresh launch always has a config source");
-        return config::resolve(&tool, file, &overrides, Some(&stored)).map_err(Fatal::Refused);
+        return config::resolve(&tool, file, overrides, Some(&stored)).map_err(Fatal::Refused);
     }
     if !stored.is_file() {
         return Err(Fatal::Refused(format!(
@@ -330,7 +320,7 @@ fn prepare_config(
         )));
     }
     // The run is ours from here: its log tells why a resume was refused.
-    let launcher_log = run.dir.join("logs/launcher.log");
+    let launcher_log = RunPaths::new(&run.dir).launcher_log();
     log.attach(&launcher_log)
         .map_err(|e| disk(&launcher_log, e))?;
     // Resolved again even when nothing is asked to change: that checks the memory on this
@@ -338,10 +328,10 @@ fn prepare_config(
     // naming it, instead of resuming with defaults. Overrides without --preset/--config apply
     // to the stored config: `--resume --epochs 8` asks to change run.epochs, which is refused
     // like any other change.
-    let as_stored = source.is_none() && !args.has_overrides();
+    let as_stored = source.is_none() && !args.overrides.any();
     let base = source.unwrap_or(&stored);
     let fresh = TempConfig::new(&run.dir);
-    config::resolve(&tool, base, &overrides, Some(fresh.path())).map_err(Fatal::Refused)?;
+    config::resolve(&tool, base, overrides, Some(fresh.path())).map_err(Fatal::Refused)?;
     let read = |p: &Path| std::fs::read_to_string(p).map_err(|e| disk(p, e));
     let (old, new) = (read(&stored)?, read(fresh.path())?);
     let change = config::first_change(&old, &shown(&stored), &new, "the resolved config")
@@ -395,7 +385,7 @@ fn refuse_a_colliding_run(run: &RunDir, ipc: &IpcPaths) -> Result<Option<PathBuf
     let Some(other) = ipc.owner().filter(|o| *o != run.dir) else {
         return Ok(None);
     };
-    if let Some(pid) = lock::holder(&other) {
+    if let Some(pid) = lock::run_holder(&other) {
         let pid = pid
             .map(|p| format!(" (launcher pid {p})"))
             .unwrap_or_default();
@@ -465,7 +455,7 @@ fn last_line(outcome: &Outcome, run: &RunDir, args: &Args, epochs: u64) -> Strin
         Outcome::Refused(line) => line.clone(),
         Outcome::Failed(why) => format!(
             "run {id} failed: {why}; logs in {}",
-            shown(&run.dir.join("logs"))
+            shown(&RunPaths::new(&run.dir).logs())
         ),
     }
 }

@@ -4,22 +4,17 @@
 use std::path::Path;
 use std::time::Duration;
 
-/// `checkpoints/manifest.json`, the run's checkpoint (only the field the launcher reads).
-#[derive(serde::Deserialize)]
-struct Manifest {
-    epoch: u64,
-}
+use imagine_contract::layout::{Manifest, RunPaths};
+use imagine_contract::metrics::EpochRow;
 
 /// Epochs done: `epoch` of `checkpoints/manifest.json`, else the data rows of
 /// `metrics/epochs.csv` (roles from before the manifest), else 0.
 pub fn epochs_done(run_dir: &Path) -> u64 {
-    let manifest = std::fs::read(run_dir.join("checkpoints/manifest.json"))
-        .ok()
-        .and_then(|b| serde_json::from_slice::<Manifest>(&b).ok());
-    if let Some(m) = manifest {
+    let paths = RunPaths::new(run_dir);
+    if let Ok(Some(m)) = Manifest::read(&paths) {
         return m.epoch;
     }
-    std::fs::read_to_string(run_dir.join("metrics/epochs.csv"))
+    std::fs::read_to_string(paths.metrics_of::<EpochRow>())
         .map(|t| {
             t.lines()
                 .filter(|l| !l.trim().is_empty())

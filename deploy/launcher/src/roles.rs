@@ -3,71 +3,9 @@
 
 use std::fmt;
 
-/// One supervised process of a run.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
-pub enum Role {
-    /// `imagine-learner`.
-    Learner,
-    /// `imagine-reward-trainer serve`.
-    Trainer,
-    /// `imagine-actor --actor k`.
-    Actor(u32),
-}
+use imagine_contract::status::RoleStatus;
 
-impl Role {
-    /// The binary that runs this role.
-    pub fn binary(self) -> &'static str {
-        match self {
-            Role::Learner => "imagine-learner",
-            Role::Trainer => "imagine-reward-trainer",
-            Role::Actor(_) => "imagine-actor",
-        }
-    }
-
-    /// The stem of its files under `logs/` (`learner-0`, `reward-trainer-0`, `actor-3`).
-    pub fn stem(self) -> String {
-        match self {
-            Role::Learner => "learner-0".into(),
-            Role::Trainer => "reward-trainer-0".into(),
-            Role::Actor(k) => format!("actor-{k}"),
-        }
-    }
-
-    /// The learner and the reward-trainer restart together; this is the other one.
-    pub fn partner(self) -> Option<Role> {
-        match self {
-            Role::Learner => Some(Role::Trainer),
-            Role::Trainer => Some(Role::Learner),
-            Role::Actor(_) => None,
-        }
-    }
-}
-
-impl fmt::Display for Role {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Role::Learner => f.write_str("learner"),
-            Role::Trainer => f.write_str("reward-trainer"),
-            Role::Actor(k) => write!(f, "actor {k}"),
-        }
-    }
-}
-
-/// The roles' exit statuses (`imagine_common::exit`).
-pub mod status {
-    /// Learner: every epoch done; actor / reward-trainer: told to stop after the last epoch.
-    pub const FINISHED: i32 = 0;
-    /// An unexpected error.
-    pub const CRASH: i32 = 1;
-    /// Starting again would fail the same way (bad input, corrupted checkpoint).
-    pub const REFUSED: i32 = 2;
-    /// Stopped by SIGTERM/SIGINT before the end.
-    pub const STOPPED: i32 = 3;
-    /// A wait for a peer passed its deadline.
-    pub const DEADLINE: i32 = 4;
-    /// Writing under the run directory failed.
-    pub const DISK: i32 = 5;
-}
+pub use imagine_contract::roles::Role;
 
 /// How a process ended.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -94,11 +32,14 @@ impl fmt::Display for Exit {
         match *self {
             Exit::Status(s) => {
                 write!(f, "status {s}")?;
-                match s {
-                    status::REFUSED => f.write_str(", refused"),
-                    status::STOPPED => f.write_str(", stopped"),
-                    status::DEADLINE => f.write_str(", deadline"),
-                    status::DISK => f.write_str(", disk"),
+                match RoleStatus::from_code(s) {
+                    // The statuses a reader needs named (0 and 1 say it themselves).
+                    Some(
+                        n @ (RoleStatus::Refused
+                        | RoleStatus::Stopped
+                        | RoleStatus::Deadline
+                        | RoleStatus::Disk),
+                    ) => write!(f, ", {}", n.name()),
                     _ => Ok(()),
                 }
             }
@@ -122,14 +63,18 @@ pub enum Verdict {
 
 /// The verdict on an exit the launcher did not cause.
 pub fn verdict(exit: Exit) -> Verdict {
-    match exit {
-        Exit::Status(status::FINISHED) => Verdict::Finished,
-        Exit::Status(status::REFUSED) => Verdict::Refused,
-        Exit::Status(status::DISK) => Verdict::Disk,
+    let Exit::Status(code) = exit else {
+        // A death by a signal.
+        return Verdict::Restart;
+    };
+    match RoleStatus::from_code(code) {
+        Some(RoleStatus::Finished) => Verdict::Finished,
+        Some(RoleStatus::Refused) => Verdict::Refused,
+        Some(RoleStatus::Disk) => Verdict::Disk,
         // A STOPPED nobody asked for is a crash; a DEADLINE resumes from the checkpoint too.
-        Exit::Status(status::CRASH | status::STOPPED | status::DEADLINE) => Verdict::Restart,
-        // Statuses outside the table (a panic's 101) and deaths by a signal.
-        Exit::Status(_) | Exit::Signal(_) => Verdict::Restart,
+        Some(RoleStatus::Crash | RoleStatus::Stopped | RoleStatus::Deadline) => Verdict::Restart,
+        // Statuses outside the table (a panic's 101).
+        None => Verdict::Restart,
     }
 }
 
@@ -178,14 +123,5 @@ mod tests {
         assert_eq!(Exit::Status(1).to_string(), "status 1");
         assert_eq!(Exit::Status(3).to_string(), "status 3, stopped");
         assert_eq!(Exit::Signal(9).to_string(), "killed by SIGKILL");
-    }
-
-    #[test]
-    fn names_and_files() {
-        assert_eq!(Role::Actor(3).to_string(), "actor 3");
-        assert_eq!(Role::Actor(3).stem(), "actor-3");
-        assert_eq!(Role::Trainer.stem(), "reward-trainer-0");
-        assert_eq!(Role::Learner.partner(), Some(Role::Trainer));
-        assert_eq!(Role::Actor(0).partner(), None);
     }
 }

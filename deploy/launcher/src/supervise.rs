@@ -12,6 +12,10 @@ use std::process::{Command, Stdio};
 use std::sync::mpsc::{Receiver, RecvTimeoutError};
 use std::time::{Duration, Instant};
 
+use imagine_contract::layout::RunPaths;
+use imagine_contract::roles::{arg, launch_token};
+use imagine_contract::status::ToolStatus;
+
 use crate::budget::RestartBudget;
 use crate::log::{Log, shown};
 use crate::progress;
@@ -66,12 +70,12 @@ pub enum Outcome {
 
 impl Outcome {
     /// The launcher's exit status for this outcome.
-    pub fn code(&self) -> u8 {
+    pub fn status(&self) -> ToolStatus {
         match self {
-            Outcome::Finished => 0,
-            Outcome::Failed(_) => 1,
-            Outcome::Refused(_) => 2,
-            Outcome::Stopped => 3,
+            Outcome::Finished => ToolStatus::Finished,
+            Outcome::Failed(_) => ToolStatus::Failed,
+            Outcome::Refused(_) => ToolStatus::Refused,
+            Outcome::Stopped => ToolStatus::Stopped,
         }
     }
 }
@@ -393,19 +397,18 @@ reward-trainer from their checkpoints in {} s",
         let from = file.metadata().map(|m| m.len()).unwrap_or(0);
         let stdout = file.try_clone().map_err(|e| fail(&stderr, e))?;
         let mut cmd = Command::new(&bin);
-        if role == Role::Trainer {
-            cmd.arg("serve");
-        }
-        cmd.arg("--run-id")
+        cmd.args(role.subcommand());
+        let flag = |name: &str| format!("--{name}");
+        cmd.arg(flag(arg::RUN_ID))
             .arg(&p.run_id)
-            .arg("--run-dir")
+            .arg(flag(arg::RUN_DIR))
             .arg(&p.run_dir)
-            .arg("--config")
+            .arg(flag(arg::CONFIG))
             .arg(&p.config)
-            .arg("--launch")
-            .arg(format!("{:016x}", p.launch));
+            .arg(flag(arg::LAUNCH))
+            .arg(launch_token(p.launch));
         if let Role::Actor(k) = role {
-            cmd.arg("--actor").arg(k.to_string());
+            cmd.arg(flag(arg::ACTOR)).arg(k.to_string());
         }
         cmd.current_dir(&p.run_dir)
             .stdin(Stdio::null())
@@ -551,10 +554,7 @@ reward-trainer from their checkpoints in {} s",
     }
 
     fn stderr_path(&self, role: Role) -> PathBuf {
-        self.plan
-            .run_dir
-            .join("logs")
-            .join(format!("{}.stderr", role.stem()))
+        RunPaths::new(&self.plan.run_dir).role_stderr(role)
     }
 
     /// "<role> exited with <status>: <its last error line> (see <file>)". A role that could not
@@ -563,11 +563,7 @@ reward-trainer from their checkpoints in {} s",
     fn failure_line(&self, role: Role, exit: Exit) -> String {
         let stderr = self.stderr_path(role);
         let from = self.stderr_from.get(&role).copied().unwrap_or(0);
-        let log = self
-            .plan
-            .run_dir
-            .join("logs")
-            .join(format!("{}.log", role.stem()));
+        let log = RunPaths::new(&self.plan.run_dir).role_log(role);
         let found = last_line(&stderr, from, |_| true)
             .map(|l| (l, &stderr))
             .or_else(|| {
@@ -591,7 +587,7 @@ reward-trainer from their checkpoints in {} s",
     }
 
     fn show_status(&mut self) {
-        let Ok(text) = std::fs::read_to_string(self.plan.run_dir.join("status.txt")) else {
+        let Ok(text) = std::fs::read_to_string(RunPaths::new(&self.plan.run_dir).status()) else {
             return;
         };
         let line = progress::status_line(
@@ -747,9 +743,9 @@ mod tests {
 
     #[test]
     fn outcomes_map_to_the_contracts_statuses() {
-        assert_eq!(Outcome::Finished.code(), 0);
-        assert_eq!(Outcome::Failed(String::new()).code(), 1);
-        assert_eq!(Outcome::Refused(String::new()).code(), 2);
-        assert_eq!(Outcome::Stopped.code(), 3);
+        assert_eq!(Outcome::Finished.status().code(), 0);
+        assert_eq!(Outcome::Failed(String::new()).status().code(), 1);
+        assert_eq!(Outcome::Refused(String::new()).status().code(), 2);
+        assert_eq!(Outcome::Stopped.status().code(), 3);
     }
 }

@@ -1,14 +1,13 @@
-//! Run ownership: `<run>/run.lock`, held with `flock` for the launcher's lifetime and holding
-//! its pid, so a second launch of a live run is refused at once and can name the live launcher.
+//! Ownership of a directory: a lock file held with `flock` for the owner's lifetime and holding
+//! its pid, so a second owner is refused at once and can name the live one. The run's
+//! `<run>/run.lock` (the launcher) and the sweep's `<sweep>/sweep.lock` (`deploy/sweep run`)
+//! are both this [`Lock`].
 
 use std::fs::{File, OpenOptions};
 use std::io::Read;
 use std::os::fd::AsRawFd;
 use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
-
-/// The lock file's name inside a run directory.
-pub const LOCK_FILE: &str = "run.lock";
 
 /// Width of the pid in the lock file: every holder writes the same `PID_WIDTH + 1` bytes (the
 /// pid right-aligned, a newline) at offset 0. 10 digits hold any u32.
@@ -17,8 +16,8 @@ const PID_WIDTH: usize = 10;
 /// Why the lock was not taken.
 #[derive(Debug, thiserror::Error)]
 pub enum LockError {
-    /// Another launcher holds it (its pid, when it has written it yet).
-    #[error("{path} is held by a live launcher{}", pid.map(|p| format!(" (pid {p})")).unwrap_or_default())]
+    /// Another process holds it (its pid, when it has written it yet).
+    #[error("{} is held by a live process{}", path.display(), pid.map(|p| format!(" (pid {p})")).unwrap_or_default())]
     Held {
         /// The lock file.
         path: PathBuf,
@@ -26,7 +25,7 @@ pub enum LockError {
         pid: Option<u32>,
     },
     /// The file could not be opened, locked or written.
-    #[error("{path}: {source}")]
+    #[error("{}: {source}", path.display())]
     Io {
         /// The lock file.
         path: PathBuf,
@@ -35,19 +34,24 @@ pub enum LockError {
     },
 }
 
-/// The held lock of one run directory; released when dropped (or when the process dies, which
-/// is what makes a crashed launcher's run launchable again without any clean-up).
+/// A held lock; released when dropped (or when the process dies, which is what makes a crashed
+/// launcher's run launchable again without any clean-up).
 #[derive(Debug)]
-pub struct RunLock {
+pub struct Lock {
     // Kept open: the flock lives as long as this open file description. std opens files with
     // O_CLOEXEC, so the roles never inherit (and never extend) the lock.
     _file: File,
 }
 
-impl RunLock {
-    /// Take the lock of `run_dir` without waiting and write this process's pid into it.
-    pub fn acquire(run_dir: &Path) -> Result<RunLock, LockError> {
-        let path = run_dir.join(LOCK_FILE);
+impl Lock {
+    /// Take the lock of run directory `run_dir` (its `run.lock`).
+    pub fn run(run_dir: &Path) -> Result<Lock, LockError> {
+        Lock::acquire(&run_dir.join(crate::layout::LOCK))
+    }
+
+    /// Take the lock file `path` without waiting and write this process's pid into it.
+    pub fn acquire(path: &Path) -> Result<Lock, LockError> {
+        let path = path.to_path_buf();
         let io = |source| LockError::Io {
             path: path.clone(),
             source,
@@ -83,7 +87,7 @@ impl RunLock {
         let record = format!("{:>width$}\n", std::process::id(), width = PID_WIDTH);
         file.write_all_at(record.as_bytes(), 0).map_err(io)?;
         file.set_len(record.len() as u64).map_err(io)?;
-        Ok(RunLock { _file: file })
+        Ok(Lock { _file: file })
     }
 }
 
@@ -94,11 +98,17 @@ fn read_pid(file: &mut File) -> Option<u32> {
     text.lines().next()?.trim().parse().ok()
 }
 
-/// Whether a live launcher holds the lock of `run_dir`, and its pid as it wrote it: `None`
-/// when nobody does (no lock file, or an unlocked one). Probed with a shared lock, taken and
-/// dropped at once, so the file is neither created nor written.
-pub fn holder(run_dir: &Path) -> Option<Option<u32>> {
-    let mut file = File::open(run_dir.join(LOCK_FILE)).ok()?;
+/// Whether a live launcher holds the lock of run directory `run_dir`, and its pid as it wrote
+/// it: `None` when nobody does (no lock file, or an unlocked one).
+pub fn run_holder(run_dir: &Path) -> Option<Option<u32>> {
+    holder(&run_dir.join(crate::layout::LOCK))
+}
+
+/// Whether a live process holds lock file `path`, and its pid as it wrote it: `None` when nobody
+/// does (no file, or an unlocked one). Probed with a shared lock, taken and dropped at once, so
+/// the file is neither created nor written.
+pub fn holder(path: &Path) -> Option<Option<u32>> {
+    let mut file = File::open(path).ok()?;
     // SAFETY: flock on a file descriptor we own; dropping `file` releases a lock we got.
     if unsafe { libc::flock(file.as_raw_fd(), libc::LOCK_SH | libc::LOCK_NB) } == 0 {
         return None;
@@ -109,24 +119,25 @@ pub fn holder(run_dir: &Path) -> Option<Option<u32>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::layout::LOCK;
 
     #[test]
     fn a_held_lock_is_refused_naming_the_holder_and_freed_on_drop() {
         let dir = tempfile::tempdir().unwrap();
-        let held = RunLock::acquire(dir.path()).unwrap();
-        let text = std::fs::read_to_string(dir.path().join(LOCK_FILE)).unwrap();
+        let held = Lock::run(dir.path()).unwrap();
+        let text = std::fs::read_to_string(dir.path().join(LOCK)).unwrap();
         assert_eq!(text, format!("{:>10}\n", std::process::id()));
         // flock belongs to the open file description, so a second open in this same process
         // conflicts exactly as another launcher's would.
-        match RunLock::acquire(dir.path()) {
+        match Lock::run(dir.path()) {
             Err(LockError::Held { pid, path }) => {
                 assert_eq!(pid, Some(std::process::id()));
-                assert_eq!(path, dir.path().join(LOCK_FILE));
+                assert_eq!(path, dir.path().join(LOCK));
             }
             other => panic!("second lock: {other:?}"),
         }
         // The refused attempt did not wipe the holder's pid.
-        let after = std::fs::read_to_string(dir.path().join(LOCK_FILE)).unwrap();
+        let after = std::fs::read_to_string(dir.path().join(LOCK)).unwrap();
         assert_eq!(after, text);
         drop(held);
         acquire_within(dir.path(), std::time::Duration::from_secs(10))
@@ -138,10 +149,10 @@ mod tests {
     /// still shares this test's lock fd (O_CLOEXEC closes it only at the exec), so for that
     /// instant a dropped lock is still held. CI met exactly that once; a lock that is never
     /// freed still fails here, after the deadline.
-    fn acquire_within(dir: &Path, deadline: std::time::Duration) -> Result<RunLock, LockError> {
+    fn acquire_within(dir: &Path, deadline: std::time::Duration) -> Result<Lock, LockError> {
         let start = std::time::Instant::now();
         loop {
-            match RunLock::acquire(dir) {
+            match Lock::run(dir) {
                 Err(LockError::Held { .. }) if start.elapsed() < deadline => {
                     std::thread::sleep(std::time::Duration::from_millis(5))
                 }
@@ -153,21 +164,21 @@ mod tests {
     #[test]
     fn the_holder_of_a_lock_is_seen_without_touching_it() {
         let dir = tempfile::tempdir().unwrap();
-        assert_eq!(holder(dir.path()), None, "no lock file");
+        assert_eq!(run_holder(dir.path()), None, "no lock file");
         assert!(
-            !dir.path().join(LOCK_FILE).exists(),
+            !dir.path().join(LOCK).exists(),
             "the probe made no file"
         );
-        let held = RunLock::acquire(dir.path()).unwrap();
-        assert_eq!(holder(dir.path()), Some(Some(std::process::id())));
+        let held = Lock::run(dir.path()).unwrap();
+        assert_eq!(run_holder(dir.path()), Some(Some(std::process::id())));
         drop(held);
-        std::fs::write(dir.path().join(LOCK_FILE), "999999999\n").unwrap();
+        std::fs::write(dir.path().join(LOCK), "999999999\n").unwrap();
         // An unlocked file with a stale pid is nobody's. (Retried: see `acquire_within`.)
         let start = std::time::Instant::now();
-        while holder(dir.path()).is_some() && start.elapsed().as_secs() < 10 {
+        while run_holder(dir.path()).is_some() && start.elapsed().as_secs() < 10 {
             std::thread::sleep(std::time::Duration::from_millis(5));
         }
-        assert_eq!(holder(dir.path()), None);
+        assert_eq!(run_holder(dir.path()), None);
     }
 
     #[test]
@@ -175,9 +186,9 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         // An older launcher's record, and a longer tail: replaced by exactly one record.
         for old in ["999999999\n", "7\n", "12345678901234567890 junk\nmore\n"] {
-            std::fs::write(dir.path().join(LOCK_FILE), old).unwrap();
-            let l = RunLock::acquire(dir.path()).unwrap();
-            let text = std::fs::read_to_string(dir.path().join(LOCK_FILE)).unwrap();
+            std::fs::write(dir.path().join(LOCK), old).unwrap();
+            let l = Lock::run(dir.path()).unwrap();
+            let text = std::fs::read_to_string(dir.path().join(LOCK)).unwrap();
             assert_eq!(
                 text,
                 format!("{:>10}\n", std::process::id()),
@@ -190,7 +201,7 @@ mod tests {
     #[test]
     fn a_reader_never_sees_a_torn_pid_while_launchers_take_the_lock_in_turn() {
         let dir = tempfile::tempdir().unwrap();
-        let path = dir.path().join(LOCK_FILE);
+        let path = dir.path().join(LOCK);
         std::fs::write(&path, format!("{:>10}\n", 1)).unwrap();
         let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
         let reader = {
@@ -212,7 +223,7 @@ mod tests {
         let start = std::time::Instant::now();
         let mut takes = 0;
         while takes < 2000 && start.elapsed().as_secs() < 10 {
-            if let Ok(l) = RunLock::acquire(dir.path()) {
+            if let Ok(l) = Lock::run(dir.path()) {
                 drop(l);
                 takes += 1;
             }
@@ -225,7 +236,7 @@ mod tests {
     #[test]
     fn a_missing_directory_is_an_io_error_naming_the_file() {
         let dir = tempfile::tempdir().unwrap();
-        let e = RunLock::acquire(&dir.path().join("nope")).unwrap_err();
+        let e = Lock::run(&dir.path().join("nope")).unwrap_err();
         assert!(matches!(e, LockError::Io { .. }), "{e:?}");
         assert!(e.to_string().contains("nope/run.lock"), "{e}");
     }

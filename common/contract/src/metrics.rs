@@ -1,6 +1,7 @@
 //! The rows of the metrics files, one serde struct each: the field order is the CSV column
 //! order, the field names are the CSV header (the README's tables are checked against them by
-//! a test), and [`EpochRow::scalars`] gives the TensorBoard points. Tools read columns by name.
+//! a test), [`MetricsRow::FILE`] is the file under `metrics/`, and [`EpochRow::scalars`] gives
+//! the TensorBoard points ([`tag_of`]). Tools read columns by name ([`header_of`]).
 //!
 //! Cells: integers as integers; reals ([`Real`]) with 6 decimals, and an empty cell for "not
 //! measured this time" (NaN: no test evaluation this epoch, nothing imagined, …), which
@@ -355,23 +356,32 @@ impl std::fmt::Display for RowKey {
 /// A row type of a metrics file: its header comes from the serde struct, its [`RowKey`] is what
 /// a resumed process checks against its checkpoint.
 pub trait MetricsRow: Serialize + serde::de::DeserializeOwned + Default {
+    /// Its file's name under `metrics/`.
+    const FILE: &'static str;
+
     /// The row's identity in its file.
     fn key(&self) -> RowKey;
 }
 
 impl MetricsRow for EpochRow {
+    const FILE: &'static str = "epochs.csv";
+
     fn key(&self) -> RowKey {
         RowKey::epoch(self.epoch)
     }
 }
 
 impl MetricsRow for RewardRow {
+    const FILE: &'static str = "reward.csv";
+
     fn key(&self) -> RowKey {
         RowKey::update(self.update)
     }
 }
 
 impl MetricsRow for RewardGoalRow {
+    const FILE: &'static str = "reward_goals.csv";
+
     fn key(&self) -> RowKey {
         RowKey::goal(self.update, &self.goal)
     }
