@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 
+use imagine_contract::status::ToolStatus;
+
 /// Why a subcommand could not do its job.
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
@@ -25,8 +27,8 @@ impl Error {
     /// The process exit status for this error.
     pub fn exit_code(&self) -> u8 {
         match self {
-            Error::Input(_) => 2,
-            Error::Failed(_) | Error::Io { .. } => 1,
+            Error::Input(_) => ToolStatus::Refused.code(),
+            Error::Failed(_) | Error::Io { .. } => ToolStatus::Failed.code(),
         }
     }
 

@@ -6,14 +6,18 @@
 //! sweeper died without that.
 
 use std::collections::VecDeque;
-use std::fs::{File, OpenOptions};
+use std::fs::OpenOptions;
 use std::io::Write;
-use std::os::fd::AsRawFd;
 use std::os::unix::process::{CommandExt, ExitStatusExt};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
+
+use imagine_contract::layout::RunPaths;
+use imagine_contract::lock::{Lock, LockError};
+use imagine_contract::overrides::Overrides;
+use imagine_contract::status::killed_by;
 
 use crate::cores::{self, Mask};
 use crate::error::{Error, IoContext};
@@ -65,37 +69,19 @@ fn install_signal_handlers() {
     }
 }
 
-/// The sweep's lock (`sweep.lock`, flock): one live `deploy/sweep run` per sweep, so no run is
-/// launched twice.
-pub struct SweepLock {
-    _file: File,
-}
-
-impl SweepLock {
-    /// Take the lock, or say which process holds it.
-    pub fn take(layout: &Layout) -> Result<SweepLock, Error> {
-        let path = layout.lock_file();
-        std::fs::create_dir_all(&layout.dir).at(&layout.dir)?;
-        let mut f = OpenOptions::new()
-            .read(true)
-            .write(true)
-            .create(true)
-            .truncate(false)
-            .open(&path)
-            .at(&path)?;
-        // SAFETY: flock on an fd we own.
-        if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
-            let holder = std::fs::read_to_string(&path).unwrap_or_default();
-            return Err(Error::Input(format!(
-                "{}: another deploy/sweep run of this sweep is live (pid {}); wait for it or stop it",
-                path.display(),
-                holder.trim()
-            )));
-        }
-        f.set_len(0).at(&path)?;
-        writeln!(f, "{}", std::process::id()).at(&path)?;
-        Ok(SweepLock { _file: f })
-    }
+/// The sweep's lock (`sweep.lock`, the contract's [`Lock`], as a run's `run.lock`): one live
+/// `deploy/sweep run` per sweep, so no run is launched twice. Taken, or says which process
+/// holds it.
+fn take_lock(layout: &Layout) -> Result<Lock, Error> {
+    std::fs::create_dir_all(&layout.dir).at(&layout.dir)?;
+    Lock::acquire(&layout.lock_file()).map_err(|e| match e {
+        LockError::Held { path, pid } => Error::Input(format!(
+            "{}: another deploy/sweep run of this sweep is live (pid {}); wait for it or stop it",
+            path.display(),
+            pid.map_or("?".into(), |p| p.to_string())
+        )),
+        LockError::Io { path, source } => Error::io(path, source),
+    })
 }
 
 struct Live {
@@ -113,7 +99,7 @@ pub fn run(
     condition_files: &[PathBuf],
     opts: &LocalOptions,
 ) -> Result<Outcome, Error> {
-    let _lock = SweepLock::take(layout)?;
+    let _lock = take_lock(layout)?;
     install_signal_handlers();
     let cpus = cores::allowed_cpus();
     let n_slots = cores::slots(cpus.len(), sweep.resources.cores, opts.parallel);
@@ -240,7 +226,8 @@ pub fn run(
 
 /// A shell's view of how a child ended: its code, or 128 + the signal that killed it.
 fn exit_code(st: std::process::ExitStatus) -> i32 {
-    st.code().unwrap_or_else(|| 128 + st.signal().unwrap_or(0))
+    st.code()
+        .unwrap_or_else(|| killed_by(st.signal().unwrap_or(0)))
 }
 
 fn record_exit(layout: &Layout, run: &RunSpec, code: i32) -> Result<(), Error> {
@@ -260,16 +247,21 @@ pub fn launcher_args(layout: &Layout, run: &RunSpec, condition_file: &Path) -> V
         "--no-build".to_string(),
         "--config".into(),
         condition_file.display().to_string(),
-        "--seed".into(),
-        run.seed.to_string(),
+    ];
+    let seed = Overrides {
+        seed: Some(run.seed),
+        ..Overrides::default()
+    };
+    args.extend(seed.to_args());
+    args.extend([
         "--run-id".into(),
         run.id.clone(),
         "--runs-dir".into(),
         layout.runs_dir.display().to_string(),
-    ];
+    ]);
     // The contract refuses an existing run directory without --resume; one without a config
     // never got far enough to resume, and the launcher starts it afresh.
-    if layout.run_dir(&run.id).join("config.toml").exists() {
+    if RunPaths::new(&layout.run_dir(&run.id)).config().exists() {
         args.push("--resume".into());
     }
     args

@@ -7,6 +7,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
+use imagine_contract::status::ToolStatus;
 use clap::{Args, Parser, Subcommand};
 use imagine_sweep::layout::Layout;
 use imagine_sweep::local::{self, LocalOptions, Outcome};
@@ -159,14 +160,14 @@ fn real_main(cli: Cli) -> anyhow::Result<ExitCode> {
             };
             Ok(match local::run(&sweep, &layout, &files, &opts)? {
                 Outcome::AllDone => ExitCode::SUCCESS,
-                Outcome::Stopped => ExitCode::from(3),
+                Outcome::Stopped => ToolStatus::Stopped.into(),
                 Outcome::NotFinished(ids) => {
                     eprintln!(
                         "deploy/sweep: {} runs did not finish: {} (see above; `deploy/sweep status` for the table)",
                         ids.len(),
                         ids.join(", ")
                     );
-                    ExitCode::from(1)
+                    ToolStatus::Failed.into()
                 }
             })
         }
@@ -209,7 +210,9 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("deploy/sweep: {e}");
-            let code = e.downcast_ref::<Error>().map_or(2, Error::exit_code);
+            let code = e
+                .downcast_ref::<Error>()
+                .map_or(ToolStatus::Refused.code(), Error::exit_code);
             ExitCode::from(code)
         }
     }

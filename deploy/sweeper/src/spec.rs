@@ -7,6 +7,7 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
+use imagine_contract::run_id;
 use serde::Deserialize;
 
 use crate::error::{Error, IoContext};
@@ -509,22 +510,22 @@ pub fn key_path_at(text: &str, pos: usize) -> Option<String> {
     table(doc.get_ref(), pos, &mut path).then(|| path.join("."))
 }
 
-/// A sweep or condition name: part of run ids, which the launcher restricts to letters,
-/// digits, `-` and `_`.
+/// A sweep or condition name: part of run ids, so made of the contract's run-id characters
+/// (`imagine_contract::run_id`: letters, digits, `-` and `_`) and no longer than a run id.
 fn check_name(name: &str) -> Result<(), String> {
     if name.is_empty() {
         return Err("empty (use letters, digits, '-' or '_')".into());
     }
-    if let Some(c) = name
-        .chars()
-        .find(|c| !(c.is_ascii_alphanumeric() || *c == '-' || *c == '_'))
-    {
+    if let Some(c) = name.chars().find(|&c| !run_id::is_id_char(c)) {
         return Err(format!(
             "\"{name}\" has '{c}' (use letters, digits, '-' or '_': it is part of run ids)"
         ));
     }
-    if name.len() > 64 {
-        return Err(format!("\"{name}\" is longer than 64 characters"));
+    if name.len() > run_id::MAX_LEN {
+        return Err(format!(
+            "\"{name}\" is longer than {} characters",
+            run_id::MAX_LEN
+        ));
     }
     Ok(())
 }

@@ -8,6 +8,10 @@
 use std::collections::{BTreeSet, HashMap};
 use std::path::Path;
 
+use imagine_contract::layout::RunPaths;
+use imagine_contract::metrics::EpochRow;
+use imagine_contract::status::{ToolStatus, killed_by};
+
 use crate::error::{Error, IoContext, write_atomic};
 use crate::layout::Layout;
 use crate::spec::{RunSpec, Sweep};
@@ -154,10 +158,14 @@ pub struct Progress {
     pub wall_seconds: Option<f64>,
 }
 
+/// The `epochs.csv` columns the progress is read from (the contract's `EpochRow` fields; a test
+/// checks they are).
+const PROGRESS_COLUMNS: [&str; 4] = ["epoch", "sr_train", "epoch_seconds", "wall_seconds"];
+
 /// Read `metrics/epochs.csv` by column name. `Ok(None)` when the file does not exist yet; a
 /// last row with fewer cells than the header (being written right now) is ignored.
 pub fn read_progress(run_dir: &Path) -> Result<Option<Progress>, String> {
-    let path = run_dir.join("metrics/epochs.csv");
+    let path = RunPaths::new(run_dir).metrics_of::<EpochRow>();
     let file = match std::fs::File::open(&path) {
         Ok(f) => f,
         Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(None),
@@ -169,10 +177,11 @@ pub fn read_progress(run_dir: &Path) -> Result<Option<Progress>, String> {
         .map_err(|e| format!("{}: {e}", path.display()))?
         .clone();
     let col = |name: &str| headers.iter().position(|h| h == name);
-    let Some(epoch_col) = col("epoch") else {
-        return Err(format!("{}: no column \"epoch\"", path.display()));
+    let [epoch_name, sr_train, epoch_seconds, wall_seconds] = PROGRESS_COLUMNS;
+    let Some(epoch_col) = col(epoch_name) else {
+        return Err(format!("{}: no column \"{epoch_name}\"", path.display()));
     };
-    let (sr, es, ws) = (col("sr_train"), col("epoch_seconds"), col("wall_seconds"));
+    let (sr, es, ws) = (col(sr_train), col(epoch_seconds), col(wall_seconds));
     let mut epochs = BTreeSet::new();
     let mut p = Progress::default();
     let (mut sum, mut n) = (0.0, 0usize);
@@ -309,7 +318,8 @@ pub fn run_status(
 ) -> RunStatus {
     let cond = &sweep.conditions[run.condition];
     let dir = layout.run_dir(&run.id);
-    let total = config_epochs(&dir.join("config.toml"))
+    let config = RunPaths::new(&dir).config();
+    let total = config_epochs(&config)
         .or_else(|| config_epochs(&layout.condition_file(&cond.name)));
     let mut note = String::new();
     let (progress, metrics_err) = match read_progress(&dir) {
@@ -335,7 +345,7 @@ pub fn run_status(
         note = format!("slurm {sq}");
         State::Running
     } else if let Some(sq) = slurm.as_deref().filter(|s| slurm_waiting(s)) {
-        note = if dir.join("config.toml").exists() {
+        note = if config.exists() {
             format!("slurm {sq}; resumes from its checkpoint")
         } else {
             format!("slurm {sq}")
@@ -358,8 +368,8 @@ pub fn run_status(
                     State::Stopped
                 }
             }
-            Some(Record::Exited { code, .. }) => match code {
-                0 => {
+            Some(Record::Exited { code, .. }) => match ToolStatus::from_code(*code) {
+                Some(ToolStatus::Finished) => {
                     note = format!(
                         "launcher exited 0 after {} of {} epochs",
                         p.epochs_done,
@@ -367,20 +377,20 @@ pub fn run_status(
                     );
                     State::Failed
                 }
-                3 => {
-                    note = "stopped (exit 3), resumable".into();
+                Some(ToolStatus::Stopped) => {
+                    note = format!("stopped (exit {code}), resumable");
                     State::Stopped
                 }
-                130 | 143 => {
+                _ if [libc::SIGINT, libc::SIGTERM].map(killed_by).contains(code) => {
                     note = format!("stopped by a signal (exit {code}), resumable");
                     State::Stopped
                 }
-                c => {
-                    note = format!("launcher exit {c}");
+                _ => {
+                    note = format!("launcher exit {code}");
                     State::Failed
                 }
             },
-            None if dir.join("config.toml").exists() => {
+            None if config.exists() => {
                 note = "started, not finished (no launcher record)".into();
                 State::Stopped
             }
@@ -564,6 +574,14 @@ pub fn summary(rows: &[RunStatus]) -> String {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn the_progress_columns_are_the_learners() {
+        let header = imagine_contract::metrics::header_of::<EpochRow>();
+        for c in PROGRESS_COLUMNS {
+            assert!(header.iter().any(|h| h == c), "{c} is not an epochs.csv column");
+        }
+    }
+
     use super::*;
     use crate::spec::{Condition, Resources, SlurmOptions};
     use std::path::PathBuf;
