@@ -6,6 +6,10 @@
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
+use std::sync::LazyLock;
+
+use imagine_contract::layout::RunPaths;
+use imagine_contract::metrics::{EpochRow, RewardRow, header_of};
 
 /// A user-facing error: a bad run directory or bad arguments (exit code 2).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -16,88 +20,20 @@ fn err(msg: impl Into<String>) -> InputError {
     InputError(msg.into())
 }
 
-/// Every column of `epochs.csv` (the learner's `imagine_common::metrics::EpochRow`, in file
-/// order; `tests/schema.rs` checks the two agree).
-pub const EPOCH_COLUMNS: &[&str] = &[
-    "epoch",
-    "episodes",
-    "cycles",
-    "updates",
-    "sr_train",
-    "sr_test",
-    "sr_test_type1",
-    "sr_test_type2",
-    "sr_test_type3",
-    "sr_test_type4",
-    "sr_test_type5",
-    "i2c_train",
-    "i2c_test",
-    "i2c_extra",
-    "sr_train_go",
-    "sr_train_grasp",
-    "sr_train_grow",
-    "known_goals",
-    "imagined_goals",
-    "imagined_in_test",
-    "reward_f1",
-    "reward_updates",
-    "critic_loss",
-    "actor_loss",
-    "mean_q",
-    "pos_rew_ratio",
-    "episodes_per_s",
-    "updates_per_s",
-    "policy_lag",
-    "seconds_rollout",
-    "seconds_trainer",
-    "seconds_store",
-    "seconds_update",
-    "seconds_hindsight",
-    "seconds_eval",
-    "epoch_seconds",
-    "wall_seconds",
-    "imagination_active",
-    "known_train",
-    "known_test",
-    "known_other",
-    "imagined_train",
-    "imagined_test",
-    "imagined_other",
-    "imagined_coverage",
-    "imagined_precision",
-    "reward_f1_zs_test",
-    "reward_f1_zs_type1",
-    "reward_f1_zs_type2",
-    "reward_f1_zs_type3",
-    "reward_f1_zs_type4",
-    "reward_f1_zs_type5",
-    "adapt_water",
-    "adapt_food",
-    "policy_lag_mean",
-    "episodes_skipped",
-    "learner_peak_rss_mib",
-];
+/// Every column of `epochs.csv`, in file order: the contract's `EpochRow`.
+pub fn epoch_columns() -> &'static [String] {
+    static COLUMNS: LazyLock<Vec<String>> = LazyLock::new(header_of::<EpochRow>);
+    &COLUMNS
+}
 
 /// Columns of `epochs.csv` without which no report can be made.
 pub const EPOCH_REQUIRED: &[&str] = &["epoch", "episodes", "sr_train"];
 
-/// Every column of `reward.csv` (`imagine_common::metrics::RewardRow`, checked likewise).
-pub const REWARD_COLUMNS: &[&str] = &[
-    "update",
-    "epoch",
-    "episodes",
-    "memory_states",
-    "f1_train",
-    "f1_test",
-    "f1_type1",
-    "f1_type2",
-    "f1_type3",
-    "f1_type4",
-    "f1_type5",
-    "epochs_trained",
-    "best_epoch",
-    "seconds",
-];
+/// Every column of `reward.csv`, in file order: the contract's `RewardRow`.
+pub fn reward_columns() -> &'static [String] {
+    static COLUMNS: LazyLock<Vec<String>> = LazyLock::new(header_of::<RewardRow>);
+    &COLUMNS
+}
 
 /// Columns of `reward.csv` without which the file is not used.
 pub const REWARD_REQUIRED: &[&str] = &["episodes"];
@@ -152,7 +88,7 @@ impl Table {
 pub fn parse_csv(
     path: &Path,
     text: &str,
-    known: &[&str],
+    known: &[String],
     required: &[&str],
     may_be_empty: &[&str],
 ) -> Result<Table, InputError> {
@@ -201,7 +137,7 @@ pub fn parse_csv(
     }
     let wanted: Vec<(&str, usize)> = known
         .iter()
-        .filter_map(|k| index.get(k).map(|&i| (*k, i)))
+        .filter_map(|k| index.get(k.as_str()).map(|&i| (k.as_str(), i)))
         .collect();
     let mut columns: HashMap<String, Vec<Option<f64>>> = wanted
         .iter()
@@ -326,7 +262,8 @@ impl Run {
             )));
         }
         let mut notes = Vec::new();
-        let epochs_path = dir.join("metrics").join("epochs.csv");
+        let paths = RunPaths::new(dir);
+        let epochs_path = paths.metrics_of::<EpochRow>();
         if !epochs_path.is_file() {
             return Err(err(format!(
                 "{}: missing (a run directory must contain metrics/epochs.csv)",
@@ -337,7 +274,7 @@ impl Run {
         let mut epochs = parse_csv(
             &epochs_path,
             &text,
-            EPOCH_COLUMNS,
+            epoch_columns(),
             EPOCH_REQUIRED,
             &["sr_train"],
         )?;
@@ -356,10 +293,10 @@ impl Run {
                 "metrics/epochs.csv repeats {dropped} epoch(s) (a restarted learner writes an epoch again); the last row of each epoch is used"
             ));
         }
-        let reward_path = dir.join("metrics").join("reward.csv");
+        let reward_path = paths.metrics_of::<RewardRow>();
         let reward = if reward_path.is_file() {
             let text = read(&reward_path)?;
-            let t = parse_csv(&reward_path, &text, REWARD_COLUMNS, REWARD_REQUIRED, &[])?;
+            let t = parse_csv(&reward_path, &text, reward_columns(), REWARD_REQUIRED, &[])?;
             if t.truncated {
                 notes.push("the last line of metrics/reward.csv is incomplete (still being written) and was left out".to_string());
             }
@@ -373,7 +310,7 @@ impl Run {
             notes.push("metrics/reward.csv is absent".to_string());
             None
         };
-        let config_path = dir.join("config.toml");
+        let config_path = paths.config();
         let config = if config_path.is_file() {
             let text = read(&config_path)?;
             match text.parse::<toml::Table>() {
@@ -513,7 +450,7 @@ mod tests {
         let t = parse_csv(
             Path::new("x.csv"),
             "episodes,zzz,epoch,sr_train\n10,abc,0,0.5\n20,,1,\n",
-            EPOCH_COLUMNS,
+            epoch_columns(),
             EPOCH_REQUIRED,
             &["sr_train"],
         )
@@ -529,7 +466,7 @@ mod tests {
         let e = parse_csv(
             Path::new("m/epochs.csv"),
             "epoch,episodes,sr_train\n0,10,0.5\n1,20,x1\n",
-            EPOCH_COLUMNS,
+            epoch_columns(),
             EPOCH_REQUIRED,
             &["sr_train"],
         )
@@ -545,7 +482,7 @@ mod tests {
         let t = parse_csv(
             Path::new("x.csv"),
             "epoch,episodes,sr_train\n0,10,0.5\n1,2",
-            EPOCH_COLUMNS,
+            epoch_columns(),
             EPOCH_REQUIRED,
             &["sr_train"],
         )
@@ -556,7 +493,7 @@ mod tests {
         let e = parse_csv(
             Path::new("x.csv"),
             "epoch,episodes,sr_train\n0,10,0.5\n1,2\n",
-            EPOCH_COLUMNS,
+            epoch_columns(),
             EPOCH_REQUIRED,
             &["sr_train"],
         )
@@ -569,7 +506,7 @@ mod tests {
         let mut t = parse_csv(
             Path::new("x.csv"),
             "epoch,episodes,sr_train\n0,10,0.1\n1,20,0.2\n1,20,0.3\n2,30,0.4\n",
-            EPOCH_COLUMNS,
+            epoch_columns(),
             EPOCH_REQUIRED,
             &["sr_train"],
         )

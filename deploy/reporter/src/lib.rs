@@ -14,6 +14,7 @@ pub mod stats;
 use std::path::PathBuf;
 
 use clap::Parser;
+use imagine_contract::status::ToolStatus;
 
 use data::{InputError, Run};
 
@@ -49,10 +50,11 @@ pub enum Failure {
 impl Failure {
     /// The process exit code for this failure.
     pub fn exit_code(&self) -> i32 {
-        match self {
-            Failure::Input(_) => 2,
-            Failure::Output(_) => 1,
-        }
+        let status = match self {
+            Failure::Input(_) => ToolStatus::Refused,
+            Failure::Output(_) => ToolStatus::Failed,
+        };
+        i32::from(status.code())
     }
 }
 
