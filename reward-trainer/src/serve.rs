@@ -16,6 +16,7 @@ use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::ipc;
 
 use imagine_common::config::{Config, Deadlines, Schedule};
+use imagine_common::contract::roles::Role;
 use imagine_common::exit::RoleError;
 use imagine_common::ipc::{
     BlobPublisher, BlobService, BlobSubscriber, EpisodeSubscriber, Ipc, IpcError, WaitError, Wake,
@@ -135,7 +136,7 @@ fn start(
     } else {
         t.resume_lock_step(paths)?
     };
-    let ports = Ports::open(Ipc::open(run_id, paths.root(), "reward-trainer", launch)?)?;
+    let ports = Ports::open(Ipc::open(run_id, paths.root(), Role::Trainer.name(), launch)?)?;
     ports.publish(&t, true)?;
     tracing::info!(
         run = run_id,

@@ -175,7 +175,8 @@ fn sighup_stops_a_run_like_sigterm_with_nothing_left() {
 
 #[test]
 fn the_launcher_and_the_roles_agree_on_run_ids() {
-    // The launcher restates imagine_common::run_dir::check_run_id (it does not link it).
+    // Both sides use the contract's rule (imagine_contract::run_id): the launcher through its
+    // --run-id parser, the roles through imagine_common::run_dir.
     let runs = std::env::temp_dir().join(format!("imagine-ids-{}", std::process::id()));
     let long = "x".repeat(64);
     let too_long = "x".repeat(65);

@@ -158,13 +158,15 @@ pub fn remove_root(root: &Path, uid: u32) -> Result<bool, String> {
 /// True when the NUL-separated `cmdline` passes `--run-dir <run_dir>` (or `--run-dir=…`).
 pub fn cmdline_names_run_dir(cmdline: &[u8], run_dir: &OsStr) -> bool {
     let dir = run_dir.as_bytes();
+    let flag = format!("--{}", imagine_contract::roles::arg::RUN_DIR);
+    let with_value = format!("{flag}=");
     let mut args = cmdline.split(|&b| b == 0);
     while let Some(a) = args.next() {
-        if a == b"--run-dir" {
+        if a == flag.as_bytes() {
             if args.next() == Some(dir) {
                 return true;
             }
-        } else if let Some(v) = a.strip_prefix(b"--run-dir=")
+        } else if let Some(v) = a.strip_prefix(with_value.as_bytes())
             && v == dir
         {
             return true;

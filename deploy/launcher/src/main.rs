@@ -24,6 +24,7 @@ use cli::Args;
 use config::{RunSettings, TempConfig};
 use imagine_contract::layout::{self, RunPaths};
 use imagine_contract::lock::{self, Lock, LockError};
+use imagine_contract::metrics::EpochRow;
 use imagine_contract::status::ToolStatus;
 use log::{Log, shown};
 use supervise::{Outcome, Plan, Supervisor, TERM_GRACE};
@@ -440,7 +441,7 @@ fn last_line(outcome: &Outcome, run: &RunDir, args: &Args, epochs: u64) -> Strin
     match outcome {
         Outcome::Finished => format!(
             "run {id} finished: metrics in {}",
-            shown(&run.dir.join("metrics/epochs.csv"))
+            shown(&RunPaths::new(&run.dir).metrics_of::<EpochRow>())
         ),
         Outcome::Stopped => {
             let done = progress::epochs_done(&run.dir);

@@ -9,6 +9,8 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+use imagine_contract::layout::RunPaths;
+
 use crate::error::{Error, IoContext, write_atomic};
 use crate::layout::Layout;
 use crate::merge::{first_difference, merge_overrides, unknown_override_keys};
@@ -117,7 +119,7 @@ pub fn write_conditions(
     layout: &Layout,
     repo: &Path,
 ) -> Result<Vec<PathBuf>, Error> {
-    if layout.dir.join("config.toml").exists() {
+    if RunPaths::new(&layout.dir).config().exists() {
         return Err(Error::Input(format!(
             "{}: sweep name \"{}\": {} is a run directory, not a sweep's; pick another name",
             sweep.origin,

@@ -400,7 +400,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(UserError(msg)) => {
             eprintln!("playground: {msg}");
-            ExitCode::from(2)
+            imagine_common::exit::ToolStatus::Refused.into()
         }
     }
 }
