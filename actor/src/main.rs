@@ -10,9 +10,9 @@ use std::process::ExitCode;
 
 use clap::Parser;
 use imagine_common::config::{Config, Deadlines};
+use imagine_common::contract::roles::{Role, arg};
 use imagine_common::exit::RoleError;
 use imagine_common::ipc::{Ipc, Wake, hello};
-use imagine_common::contract::roles::{Role, arg};
 use imagine_common::role::{RoleArgs, role_main};
 
 use inbox::{Inbox, Work};
@@ -32,9 +32,7 @@ fn main() -> ExitCode {
     let args = Args::parse();
     let role = Role::Actor(args.actor);
     let name = role.stem();
-    role_main(role, &args.role, |cfg| {
-        run(&args, &name, cfg)
-    })
+    role_main(role, &args.role, |cfg| run(&args, &name, cfg))
 }
 
 /// Until the learner's stop order: take the next piece of work (waiting for it unless

@@ -256,7 +256,10 @@ impl Learner {
                             }
                         })?;
                     bad.check().map_err(|e| {
-                        WaitError::Other(format!("{} bad evaluation results in a row; stopping", e.0))
+                        WaitError::Other(format!(
+                            "{} bad evaluation results in a row; stopping",
+                            e.0
+                        ))
                     })?;
                     Ok((answers.outcomes.len() == n).then_some(()))
                 });

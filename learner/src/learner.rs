@@ -221,7 +221,12 @@ impl Learner {
     /// cycle boundary and returns [`RoleError::Stopped`].
     /// `launch` is the launcher's token of this launch (`--launch`).
     pub fn run(&mut self, run_id: &str, launch: u64) -> Result<(), RoleError> {
-        let ports = Ports::open(Ipc::open(run_id, self.paths.root(), Role::Learner.name(), launch)?)?;
+        let ports = Ports::open(Ipc::open(
+            run_id,
+            self.paths.root(),
+            Role::Learner.name(),
+            launch,
+        )?)?;
         ports.announce();
         // The reward-trainer publishes its model once it is subscribed to the episodes, so no
         // order goes out before it can see the episodes.

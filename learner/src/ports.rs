@@ -5,11 +5,11 @@
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::ipc;
+use imagine_common::contract::streak::BadStreak;
 use imagine_common::ipc::{
     BlobPublisher, BlobService, BlobSubscriber, EpisodeSubscriber, Ipc, IpcError, Wake, Woken,
     hello, wake,
 };
-use imagine_common::contract::streak::BadStreak;
 use imagine_common::wire::{BlobKind, GoalBook, Order, TrainerStatus, decode, encode};
 
 /// Every port the learner uses (and its node, dropped last).

@@ -136,7 +136,12 @@ fn start(
     } else {
         t.resume_lock_step(paths)?
     };
-    let ports = Ports::open(Ipc::open(run_id, paths.root(), Role::Trainer.name(), launch)?)?;
+    let ports = Ports::open(Ipc::open(
+        run_id,
+        paths.root(),
+        Role::Trainer.name(),
+        launch,
+    )?)?;
     ports.publish(&t, true)?;
     tracing::info!(
         run = run_id,

@@ -116,7 +116,8 @@ impl RunPaths {
 
     /// `checkpoints/learner-<cycles>.bin`: the learner after `cycles` cycles.
     pub fn learner_checkpoint(&self, cycles: u64) -> PathBuf {
-        self.checkpoints().join(format!("{LEARNER_CHECKPOINT}{cycles}.bin"))
+        self.checkpoints()
+            .join(format!("{LEARNER_CHECKPOINT}{cycles}.bin"))
     }
 
     /// `checkpoints/reward-trainer-<epoch>.bin`: the reward-trainer after epoch `epoch`.
@@ -204,13 +205,19 @@ mod tests {
         assert_eq!(p.status(), at("status.txt"));
         assert_eq!(p.manifest(), at("checkpoints/manifest.json"));
         assert_eq!(p.learner_checkpoint(7), at("checkpoints/learner-7.bin"));
-        assert_eq!(p.trainer_checkpoint(2), at("checkpoints/reward-trainer-2.bin"));
+        assert_eq!(
+            p.trainer_checkpoint(2),
+            at("checkpoints/reward-trainer-2.bin")
+        );
         assert_eq!(p.trainer_journal(2), at("checkpoints/reward-journal-2.bin"));
         assert_eq!(p.network("actor"), at("checkpoints/actor.bpk"));
         assert_eq!(p.metrics_of::<EpochRow>(), at("metrics/epochs.csv"));
         assert_eq!(p.metrics_of::<RewardRow>(), at("metrics/reward.csv"));
         assert_eq!(RewardGoalRow::FILE, "reward_goals.csv");
-        assert_eq!(p.tensorboard(Role::Trainer), at("tensorboard/reward-trainer"));
+        assert_eq!(
+            p.tensorboard(Role::Trainer),
+            at("tensorboard/reward-trainer")
+        );
         assert_eq!(p.role_log(Role::Actor(2)), at("logs/actor-2.log"));
         assert_eq!(p.role_stderr(Role::Learner), at("logs/learner-0.stderr"));
         assert_eq!(p.launcher_log(), at("logs/launcher.log"));
@@ -234,6 +241,9 @@ mod tests {
         assert_eq!(p.numbered(LEARNER_CHECKPOINT), [3, 40]);
         std::fs::write(p.manifest(), "{").unwrap();
         let e = Manifest::read(&p).unwrap_err();
-        assert!(e.contains("manifest.json: not a checkpoint manifest"), "{e}");
+        assert!(
+            e.contains("manifest.json: not a checkpoint manifest"),
+            "{e}"
+        );
     }
 }

@@ -165,10 +165,7 @@ mod tests {
     fn the_holder_of_a_lock_is_seen_without_touching_it() {
         let dir = tempfile::tempdir().unwrap();
         assert_eq!(run_holder(dir.path()), None, "no lock file");
-        assert!(
-            !dir.path().join(LOCK).exists(),
-            "the probe made no file"
-        );
+        assert!(!dir.path().join(LOCK).exists(), "the probe made no file");
         let held = Lock::run(dir.path()).unwrap();
         assert_eq!(run_holder(dir.path()), Some(Some(std::process::id())));
         drop(held);

@@ -38,7 +38,9 @@ impl RoleStatus {
 
     /// The status of an exit code, `None` outside the table (a panic's 101).
     pub fn from_code(code: i32) -> Option<RoleStatus> {
-        RoleStatus::ALL.into_iter().find(|s| i32::from(s.code()) == code)
+        RoleStatus::ALL
+            .into_iter()
+            .find(|s| i32::from(s.code()) == code)
     }
 
     /// Its name in the launcher's lines (`status 2, refused`).

@@ -7,8 +7,8 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use imagine_contract::status::ToolStatus;
 use clap::{Args, Parser, Subcommand};
+use imagine_contract::status::ToolStatus;
 use imagine_sweep::layout::Layout;
 use imagine_sweep::local::{self, LocalOptions, Outcome};
 use imagine_sweep::spec::{Sweep, SweepArgs, known_presets};

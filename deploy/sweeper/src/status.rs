@@ -319,8 +319,8 @@ pub fn run_status(
     let cond = &sweep.conditions[run.condition];
     let dir = layout.run_dir(&run.id);
     let config = RunPaths::new(&dir).config();
-    let total = config_epochs(&config)
-        .or_else(|| config_epochs(&layout.condition_file(&cond.name)));
+    let total =
+        config_epochs(&config).or_else(|| config_epochs(&layout.condition_file(&cond.name)));
     let mut note = String::new();
     let (progress, metrics_err) = match read_progress(&dir) {
         Ok(p) => (p, None),
@@ -578,7 +578,10 @@ mod tests {
     fn the_progress_columns_are_the_learners() {
         let header = imagine_contract::metrics::header_of::<EpochRow>();
         for c in PROGRESS_COLUMNS {
-            assert!(header.iter().any(|h| h == c), "{c} is not an epochs.csv column");
+            assert!(
+                header.iter().any(|h| h == c),
+                "{c} is not an epochs.csv column"
+            );
         }
     }
 
