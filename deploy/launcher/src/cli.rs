@@ -162,6 +162,34 @@ mod tests {
         assert!(parse(&["--device", "wgpu-cpu"]).unwrap().overrides.any());
     }
 
+    /// run_local.sh passes options on without knowing them, except which take no value (it
+    /// must not swallow the next argument after those): its one restatement of the launcher's
+    /// options, checked here against the launcher's own.
+    #[test]
+    fn run_local_sh_knows_which_options_take_no_value() {
+        use clap::CommandFactory;
+        let script = std::fs::read_to_string(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../run_local.sh"),
+        )
+        .unwrap();
+        let line = script
+            .lines()
+            .find(|l| l.trim_start().starts_with("--resume|"))
+            .expect("run_local.sh's case for the options without a value");
+        let mut in_script: Vec<&str> = line.trim().split(')').next().unwrap().split('|').collect();
+        in_script.sort_unstable();
+        let mut flags: Vec<String> = Args::command()
+            .get_arguments()
+            .filter(|a| !a.get_action().takes_values())
+            .filter_map(|a| a.get_long())
+            // run_local.sh handles these itself (its own build switch, help).
+            .filter(|l| !["no-build", "help", "version"].contains(l))
+            .map(|l| format!("--{l}"))
+            .collect();
+        flags.sort_unstable();
+        assert_eq!(in_script, flags);
+    }
+
     #[test]
     fn preset_and_config_exclude_each_other() {
         let e = parse(&["--preset", "smoke", "--config", "x.toml"]).unwrap_err();
