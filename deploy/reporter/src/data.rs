@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::sync::LazyLock;
 
 use imagine_contract::layout::RunPaths;
-use imagine_contract::metrics::{EpochRow, RewardRow, header_of};
+use imagine_contract::metrics::{EpochRow, MetricsRow, RewardRow, header_of};
 
 /// A user-facing error: a bad run directory or bad arguments (exit code 2).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -37,6 +37,26 @@ pub fn reward_columns() -> &'static [String] {
 
 /// Columns of `reward.csv` without which the file is not used.
 pub const REWARD_REQUIRED: &[&str] = &["episodes"];
+
+/// The metrics file a table comes from.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Source {
+    /// `metrics/epochs.csv` (the learner's `EpochRow`).
+    Epochs,
+    /// `metrics/reward.csv` (the reward-trainer's `RewardRow`).
+    Reward,
+}
+
+impl Source {
+    /// Its path inside a run directory, as messages show it.
+    pub fn shown(self) -> String {
+        let file = match self {
+            Source::Epochs => EpochRow::FILE,
+            Source::Reward => RewardRow::FILE,
+        };
+        format!("{}/{file}", imagine_contract::layout::METRICS)
+    }
+}
 
 /// A parsed CSV file: the known columns that were present, as optional numbers per row.
 #[derive(Debug, Clone, Default)]
@@ -266,8 +286,9 @@ impl Run {
         let epochs_path = paths.metrics_of::<EpochRow>();
         if !epochs_path.is_file() {
             return Err(err(format!(
-                "{}: missing (a run directory must contain metrics/epochs.csv)",
-                epochs_path.display()
+                "{}: missing (a run directory must contain {})",
+                epochs_path.display(),
+                Source::Epochs.shown()
             )));
         }
         let text = read(&epochs_path)?;
@@ -285,12 +306,16 @@ impl Run {
             )));
         }
         if epochs.truncated {
-            notes.push("the last line of metrics/epochs.csv is incomplete (still being written) and was left out".to_string());
+            notes.push(format!(
+                "the last line of {} is incomplete (still being written) and was left out",
+                Source::Epochs.shown()
+            ));
         }
         let dropped = dedupe_by_epoch(&mut epochs);
         if dropped > 0 {
             notes.push(format!(
-                "metrics/epochs.csv repeats {dropped} epoch(s) (a restarted learner writes an epoch again); the last row of each epoch is used"
+                "{} repeats {dropped} epoch(s) (a restarted learner writes an epoch again); the last row of each epoch is used",
+                Source::Epochs.shown()
             ));
         }
         let reward_path = paths.metrics_of::<RewardRow>();
@@ -298,16 +323,19 @@ impl Run {
             let text = read(&reward_path)?;
             let t = parse_csv(&reward_path, &text, reward_columns(), REWARD_REQUIRED, &[])?;
             if t.truncated {
-                notes.push("the last line of metrics/reward.csv is incomplete (still being written) and was left out".to_string());
+                notes.push(format!(
+                    "the last line of {} is incomplete (still being written) and was left out",
+                    Source::Reward.shown()
+                ));
             }
             if t.rows == 0 {
-                notes.push("metrics/reward.csv has no rows yet".to_string());
+                notes.push(format!("{} has no rows yet", Source::Reward.shown()));
                 None
             } else {
                 Some(t)
             }
         } else {
-            notes.push("metrics/reward.csv is absent".to_string());
+            notes.push(format!("{} is absent", Source::Reward.shown()));
             None
         };
         let config_path = paths.config();

@@ -3,7 +3,9 @@
 use std::fmt::Write as _;
 use std::path::PathBuf;
 
-use crate::data::Run;
+use imagine_contract::metrics::{EpochRow, MetricsRow};
+
+use crate::data::{Run, Source};
 use crate::paper::{self, Ref};
 use crate::plot::{self, Figure, Line, VLine};
 use crate::stats;
@@ -43,13 +45,14 @@ pub struct Skipped {
 }
 
 /// Why a plot made of these columns has nothing to draw.
-fn why_empty(run: &Run, cols: &[&str], file: &str) -> String {
-    let table_has = |c: &str| match file {
-        "metrics/reward.csv" => run.reward.as_ref().is_some_and(|t| t.has(c)),
-        _ => run.epochs.has(c),
+fn why_empty(run: &Run, cols: &[&str], source: Source) -> String {
+    let table_has = |c: &str| match source {
+        Source::Reward => run.reward.as_ref().is_some_and(|t| t.has(c)),
+        Source::Epochs => run.epochs.has(c),
     };
-    if file == "metrics/reward.csv" && run.reward.is_none() {
-        return "metrics/reward.csv is absent or empty".to_string();
+    let file = source.shown();
+    if source == Source::Reward && run.reward.is_none() {
+        return format!("{file} is absent or empty");
     }
     let absent: Vec<&str> = cols.iter().copied().filter(|c| !table_has(c)).collect();
     if absent.len() == cols.len() {
@@ -78,14 +81,18 @@ pub fn figures(run: &Run) -> (Vec<Figure>, Vec<Skipped>) {
     let mut figs = Vec::new();
     let mut skipped = Vec::new();
     let onset = onset_lines(run);
-    let mut push = |fig: Figure, cols: &[&str], file: &str| {
+    let mut push = |fig: Figure, cols: &[&str], source: Source| {
         if fig.has_data() {
             figs.push(fig);
         } else {
             let reason = if fig.name == "reward_f1" && run.reward.is_none() {
-                "metrics/reward.csv is absent and epochs.csv has no reward_f1 or reward_f1_zs_test values".to_string()
+                format!(
+                    "{} is absent and {} has no reward_f1 or reward_f1_zs_test values",
+                    Source::Reward.shown(),
+                    EpochRow::FILE
+                )
             } else {
-                why_empty(run, cols, file)
+                why_empty(run, cols, source)
             };
             skipped.push(Skipped {
                 name: fig.name.clone(),
@@ -114,7 +121,7 @@ pub fn figures(run: &Run) -> (Vec<Figure>, Vec<Skipped>) {
             y_range: Some((0.0, 1.0)),
         },
         &["sr_train", "sr_test"],
-        "metrics/epochs.csv",
+        Source::Epochs,
     );
 
     let type_cols: Vec<String> = (1..=5).map(|k| format!("sr_test_type{k}")).collect();
@@ -143,7 +150,7 @@ pub fn figures(run: &Run) -> (Vec<Figure>, Vec<Skipped>) {
             y_range: Some((0.0, 1.0)),
         },
         &cols,
-        "metrics/epochs.csv",
+        Source::Epochs,
     );
 
     push(
@@ -161,7 +168,7 @@ pub fn figures(run: &Run) -> (Vec<Figure>, Vec<Skipped>) {
             y_range: None,
         },
         &["i2c_train", "i2c_test", "i2c_extra"],
-        "metrics/epochs.csv",
+        Source::Epochs,
     );
 
     push(
@@ -187,7 +194,7 @@ pub fn figures(run: &Run) -> (Vec<Figure>, Vec<Skipped>) {
             y_range: None,
         },
         &["known_goals", "imagined_goals", "imagined_in_test"],
-        "metrics/epochs.csv",
+        Source::Epochs,
     );
 
     let mut lines = vec![
@@ -237,7 +244,7 @@ pub fn figures(run: &Run) -> (Vec<Figure>, Vec<Skipped>) {
             y_range: Some((0.0, 1.0)),
         },
         &["f1_train", "f1_test", "f1_type1…5"],
-        "metrics/reward.csv",
+        Source::Reward,
     );
 
     let mut water = Line::new(
@@ -266,7 +273,7 @@ pub fn figures(run: &Run) -> (Vec<Figure>, Vec<Skipped>) {
             y_range: Some((0.0, 1.0)),
         },
         &["adapt_water", "adapt_food"],
-        "metrics/epochs.csv",
+        Source::Epochs,
     );
     (figs, skipped)
 }
@@ -380,14 +387,19 @@ pub fn markdown(run: &Run, figs: &[Figure], skipped: &[Skipped]) -> String {
     let _ = writeln!(o, "# Run report: {}\n", run.name);
     let _ = writeln!(
         o,
-        "Run directory `{}`: epochs {}–{} ({} rows of metrics/epochs.csv), {} episodes{}.\n",
+        "Run directory `{}`: epochs {}–{} ({} rows of {}), {} episodes{}.\n",
         run.dir.display(),
         fmt_int(first_epoch),
         fmt_int(last_epoch),
         run.epochs.rows,
+        Source::Epochs.shown(),
         fmt_int(episodes),
         match run.reward.as_ref() {
-            Some(t) => format!(", {} reward-function updates in metrics/reward.csv", t.rows),
+            Some(t) => format!(
+                ", {} reward-function updates in {}",
+                t.rows,
+                Source::Reward.shown()
+            ),
             None => String::new(),
         }
     );
