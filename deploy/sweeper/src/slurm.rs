@@ -11,6 +11,10 @@ use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::time::{Duration, Instant};
 
+use imagine_contract::layout::CONFIG;
+use imagine_contract::overrides::flag;
+use imagine_contract::status::ToolStatus;
+
 use crate::error::{Error, IoContext, write_atomic};
 use crate::layout::Layout;
 use crate::spec::{RunSpec, Sweep};
@@ -173,8 +177,9 @@ case "$task" in
             run.seed
         ));
     }
-    out.push_str(
-        r#"  *) echo "task $task is not a task of this sweep" >&2; exit 2 ;;
+    // The contract's facts in the script: the refusal status, the seed override, the file that
+    // says a run directory has started.
+    let template = r#"  *) echo "task $task is not a task of this sweep" >&2; exit @REFUSED@ ;;
 esac
 config="$sweep_dir/conditions/$condition.toml"
 run_dir="$runs_dir/$run_id"
@@ -182,9 +187,9 @@ state="$sweep_dir/state/$run_id"
 job="${SLURM_ARRAY_JOB_ID:-${SLURM_JOB_ID:-?}}_$task"
 host=$(hostname -s)
 record() { mkdir -p "$sweep_dir/state" && printf '%s\n' "$1" >"$state.tmp.$$" && mv -f "$state.tmp.$$" "$state"; }
-args=(--no-build --config "$config" --seed "$seed" --run-id "$run_id" --runs-dir "$runs_dir")
+args=(--no-build --config "$config" --@SEED@ "$seed" --run-id "$run_id" --runs-dir "$runs_dir")
 # A requeued or resubmitted task continues its run from the last checkpoint.
-[ -f "$run_dir/config.toml" ] && args+=(--resume)
+[ -f "$run_dir/@CONFIG@" ] && args+=(--resume)
 echo "$(date -Is) task $job: run $run_id (condition $condition, seed $seed) on $host, restart ${SLURM_RESTART_COUNT:-0}: deploy/run_local.sh ${args[*]}"
 "$repo/deploy/run_local.sh" "${args[@]}" &
 pid=$!
@@ -207,7 +212,12 @@ done
 record "exited code=$rc at=$(date +%s) job=$job"
 echo "$(date -Is) task $job: launcher exited $rc"
 exit "$rc"
-"#,
+"#;
+    out.push_str(
+        &template
+            .replace("@REFUSED@", &ToolStatus::Refused.code().to_string())
+            .replace("@SEED@", flag::SEED)
+            .replace("@CONFIG@", CONFIG),
     );
     out
 }
