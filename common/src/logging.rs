@@ -3,6 +3,9 @@
 
 use std::path::Path;
 
+use imagine_contract::layout::RunPaths;
+use imagine_contract::roles::Role;
+
 use tracing_subscriber::layer::SubscriberExt;
 use tracing_subscriber::util::SubscriberInitExt;
 use tracing_subscriber::{EnvFilter, Layer, fmt};
@@ -10,20 +13,20 @@ use tracing_subscriber::{EnvFilter, Layer, fmt};
 /// Keeps the log writer alive; drop it last (on exit) so nothing is lost.
 pub struct LogGuard(#[allow(dead_code)] tracing_appender::non_blocking::WorkerGuard);
 
-/// Send this process's logs to `<run_dir>/logs/<name>.log` (level from `RUST_LOG`, default
-/// info) and warnings to stderr.
+/// Send the logs of `role` to `<run_dir>/logs/<stem>.log` (the file the launcher reads its
+/// errors from; level from `RUST_LOG`, default info) and warnings to stderr.
 ///
 /// Both are files on the run's disk, and a full disk must not turn a log line into a panic:
 /// tracing-subscriber reports a failed write with `eprintln!` (`log_internal_errors`), which
 /// panics when stderr cannot be written either, so that report is off on both layers (a line
 /// that cannot be written is lost; the role's exit status still says why it ended).
-pub fn init(run_dir: &Path, name: &str) -> std::io::Result<LogGuard> {
-    let dir = imagine_contract::layout::RunPaths::new(run_dir).logs();
-    std::fs::create_dir_all(&dir)?;
+pub fn init(run_dir: &Path, role: Role) -> std::io::Result<LogGuard> {
+    let paths = RunPaths::new(run_dir);
+    std::fs::create_dir_all(paths.logs())?;
     let file = std::fs::OpenOptions::new()
         .create(true)
         .append(true)
-        .open(dir.join(format!("{name}.log")))?;
+        .open(paths.role_log(role))?;
     let (writer, guard) = tracing_appender::non_blocking(file);
     let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
     tracing_subscriber::registry()

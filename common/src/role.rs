@@ -86,7 +86,7 @@ pub fn role_main(
     let (binary, name) = (role.binary(), &role.stem());
     let (run_dir, config) = (&args.run_dir, &args.config);
     // Kept to the end: dropping it flushes the log.
-    let _log = match crate::logging::init(run_dir, name) {
+    let _log = match crate::logging::init(run_dir, role) {
         Ok(g) => g,
         Err(e) => {
             let why = RoleError::Refused(format!("{}: {e}", run_dir.display()));
