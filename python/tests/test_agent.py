@@ -2,6 +2,7 @@
 `playground evaluate` on the same seeds."""
 
 import json
+import shutil
 import subprocess
 
 import numpy as np
@@ -68,8 +69,16 @@ def test_success_rates_equal_playground_evaluate(authors, playground_bin, tmp_pa
 def test_a_runs_checkpoint_evaluates_as_playground_evaluate(playground_bin, run_checkpoint, tmp_path):
     agent = ip.Agent.from_checkpoint(run_checkpoint)
     out = tmp_path / "run-eval.json"
+    # `playground evaluate --checkpoint` on a run's checkpoints reproduces its epoch row (the
+    # run's seed and episode counts, no --seed); its networks alone, copied out of the run,
+    # are evaluated on the scenes of any seed, as `ip.evaluate` runs them.
+    nets = tmp_path / "nets"
+    nets.mkdir()
+    for name in ("actor.bpk", "encoder.bpk", "reward.bpk"):
+        if (run_checkpoint / name).exists():
+            shutil.copy(run_checkpoint / name, nets / name)
     subprocess.run(
-        [playground_bin, "evaluate", "--checkpoint", str(run_checkpoint), "--train-episodes", "2",
+        [playground_bin, "evaluate", "--checkpoint", str(nets), "--train-episodes", "2",
          "--test-episodes", "2", "--seed", "5", "--quiet", "--json", str(out)],
         check=True, capture_output=True,
     )

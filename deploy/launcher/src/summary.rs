@@ -3,6 +3,9 @@
 
 use std::path::Path;
 
+use imagine_contract::layout::RunPaths;
+use imagine_contract::metrics::EpochRow;
+
 use crate::log::shown;
 
 /// The goal the suggested `playground render` command watches (a train goal of the catalogue).
@@ -82,7 +85,7 @@ pub fn read(path: &Path) -> Result<Final, String> {
 /// `deploy/report` and the `playground` binary.
 pub fn lines(run_dir: &Path, report: &Path, playground: &Path) -> Vec<String> {
     let mut out = Vec::new();
-    match read(&run_dir.join("metrics/epochs.csv")) {
+    match read(&RunPaths::new(run_dir).metrics_of::<EpochRow>()) {
         Ok(f) => {
             let test = match f.sr_test {
                 Some((e, t)) if e == f.epoch => format!("SR_test {t:.3}"),
