@@ -106,6 +106,18 @@ fn give_goal_book(l: &mut Learner) {
 /// (one cycle per epoch) and its checkpoint.
 fn cycle(l: &mut Learner) {
     let episodes = noisy_playground_episodes(l.cfg.run.episodes_per_cycle());
+    // The reward-trainer's report of the cycle, as exhaustive feedback lists it: every train
+    // description of each episode (lock-step reads it for this very cycle).
+    let c = catalog();
+    l.status.feedback = episodes
+        .iter()
+        .map(|m| {
+            m.description_ids()
+                .filter(|&d| c.split(d) == Split::Train)
+                .map(|d| d.0)
+                .collect()
+        })
+        .collect();
     l.store_cycle(&episodes).expect("episodes store");
     drop(episodes);
     l.train_cycle();
