@@ -3,7 +3,7 @@
 //! update-to-episode ratio is the lock-step one. Episodes that pile up beyond
 //! `run.free_pending_cycles` cycles while it updates are skipped (oldest first, counted); the
 //! reward-trainer still sees them all. Not bit-reproducible: which episodes form a cycle depends
-//! on timing.
+//! on timing. The loop around it: `epoch.rs`.
 
 use std::time::Instant;
 
@@ -15,70 +15,56 @@ use crate::learner::Learner;
 use crate::ports::Ports;
 
 impl Learner {
-    /// Epochs until `run.epochs`: publish the target distribution when it changes → wait for
-    /// a cycle's worth of episodes → store → train → publish; epoch ends as in lock-step.
-    pub(crate) fn run_free(&mut self, ports: &Ports) -> Result<(), RoleError> {
+    /// A cycle's episodes: publish the target distribution when it changed, then wait for a
+    /// cycle's worth of received episodes and take them (oldest first).
+    pub(crate) fn collect_free(
+        &mut self,
+        ports: &Ports,
+        sent: &mut Option<(u64, u64)>,
+    ) -> Result<Vec<Box<EpisodeMsg>>, RoleError> {
         let per_cycle = self.cfg.run.episodes_per_cycle();
-        let mut sent: Option<(u64, u64)> = None;
-        while self.c.epoch < self.cfg.run.epochs {
-            self.publish_pool(ports, &mut sent)?;
-            let t = Instant::now();
-            let what = format!("{per_cycle} episodes for cycle {}", self.c.cycle);
-            let deadline = self.deadlines.cycle;
-            // A second wait after the actors with no episode pending were replaced (peers.rs).
-            for replaced in [false, true] {
-                let waited = ports
-                    .ipc
-                    .wait_for(&ports.listener, &what, deadline, |woken| {
-                        ports.greet(woken);
-                        self.drain_free(ports)
-                            .map_err(|e| WaitError::Other(e.to_string()))?;
-                        Ok((self.free_pending.len() >= per_cycle).then_some(()))
-                    });
-                match waited {
-                    Ok(()) => break,
-                    Err(WaitError::Deadline { seconds, .. }) if !replaced => {
-                        let actors = self.cfg.run.actors;
-                        let heard: Vec<bool> = (0..actors as u32)
-                            .map(|k| self.free_pending.iter().any(|m| m.actor == k))
-                            .collect();
-                        let owing = crate::peers::owing(heard, actors);
-                        self.replace_actors(&owing, &what, seconds)?;
-                    }
-                    Err(e) => return Err(e.into()),
+        self.publish_pool(ports, sent)?;
+        let t = Instant::now();
+        let what = format!("{per_cycle} episodes for cycle {}", self.c.cycle);
+        let deadline = self.deadlines.cycle;
+        // A second wait after the actors with no episode pending were replaced (peers.rs).
+        for replaced in [false, true] {
+            let waited = ports
+                .ipc
+                .wait_for(&ports.listener, &what, deadline, |woken| {
+                    ports.greet(woken);
+                    self.drain_free(ports)
+                        .map_err(|e| WaitError::Other(e.to_string()))?;
+                    Ok((self.free_pending.len() >= per_cycle).then_some(()))
+                });
+            match waited {
+                Ok(()) => break,
+                Err(WaitError::Deadline { seconds, .. }) if !replaced => {
+                    let actors = self.cfg.run.actors;
+                    let heard: Vec<bool> = (0..actors as u32)
+                        .map(|k| self.free_pending.iter().any(|m| m.actor == k))
+                        .collect();
+                    let owing = crate::peers::owing(heard, actors);
+                    self.replace_actors(&owing, &what, seconds)?;
                 }
+                Err(e) => return Err(e.into()),
             }
-            self.stats.t_rollout += t.elapsed().as_secs_f64();
-            let episodes: Vec<Box<EpisodeMsg>> = self.free_pending.drain(..per_cycle).collect();
-            self.store_cycle(&episodes)?;
-            self.train_cycle_free(ports, &mut sent)?;
-            self.close_cycle(ports)?;
         }
-        Ok(())
+        self.stats.t_rollout += t.elapsed().as_secs_f64();
+        Ok(self.free_pending.drain(..per_cycle).collect())
     }
 
-    /// The cycle's updates, taking in received episodes between them (the actors keep
-    /// publishing; the subscriber's buffer must not overflow while the learner updates).
-    fn train_cycle_free(
+    /// Between two of the cycle's updates: take in received episodes (the actors keep
+    /// publishing; the subscriber's buffer must not overflow while the learner updates) and
+    /// send a new target distribution if it changed.
+    pub(crate) fn between_updates(
         &mut self,
         ports: &Ports,
         sent: &mut Option<(u64, u64)>,
     ) -> Result<(), RoleError> {
-        if self.c.epoch < self.cfg.policy.first_update_epoch
-            || self.cfg.policy.updates_per_cycle == 0
-        {
-            return Ok(());
-        }
-        let t = Instant::now();
-        for _ in 0..self.cfg.policy.updates_per_cycle {
-            ports.greet(ports.ipc.poll(&ports.listener)?);
-            self.drain_free(ports)?;
-            self.publish_pool(ports, sent)?;
-            self.update_once();
-        }
-        self.ddpg.soft_update();
-        self.stats.t_update += t.elapsed().as_secs_f64();
-        Ok(())
+        ports.greet(ports.ipc.poll(&ports.listener)?);
+        self.drain_free(ports)?;
+        self.publish_pool(ports, sent)
     }
 
     /// Read the reward-trainer's news and send a new target distribution when the goal book or

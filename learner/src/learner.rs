@@ -1,14 +1,16 @@
-//! The learner's state and its top-level loop.
+//! The learner's state, its start and its ports' first wait; the epoch loop is `epoch.rs`.
 //!
-//! One lock-step epoch, top to bottom (spec §7.7, `lockstep.rs`): for each of the 50 cycles,
-//! draw the 12 targets → publish the order → wait for the 12 episodes and for the
-//! reward-trainer to have ingested them → store them (modular buffer) → 50 updates (from
-//! epoch 1) → soft target update → publish the new policy. Then: wait for the
-//! reward-trainer's end-of-epoch work (the reward update every second epoch) → evaluate on
-//! the actors → write the metrics row → checkpoint. The free-running schedule is in `free_running.rs`.
+//! One lock-step epoch, top to bottom (spec §7.7): for each of the 50 cycles, draw the 12
+//! targets → publish the order → wait for the 12 episodes and for the reward-trainer to have
+//! ingested them → store them (modular buffer) → 50 updates (from epoch 1) → soft target
+//! update → publish the new policy. Then: wait for the reward-trainer's end-of-epoch work (the
+//! reward update every second epoch) → evaluate on the actors → write the metrics row →
+//! checkpoint. Free-running differs only in where a cycle's episodes come from
+//! (`free_running.rs`).
 //!
-//! A stop (SIGTERM, SIGINT) is honoured at the next cycle boundary: the state of the last
-//! boundary is checkpointed and the process exits with status 3.
+//! A stop (SIGTERM or SIGINT; the launcher passes SIGHUP and SIGQUIT on as SIGTERM) is honoured
+//! at the next cycle boundary: the state of the last boundary is checkpointed and the process
+//! exits with status 3.
 
 use std::collections::{BTreeMap, VecDeque};
 use std::path::Path;
@@ -17,7 +19,7 @@ use std::time::Instant;
 use burn::prelude::Device;
 use serde::{Deserialize, Serialize};
 
-use imagine_common::config::{Config, Deadlines, Schedule};
+use imagine_common::config::{Config, Deadlines};
 use imagine_common::contract::roles::Role;
 use imagine_common::exit::RoleError;
 use imagine_common::ipc::{Ipc, WaitError};
@@ -276,11 +278,7 @@ impl Learner {
             })
             .map_err(|e| self.stopped_at_boundary(e))?;
         self.publish_policy(&ports)?;
-        let result = match self.cfg.run.schedule {
-            Schedule::LockStep => self.run_lock_step(&ports),
-            Schedule::FreeRunning => self.run_free(&ports),
-        };
-        match result {
+        match self.run_epochs(&ports) {
             Ok(()) => self.finish(&ports),
             Err(e) => Err(self.stopped_at_boundary(e)),
         }
@@ -311,29 +309,6 @@ impl Learner {
             counters: self.c.clone(),
             stats: self.stats.clone(),
         };
-    }
-
-    /// The end of every cycle, whatever the schedule: publish the new policy, count the cycle,
-    /// close the epoch at its last cycle, and stop here if a stop was asked for.
-    pub(crate) fn close_cycle(&mut self, ports: &Ports) -> Result<(), RoleError> {
-        self.c.policy_version += 1;
-        self.publish_policy(ports)?;
-        self.c.cycle += 1;
-        self.mark_boundary();
-        if self.c.cycle.is_multiple_of(self.cfg.run.cycles_per_epoch) {
-            self.end_epoch(ports)?;
-        }
-        self.stop_if_requested(ports)
-    }
-
-    /// At a cycle boundary: stop now if a stop was requested.
-    pub(crate) fn stop_if_requested(&mut self, ports: &Ports) -> Result<(), RoleError> {
-        self.mark_boundary();
-        if ports.ipc.alive() {
-            Ok(())
-        } else {
-            Err(RoleError::Stopped)
-        }
     }
 
     /// Tell the actors to exit after the last epoch.

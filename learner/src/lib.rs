@@ -1,12 +1,13 @@
 //! The learner role: replay shards with the modular buffer and batch sampling (`replay`),
 //! reward-guided goal substitution with the s_T acceptance tests (`hindsight`), the DDPG update
-//! (`ddpg`, its loss terms in `ddpg::losses`), and the process: its state and top-level loop
-//! (`learner`), the lock-step and free-running schedules, storing and training
-//! (`train`), the end of an epoch (`evaluate`), the records (`record`), the checkpoint
+//! (`ddpg`, its loss terms in `ddpg::losses`), and the process: its state and start
+//! (`learner`), the epoch loop of both schedules (`epoch`), the cycle's episodes in lock-step
+//! and free-running (`lockstep`, `free_running`), storing and one update (`train`), the end of an epoch (`evaluate`), the records (`record`), the checkpoint
 //! (`checkpoint`), its ports (`ports`) and its copy of the reward function (`scorer`).
 
 mod checkpoint;
 pub mod ddpg;
+mod epoch;
 mod evaluate;
 mod free_running;
 pub mod hindsight;

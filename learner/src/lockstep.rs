@@ -1,6 +1,6 @@
-//! The lock-step schedule (the default, faithful one; spec §7.7): the learner decides every
-//! cycle's targets and seeds, so a run is reproducible from its seed and independent of the
-//! number of actor processes.
+//! A cycle's episodes in the lock-step schedule (the default, faithful one; spec §7.7): the
+//! learner decides every cycle's targets and seeds, so a run is reproducible from its seed and
+//! independent of the number of actor processes. The loop around it: `epoch.rs`.
 
 use std::time::Instant;
 
@@ -13,28 +13,11 @@ use crate::learner::Learner;
 use crate::ports::Ports;
 
 impl Learner {
-    /// Epochs until `run.epochs`: cycle → store → train → publish; at the end of an epoch
-    /// evaluate → record → checkpoint.
-    pub(crate) fn run_lock_step(&mut self, ports: &Ports) -> Result<(), RoleError> {
-        if self.epoch_end_pending() {
-            self.end_epoch(ports)?;
-        }
-        while self.c.epoch < self.cfg.run.epochs {
-            let order = self.cycle_order();
-            let episodes = self.collect_cycle(ports, &order)?;
-            self.store_cycle(&episodes)?;
-            self.train_cycle();
-            imagine_common::fault::point("learner.cycle");
-            self.close_cycle(ports)?;
-        }
-        Ok(())
-    }
-
     /// The order of the next cycle (spec §7.6): its targets (all imagined or all known, per
     /// cycle; imagined only while imagination is active), each logical worker's exploit flag,
     /// and each slot's seed (from the cycle and the slot only, so results do not depend on
     /// which actor runs it).
-    fn cycle_order(&mut self) -> Order {
+    pub(crate) fn cycle_order(&mut self) -> Order {
         let per_worker = self.cfg.run.episodes_per_worker;
         let active = self.cfg.imagination.active(self.c.epoch);
         let targets = self
@@ -67,7 +50,7 @@ impl Learner {
 
     /// Publish the order, then wait for every slot's episode and for the reward-trainer to
     /// have ingested the cycle. Episodes arrive in any order; they are returned in slot order.
-    fn collect_cycle(
+    pub(crate) fn collect_cycle(
         &mut self,
         ports: &Ports,
         order: &Order,

@@ -1,5 +1,5 @@
-//! `imagine-learner`: the learner process of a run (its loop is in `learner.rs`,
-//! `lockstep.rs` and `free_running.rs`). Exit status: docs/processes.md.
+//! `imagine-learner`: the learner process of a run (its epoch loop: `epoch.rs`). Exit status:
+//! docs/processes.md.
 
 use std::process::ExitCode;
 

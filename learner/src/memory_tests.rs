@@ -120,7 +120,7 @@ fn cycle(l: &mut Learner) {
         .collect();
     l.store_cycle(&episodes).expect("episodes store");
     drop(episodes);
-    l.train_cycle();
+    l.train_cycle(|_| Ok(())).expect("the cycle's updates");
     l.c.policy_version += 1;
     drop(l.ddpg.actor_bytes().expect("policy bytes"));
     l.c.cycle += 1;

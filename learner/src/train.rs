@@ -83,21 +83,6 @@ impl Learner {
         Ok(())
     }
 
-    /// The cycle's updates (from `policy.first_update_epoch` on) and the soft target update.
-    pub(crate) fn train_cycle(&mut self) {
-        if self.c.epoch < self.cfg.policy.first_update_epoch
-            || self.cfg.policy.updates_per_cycle == 0
-        {
-            return;
-        }
-        let t = Instant::now();
-        for _ in 0..self.cfg.policy.updates_per_cycle {
-            self.update_once();
-        }
-        self.ddpg.soft_update();
-        self.stats.t_update += t.elapsed().as_secs_f64();
-    }
-
     /// One update: each worker samples its transitions from its own shard and relabels them
     /// (hindsight: the workers' score queries go to the reward function as one call), then
     /// one DDPG step on the sum of the workers' losses.

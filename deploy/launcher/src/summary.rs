@@ -11,7 +11,7 @@ use crate::log::shown;
 /// The goal the suggested `playground render` command watches (a train goal of the catalogue).
 const RENDER_GOAL: &str = "Grow any tree";
 
-/// The figures of `metrics/epochs.csv` the last lines report, read by column name.
+/// The figures of `metrics/epochs.csv` the last lines report.
 #[derive(Debug, PartialEq)]
 pub struct Final {
     /// The last row's 0-based epoch.
@@ -25,51 +25,26 @@ pub struct Final {
     pub wall_seconds: f64,
 }
 
-/// Read the final figures from an `epochs.csv`; a file without data rows or a needed column,
-/// or a cell that is not a number, is an error naming the file, the row and the column.
+/// Read the final figures from an `epochs.csv`, each row as the contract's [`EpochRow`] (so
+/// the columns are the learner's by construction); a file without data rows, a missing column
+/// or a cell that is not a number is an error naming the file, the row and the column.
 pub fn read(path: &Path) -> Result<Final, String> {
     let name = shown(path);
     let mut rd = csv::Reader::from_path(path).map_err(|e| format!("{name}: {e}"))?;
     let header = rd.headers().map_err(|e| format!("{name}: {e}"))?.clone();
-    let column = |c: &str| {
-        header
-            .iter()
-            .position(|h| h == c)
-            .ok_or_else(|| format!("{name}: no column \"{c}\""))
-    };
-    let (epoch, sr_train, sr_test, wall) = (
-        column("epoch")?,
-        column("sr_train")?,
-        column("sr_test")?,
-        column("wall_seconds")?,
-    );
     let mut last = None;
     let mut test = None;
-    for (i, rec) in rd.records().enumerate() {
+    for rec in rd.records() {
         let rec = rec.map_err(|e| format!("{name}: {e}"))?;
         // Row numbers as an editor shows them: the header is line 1.
-        let cell = |col: usize| -> Result<Option<f64>, String> {
-            let text = rec.get(col).unwrap_or("").trim();
-            if text.is_empty() {
-                return Ok(None);
-            }
-            text.parse::<f64>().map(Some).map_err(|_| {
-                format!(
-                    "{name} (row {}): column \"{}\": expected a number, found \"{text}\"",
-                    i + 2,
-                    &header[col]
-                )
-            })
-        };
-        let e = cell(epoch)?.ok_or_else(|| format!("{name} (row {}): no epoch", i + 2))? as u64;
-        if let Some(t) = cell(sr_test)? {
-            test = Some((e, t));
+        let line = rec.position().map_or(0, |p| p.line());
+        let row: EpochRow = rec
+            .deserialize(Some(&header))
+            .map_err(|e| format!("{name} (row {line}): {}", why(&header, &rec, &e)))?;
+        if !row.sr_test.0.is_nan() {
+            test = Some((row.epoch, row.sr_test.0));
         }
-        last = Some((
-            e,
-            cell(sr_train)?.unwrap_or(f64::NAN),
-            cell(wall)?.unwrap_or(f64::NAN),
-        ));
+        last = Some((row.epoch, row.sr_train.0, row.wall_seconds.0));
     }
     let (epoch, sr_train, wall_seconds) = last.ok_or_else(|| format!("{name}: no rows"))?;
     Ok(Final {
@@ -78,6 +53,22 @@ pub fn read(path: &Path) -> Result<Final, String> {
         sr_test: test,
         wall_seconds,
     })
+}
+
+/// Why a row does not read as an [`EpochRow`]: the first cell that is not a number (every
+/// column is one; an empty cell is "not measured"), or csv's reason (a missing column).
+fn why(header: &csv::StringRecord, rec: &csv::StringRecord, e: &csv::Error) -> String {
+    let bad = header
+        .iter()
+        .zip(rec.iter())
+        .find(|(_, text)| !text.trim().is_empty() && text.trim().parse::<f64>().is_err());
+    match (bad, e.kind()) {
+        (Some((column, text)), _) => {
+            format!("column \"{column}\": expected a number, found \"{text}\"")
+        }
+        (None, csv::ErrorKind::Deserialize { err, .. }) => err.kind().to_string(),
+        (None, _) => e.to_string(),
+    }
 }
 
 /// The lines after `run X finished: …`: the final figures (or why they cannot be read), then
@@ -139,12 +130,30 @@ mod tests {
         d
     }
 
+    /// An `epochs.csv` as the learner writes it, of rows (epoch, sr_train, sr_test, wall).
+    fn epochs_csv(rows: &[(u64, f64, f64, f64)]) -> String {
+        let mut w = csv::Writer::from_writer(Vec::new());
+        for &(epoch, sr_train, sr_test, wall) in rows {
+            w.serialize(EpochRow {
+                epoch,
+                sr_train: sr_train.into(),
+                sr_test: sr_test.into(),
+                wall_seconds: wall.into(),
+                ..EpochRow::default()
+            })
+            .unwrap();
+        }
+        String::from_utf8(w.into_inner().unwrap()).unwrap()
+    }
+
     #[test]
     fn the_last_row_and_the_last_measured_test_rate_are_reported() {
-        // Columns in another order than the learner writes them: they are found by name.
-        let d = run_with(
-            "sr_test,epoch,wall_seconds,sr_train\n0.25,0,10.5,0.1\n,1,20.0,0.2\n,2,3725.0,0.375\n",
-        );
+        let nan = f64::NAN;
+        let d = run_with(&epochs_csv(&[
+            (0, 0.1, 0.25, 10.5),
+            (1, 0.2, nan, 20.0),
+            (2, 0.375, nan, 3725.0),
+        ]));
         let f = read(&d.path().join("metrics/epochs.csv")).unwrap();
         assert_eq!(
             f,
@@ -179,8 +188,14 @@ mod tests {
     fn a_missing_column_or_a_bad_cell_is_named() {
         let d = run_with("epoch,sr_train,wall_seconds\n0,0.1,1\n");
         let e = read(&d.path().join("metrics/epochs.csv")).unwrap_err();
-        assert!(e.ends_with("epochs.csv: no column \"sr_test\""), "{e}");
-        let d = run_with("epoch,sr_train,sr_test,wall_seconds\n0,0.1,,1\n1,0.2x,,2\n");
+        assert!(
+            e.ends_with("epochs.csv (row 2): missing field `episodes`"),
+            "{e}"
+        );
+        let good = epochs_csv(&[(0, 0.1, f64::NAN, 1.0), (1, 0.2, f64::NAN, 2.0)]);
+        let bad = good.replacen(",0.200000,", ",0.2x,", 1);
+        assert_ne!(bad, good, "the test's damage hit sr_train");
+        let d = run_with(&bad);
         let e = read(&d.path().join("metrics/epochs.csv")).unwrap_err();
         assert!(
             e.ends_with(

@@ -1,6 +1,7 @@
-//! One DDPG update of the MA networks on the host kernels of [`super::host`]: the same losses
-//! as [`super::losses`] (target, critic, actor through the pre-update critic), differentiated
-//! by hand, then burn's Adam steps. Chosen by [`super::UpdateOptions::host_kernels`] on the CPU
+//! One DDPG update of the MA networks on the host kernels of [`super::host`]: the loss terms
+//! and their derivatives are [`super::losses::row`]'s (target, critic, actor through the
+//! pre-update critic: the same terms as the burn path's), the networks' backward passes
+//! written out in `host.rs`, then burn's Adam steps. Chosen by [`super::UpdateOptions::host_kernels`] on the CPU
 //! when every state and next state has zero Δ one-hot and Δ RGB blocks (always true of
 //! Playground transitions) and every object's type block is one-hot (also always true);
 //! otherwise the burn path runs.
@@ -27,6 +28,7 @@ use imagine_env::playground::ACTION_DIM;
 use super::host::{
     Grads, HostInputs, HostNet, ObjPart, actor_grads, critic_grads, serial_gemm, with_actions,
 };
+use super::losses::row;
 use super::{Batch, CriticSide, UpdateStats, both, concat, ms};
 
 /// One update's transitions in the packed host layout: per state the shared columns, each
@@ -125,7 +127,7 @@ fn targets(ta: &HostNet, tc: &HostNet, hb: &HostBatch, config: &PolicyConfig) ->
     hb.rewards
         .iter()
         .zip(&q2)
-        .map(|(r, q)| (r + gamma * q).clamp(-clip, 0.0))
+        .map(|(&r, &q)| row::target(r, q, gamma, clip))
         .collect()
 }
 
@@ -178,10 +180,10 @@ pub(crate) fn critic_side(
     let (mut loss, mut sum_q) = (0.0f64, 0.0f64);
     let dq: Vec<f32> = (0..n)
         .map(|i| {
-            let d = y[i] - f.out[i];
-            loss += (hb.w[i] * d * d) as f64;
+            let (term, dq) = row::critic(hb.w[i], y[i], f.out[i]);
+            loss += term as f64;
             sum_q += f.out[i] as f64;
-            -2.0 * hb.w[i] * d
+            dq
         })
         .collect();
     let g = net.param_grads(&hb.x(), &sa, part, &f, &dq);
@@ -210,24 +212,21 @@ pub(crate) fn actor_side(
     tanh_all(&mut pi);
     let (net, part) = critic;
     let fq = net.forward(part, &with_actions(&hb.shared, &pi));
-    let c = (config.action_l2 / ACTION_DIM as f64) as f32;
+    let c = row::action_coefficient(config.action_l2);
     let n = hb.w.len();
     let mut loss = 0.0f64;
     for i in 0..n {
-        let l2: f32 = pi[i * ACTION_DIM..(i + 1) * ACTION_DIM]
-            .iter()
-            .map(|p| p * p)
-            .sum();
-        loss += (hb.w[i] * (c * l2 - fq.out[i])) as f64;
+        let pi_i = &pi[i * ACTION_DIM..(i + 1) * ACTION_DIM];
+        loss += row::actor(hb.w[i], pi_i, fq.out[i], c) as f64;
     }
-    let dq: Vec<f32> = hb.w.iter().map(|w| -w).collect();
+    let dq: Vec<f32> = hb.w.iter().map(|&w| row::actor_d_q(w)).collect();
     let ds = net.input_grad(part, &fq, &dq);
     let ns = N_SHARED + ACTION_DIM;
     let mut dz4 = vec![0.0; n * ACTION_DIM];
     for i in 0..n {
         for j in 0..ACTION_DIM {
             let p = pi[i * ACTION_DIM + j];
-            let dpi = ds[i * ns + N_SHARED + j] + 2.0 * c * hb.w[i] * p;
+            let dpi = ds[i * ns + N_SHARED + j] + row::actor_d_pi(hb.w[i], p, c);
             dz4[i * ACTION_DIM + j] = dpi * (1.0 - p * p);
         }
     }
