@@ -233,23 +233,157 @@ pub enum BlobKind {
     CycleOrder = 4,
     /// Evaluation request or result.
     Eval = 5,
-    /// Stop / checkpoint / heartbeat.
+    /// A checkpoint file's contents (its header carries the type's layout, not the wire schema).
     Control = 6,
     /// The reward-trainer's progress.
     Status = 7,
 }
 
-/// Bumped whenever the layout of a checkpoint file changes (`BlobKind::Control` blobs). Messages
-/// between processes carry the build's [`WIRE_SCHEMA`] instead, so processes of different builds
-/// never read each other's messages, while checkpoints survive rebuilds that keep their layout.
-pub const CHECKPOINT_FORMAT: u32 = 4;
+/// The format number every checkpoint file carried before layouts were derived from the types
+/// (the last value of a hand-bumped number). Such a file is read while its type's layout is still
+/// the one it had then ([`Checkpointed::FORMAT_4_LAYOUT`]).
+pub const LEGACY_CHECKPOINT_FORMAT: u32 = 4;
 
-/// The schema number a blob of `kind` carries.
-fn schema_of(kind: BlobKind) -> u32 {
-    match kind {
-        BlobKind::Control => CHECKPOINT_FORMAT,
-        _ => wire_schema_id() as u32,
+/// A type stored in checkpoint files (`BlobKind::Control` blobs, written by [`encode_checkpoint`],
+/// read by [`decode_checkpoint`]). Its blobs carry its [`layout`](Checkpointed::layout), derived
+/// from its definition, where messages between processes carry the build's [`WIRE_SCHEMA`]: a
+/// build reads a checkpoint exactly when the file's layout is its own, so checkpoints survive
+/// every rebuild that keeps their contents and are refused, with one line, after one that does
+/// not. Nothing to bump by hand.
+pub trait Checkpointed: Serialize + DeserializeOwned + 'static {
+    /// This type's layout when format-4 files (before derived layouts) were written; `None` if
+    /// none holds it. Format-4 files are read while [`Checkpointed::layout`] still equals this.
+    const FORMAT_4_LAYOUT: Option<u32> = None;
+
+    /// Valid sample values of the types inside `Self` whose deserialisation checks its input
+    /// (the layout trace deserialises made-up values, which such a check refuses).
+    fn layout_samples(_samples: &mut LayoutSamples) {}
+
+    /// The layout number of this type ([`layout_of`]).
+    fn layout() -> u32 {
+        layout_of::<Self>(Self::layout_samples)
     }
+}
+
+/// Sample values for [`layout_of`]'s trace, recorded through their `Serialize`.
+pub struct LayoutSamples {
+    tracer: serde_reflection::Tracer,
+    samples: serde_reflection::Samples,
+    error: Option<String>,
+}
+
+impl LayoutSamples {
+    /// Record `value` as the sample of every struct it serialises (its serde names must be the
+    /// ones its type deserialises).
+    pub fn add<S: Serialize>(&mut self, value: &S) {
+        if let Err(e) = self.tracer.trace_value(&mut self.samples, value) {
+            self.error.get_or_insert(e.to_string());
+        }
+    }
+}
+
+/// The layout of `T` as a number: a hash of `T`'s serde data format as serde-reflection traces
+/// it through `Deserialize` (every container reached from `T`, its fields or variants in order,
+/// their names and types). It changes when a field, a type or an order of the stored contents
+/// changes, never with the code around them. Traced once per type and process; a type that
+/// cannot be traced panics, naming it (the checkpoint tests trace every checkpoint type).
+pub fn layout_of<T: DeserializeOwned + 'static>(samples: fn(&mut LayoutSamples)) -> u32 {
+    use std::any::TypeId;
+    use std::collections::HashMap;
+    use std::sync::Mutex;
+    static CACHE: Mutex<Option<HashMap<TypeId, u32>>> = Mutex::new(None);
+    let id = TypeId::of::<T>();
+    let cached = |f: &mut dyn FnMut(&mut HashMap<TypeId, u32>) -> Option<u32>| {
+        f(CACHE
+            .lock()
+            .unwrap_or_else(|e| e.into_inner())
+            .get_or_insert_default())
+    };
+    if let Some(h) = cached(&mut |c| c.get(&id).copied()) {
+        return h;
+    }
+    let h = trace_layout::<T>(samples).unwrap_or_else(|e| {
+        panic!(
+            "the checkpoint type {} cannot be traced: {e}",
+            std::any::type_name::<T>()
+        )
+    });
+    cached(&mut |c| c.insert(id, h));
+    h
+}
+
+/// [`layout_of`]'s work: record the samples, trace `T` until every variant of every enum it
+/// reaches is traced, then hash the root's format and the registry of named containers as
+/// JSON.
+///
+/// serde-reflection explores one variant of an enum per pass and, for an enum it has not been
+/// pointed at, stops there; the enums inside `T` are learned from its "missing variants"
+/// error, and the trace restarts pointing at them, until none is missing.
+fn trace_layout<T: DeserializeOwned>(samples: fn(&mut LayoutSamples)) -> Result<u32, String> {
+    use serde_reflection::{Error, Samples, Tracer, TracerConfig};
+    let mut enums: Vec<String> = Vec::new();
+    for _attempt in 0..64 {
+        let mut s = LayoutSamples {
+            tracer: Tracer::new(TracerConfig::default().record_samples_for_structs(true)),
+            samples: Samples::new(),
+            error: None,
+        };
+        samples(&mut s);
+        if let Some(e) = s.error {
+            return Err(format!("a sample does not trace: {e}"));
+        }
+        let LayoutSamples {
+            mut tracer,
+            samples,
+            ..
+        } = s;
+        let mut root = None;
+        for _pass in 0..10_000 {
+            let (format, _) = tracer
+                .trace_type_once::<T>(&samples)
+                .map_err(|e| e.to_string())?;
+            root = Some(format);
+            // Every known enum still short of variants is explored further in the next pass.
+            let mut incomplete = false;
+            for name in &enums {
+                incomplete |= tracer.check_incomplete_enum(name).is_some();
+            }
+            if let Some(serde_reflection::Format::TypeName(name)) = &root {
+                incomplete |= tracer.check_incomplete_enum(name).is_some();
+            }
+            if !incomplete {
+                break;
+            }
+        }
+        match tracer.registry() {
+            Ok(registry) => {
+                let text = serde_json::to_string(&(root, registry)).map_err(|e| e.to_string())?;
+                let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+                for b in text.bytes() {
+                    h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
+                }
+                return Ok((h ^ (h >> 32)) as u32);
+            }
+            Err(Error::MissingVariants(names)) if names.iter().any(|n| !enums.contains(n)) => {
+                for n in names {
+                    if !enums.contains(&n) {
+                        enums.push(n);
+                    }
+                }
+            }
+            Err(e) => return Err(e.to_string()),
+        }
+    }
+    Err("the enums inside it never finish tracing".into())
+}
+
+/// The schema number a message of `kind` carries (checkpoints carry their layout instead).
+fn schema_of(kind: BlobKind) -> u32 {
+    assert!(
+        kind != BlobKind::Control,
+        "checkpoint blobs go through encode_checkpoint and decode_checkpoint"
+    );
+    wire_schema_id() as u32
 }
 const MAGIC: [u8; 4] = *b"IMGN";
 /// Header bytes before the payload.
@@ -269,11 +403,13 @@ pub enum BlobError {
     /// Not one of our messages.
     #[error("not an IMAGINE message (bad magic)")]
     BadMagic,
-    /// Written by another build (a message) or another format (a checkpoint).
-    #[error("{}", schema_mismatch(*found, *kind))]
+    /// Written by another build (a message) or with other contents (a checkpoint).
+    #[error("{}", schema_mismatch(*found, *expected, *kind))]
     Schema {
-        /// Found schema number.
+        /// Found schema number (a checkpoint's: its layout).
         found: u32,
+        /// The number this build reads.
+        expected: u32,
         /// The kind expected.
         kind: BlobKind,
     },
@@ -293,12 +429,13 @@ pub enum BlobError {
     Decode(String),
 }
 
-/// The message of [`BlobError::Schema`]: another checkpoint format, or another build.
-fn schema_mismatch(found: u32, kind: BlobKind) -> String {
+/// The message of [`BlobError::Schema`]: a checkpoint of other contents, or another build.
+fn schema_mismatch(found: u32, expected: u32, kind: BlobKind) -> String {
     match kind {
-        BlobKind::Control => {
-            format!("checkpoint format {found}, this build reads format {CHECKPOINT_FORMAT}")
-        }
+        BlobKind::Control => format!(
+            "checkpoint layout {found:08x}, this build reads layout {expected:08x}: the file \
+             was written by a build whose checkpoint contents differ"
+        ),
         _ => format!(
             "a {kind:?} message built from wire schema …{found:08x} but the run uses \
              {WIRE_SCHEMA}: every process of a run must come from the same build"
@@ -322,12 +459,34 @@ pub fn checksum(bytes: &[u8]) -> u64 {
 }
 
 /// Encode a message: header (magic, schema, kind, version, payload length, checksum) + bincode.
+/// Panics for `BlobKind::Control` (checkpoints: [`encode_checkpoint`]).
 pub fn encode<T: Serialize>(kind: BlobKind, version: u64, value: &T) -> Vec<u8> {
+    encode_with(kind, schema_of(kind), version, value)
+}
+
+/// Encode a checkpoint blob (`BlobKind::Control`), its header carrying `T`'s layout.
+pub fn encode_checkpoint<T: Checkpointed>(version: u64, value: &T) -> Vec<u8> {
+    encode_with(BlobKind::Control, T::layout(), version, value)
+}
+
+/// [`encode_checkpoint`] of a borrowed form of `T` (one that serialises exactly as `T` does),
+/// so a large checkpoint is written without copying it first.
+pub fn encode_checkpoint_as<T: Checkpointed, S: Serialize>(version: u64, value: &S) -> Vec<u8> {
+    encode_with(BlobKind::Control, T::layout(), version, value)
+}
+
+/// Encode a checkpoint blob as builds before derived layouts wrote it (format 4): for tests
+/// that read such files.
+pub fn encode_legacy_checkpoint<T: Serialize>(version: u64, value: &T) -> Vec<u8> {
+    encode_with(BlobKind::Control, LEGACY_CHECKPOINT_FORMAT, version, value)
+}
+
+fn encode_with<T: Serialize>(kind: BlobKind, schema: u32, version: u64, value: &T) -> Vec<u8> {
     let payload = bincode::serde::encode_to_vec(value, bincode::config::standard())
         .expect("in-memory encoding cannot fail");
     let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
     out.extend_from_slice(&MAGIC);
-    out.extend_from_slice(&schema_of(kind).to_le_bytes());
+    out.extend_from_slice(&schema.to_le_bytes());
     out.push(kind as u8);
     out.extend_from_slice(&version.to_le_bytes());
     out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
@@ -341,7 +500,12 @@ pub fn peek_version(bytes: &[u8]) -> Result<u64, BlobError> {
     check_header(bytes, None).map(|(v, _)| v)
 }
 
-fn check_header(bytes: &[u8], kind: Option<BlobKind>) -> Result<(u64, &[u8]), BlobError> {
+/// Check a blob's header (and, with `kind`, its kind and schema: one of `schemas`) and its
+/// checksum; returns (version, payload).
+fn check_header<'a>(
+    bytes: &'a [u8],
+    kind: Option<(BlobKind, &[u32])>,
+) -> Result<(u64, &'a [u8]), BlobError> {
     if bytes.len() < HEADER_LEN {
         return Err(BlobError::Truncated {
             len: bytes.len(),
@@ -352,10 +516,11 @@ fn check_header(bytes: &[u8], kind: Option<BlobKind>) -> Result<(u64, &[u8]), Bl
         return Err(BlobError::BadMagic);
     }
     let schema = u32::from_le_bytes(bytes[4..8].try_into().expect("4"));
-    if let Some(k) = kind {
-        if schema != schema_of(k) {
+    if let Some((k, schemas)) = kind {
+        if !schemas.contains(&schema) {
             return Err(BlobError::Schema {
                 found: schema,
+                expected: schemas[0],
                 kind: k,
             });
         }
@@ -381,9 +546,24 @@ fn check_header(bytes: &[u8], kind: Option<BlobKind>) -> Result<(u64, &[u8]), Bl
     Ok((version, payload))
 }
 
-/// Decode a message of the expected kind; returns (version, value).
+/// Decode a message of the expected kind; returns (version, value). Panics for
+/// `BlobKind::Control` (checkpoints: [`decode_checkpoint`]).
 pub fn decode<T: DeserializeOwned>(kind: BlobKind, bytes: &[u8]) -> Result<(u64, T), BlobError> {
-    let (version, payload) = check_header(bytes, Some(kind))?;
+    decode_payload(check_header(bytes, Some((kind, &[schema_of(kind)])))?)
+}
+
+/// Decode a checkpoint blob of `T`: its layout must be `T`'s (or the legacy format 4 while
+/// `T`'s layout is still the one it had then); returns (version, value).
+pub fn decode_checkpoint<T: Checkpointed>(bytes: &[u8]) -> Result<(u64, T), BlobError> {
+    let layout = T::layout();
+    let legacy = (T::FORMAT_4_LAYOUT == Some(layout)).then_some(LEGACY_CHECKPOINT_FORMAT);
+    let schemas: Vec<u32> = std::iter::once(layout).chain(legacy).collect();
+    decode_payload(check_header(bytes, Some((BlobKind::Control, &schemas)))?)
+}
+
+fn decode_payload<T: DeserializeOwned>(
+    (version, payload): (u64, &[u8]),
+) -> Result<(u64, T), BlobError> {
     let (value, _) = bincode::serde::decode_from_slice(payload, bincode::config::standard())
         .map_err(|e| BlobError::Decode(e.to_string()))?;
     Ok((version, value))
@@ -610,6 +790,131 @@ impl Services {
 mod tests {
     use super::*;
 
+    /// A checkpoint type as a first build defines it.
+    #[derive(Serialize, Deserialize, PartialEq, Debug)]
+    #[serde(rename = "Toy")]
+    struct ToyV1 {
+        cycle: u64,
+        weights: Vec<f32>,
+        mode: ToyMode,
+    }
+
+    #[derive(Serialize, Deserialize, PartialEq, Debug)]
+    enum ToyMode {
+        Plain,
+        Scaled(f32),
+        Named { name: String, level: Option<u8> },
+    }
+
+    impl Checkpointed for ToyV1 {
+        const FORMAT_4_LAYOUT: Option<u32> = Some(0x9c88_f743);
+    }
+
+    /// The same type in another build: renamed in Rust, same contents.
+    #[derive(Serialize, Deserialize, PartialEq, Debug)]
+    #[serde(rename = "Toy")]
+    struct ToyRenamed {
+        cycle: u64,
+        weights: Vec<f32>,
+        mode: ToyMode,
+    }
+
+    impl Checkpointed for ToyRenamed {}
+
+    /// A later build: one field more.
+    #[derive(Serialize, Deserialize, PartialEq, Debug)]
+    #[serde(rename = "Toy")]
+    struct ToyV2 {
+        cycle: u64,
+        weights: Vec<f32>,
+        mode: ToyMode,
+        seconds: f64,
+    }
+
+    impl Checkpointed for ToyV2 {
+        const FORMAT_4_LAYOUT: Option<u32> = Some(0x9c88_f743);
+    }
+
+    /// A later build: a field's type changed.
+    #[derive(Serialize, Deserialize, PartialEq, Debug)]
+    #[serde(rename = "Toy")]
+    struct ToyWide {
+        cycle: u64,
+        weights: Vec<f64>,
+        mode: ToyMode,
+    }
+
+    impl Checkpointed for ToyWide {}
+
+    #[test]
+    fn a_checkpoint_is_read_exactly_by_builds_whose_contents_are_its_own() {
+        let v1 = ToyV1 {
+            cycle: 7,
+            weights: vec![0.5, -1.0],
+            mode: ToyMode::Named {
+                name: "x".into(),
+                level: Some(3),
+            },
+        };
+        let blob = encode_checkpoint(7, &v1);
+        // The layout follows the serde contents: a Rust rename keeps it, a field more or a
+        // field of another type changes it.
+        assert_eq!(ToyV1::layout(), ToyRenamed::layout());
+        assert_ne!(ToyV1::layout(), ToyV2::layout());
+        assert_ne!(ToyV1::layout(), ToyWide::layout());
+        let (v, back): (u64, ToyRenamed) = decode_checkpoint(&blob).unwrap();
+        assert_eq!(
+            (v, back.weights, back.mode),
+            (7, v1.weights.clone(), v1.mode)
+        );
+        let e = decode_checkpoint::<ToyV2>(&blob).unwrap_err();
+        assert_eq!(
+            e,
+            BlobError::Schema {
+                found: ToyV1::layout(),
+                expected: ToyV2::layout(),
+                kind: BlobKind::Control
+            }
+        );
+        assert!(e.to_string().starts_with("checkpoint layout "), "{e}");
+        assert!(decode_checkpoint::<ToyWide>(&blob).is_err());
+        // Every variant of the nested enum is in the layout (a trace that saw one variant
+        // only would give an incomplete registry and no layout at all).
+        assert_eq!(ToyV1::layout(), ToyV1::layout());
+    }
+
+    #[test]
+    fn format_4_files_are_read_while_the_layout_is_the_one_they_had() {
+        assert_eq!(
+            ToyV1::FORMAT_4_LAYOUT,
+            Some(ToyV1::layout()),
+            "{:08x}",
+            ToyV1::layout()
+        );
+        let old = ToyV1 {
+            cycle: 1,
+            weights: vec![2.0],
+            mode: ToyMode::Plain,
+        };
+        let blob = encode_legacy_checkpoint(1, &old);
+        let (_, back): (u64, ToyV1) = decode_checkpoint(&blob).unwrap();
+        assert_eq!(back, old);
+        // A later layout (ToyV2 claims format 4 had ToyV1's layout, which it no longer has).
+        let e = decode_checkpoint::<ToyV2>(&blob).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                BlobError::Schema {
+                    found: LEGACY_CHECKPOINT_FORMAT,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        // A type format-4 files never held.
+        assert!(decode_checkpoint::<ToyWide>(&blob).is_err());
+    }
+
     #[test]
     fn free_running_targets_follow_the_lock_step_distribution() {
         let goal = |id: i32| TargetGoal {
@@ -700,6 +1005,7 @@ mod tests {
             decode::<GoalBook>(BlobKind::GoalBook, &other).unwrap_err(),
             BlobError::Schema {
                 found: 99,
+                expected: wire_schema_id() as u32,
                 kind: BlobKind::GoalBook
             }
         );

@@ -14,7 +14,7 @@ use imagine_common::config::{Architecture, Config};
 use imagine_common::durable::write_atomic;
 use imagine_common::exit::RoleError;
 use imagine_common::run_dir::{Manifest, RunPaths};
-use imagine_common::wire::{BlobError, BlobKind, decode, encode};
+use imagine_common::wire::{BlobError, Checkpointed, LayoutSamples, decode_checkpoint};
 
 use crate::ddpg::{Ddpg, DdpgState};
 use crate::learner::{Counters, EpochStats, Learner};
@@ -33,13 +33,26 @@ struct LearnerCheckpoint {
 
 /// What `learner-<C>.bin` held before [`LearnerCheckpoint::epoch_seconds`] (bincode has no
 /// defaults for missing fields, so the older layout is read as such).
-#[derive(Deserialize)]
-#[cfg_attr(test, derive(Serialize))]
+#[derive(Serialize, Deserialize)]
 struct LearnerCheckpointWithoutEpochSeconds {
     counters: Counters,
     stats: EpochStats,
     ddpg: DdpgState,
     shards: Vec<ReplayShard>,
+}
+
+impl Checkpointed for LearnerCheckpoint {
+    const FORMAT_4_LAYOUT: Option<u32> = Some(0xfd03_9613);
+    fn layout_samples(s: &mut LayoutSamples) {
+        ReplayShard::layout_samples(s);
+    }
+}
+
+impl Checkpointed for LearnerCheckpointWithoutEpochSeconds {
+    const FORMAT_4_LAYOUT: Option<u32> = Some(0xc76c_8b5c);
+    fn layout_samples(s: &mut LayoutSamples) {
+        ReplayShard::layout_samples(s);
+    }
 }
 
 impl From<LearnerCheckpointWithoutEpochSeconds> for LearnerCheckpoint {
@@ -90,7 +103,9 @@ fn write(l: &Learner, counters: &Counters, stats: &EpochStats) -> Result<(), Rol
         epoch_seconds: stats.t_epoch,
     };
     let file = paths.learner_checkpoint(counters.cycle);
-    write_atomic(&file, &encode(BlobKind::Control, counters.cycle, &ck))?;
+    let blob =
+        imagine_common::wire::encode_checkpoint_as::<LearnerCheckpoint, _>(counters.cycle, &ck);
+    write_atomic(&file, &blob)?;
     imagine_common::fault::point("learner.checkpoint");
     // The inference networks in the `playground --checkpoint DIR` format, so a user can render
     // or evaluate the policy (modular policies only: that command builds the modular actor).
@@ -154,8 +169,10 @@ pub(crate) fn load(
             paths.manifest().display()
         ))
     })?;
-    let ck = decode_checkpoint(&bytes).map_err(|e| {
-        RoleError::Refused(format!("{}: corrupted checkpoint: {e}", file.display()))
+    let ck = decode_learner(&bytes).map_err(|e| match e {
+        // Another build's contents: not damage, and the line says so.
+        BlobError::Schema { .. } => RoleError::Refused(format!("{}: {e}", file.display())),
+        _ => RoleError::Refused(format!("{}: corrupted checkpoint: {e}", file.display())),
     })?;
     if (ck.counters.epoch, ck.counters.cycle) != (m.epoch, m.cycle) {
         return Err(RoleError::Refused(format!(
@@ -194,13 +211,13 @@ pub(crate) fn load(
 }
 
 /// A learner file of this build, or of a build before the epoch's seconds were saved.
-fn decode_checkpoint(bytes: &[u8]) -> Result<LearnerCheckpoint, BlobError> {
-    match decode::<LearnerCheckpoint>(BlobKind::Control, bytes) {
+fn decode_learner(bytes: &[u8]) -> Result<LearnerCheckpoint, BlobError> {
+    match decode_checkpoint::<LearnerCheckpoint>(bytes) {
         Ok((_, ck)) => Ok(ck),
         // The checksum held, so the payload is what a build wrote: the older layout ends where
         // today's last field would begin.
         Err(e @ BlobError::Decode(_)) => {
-            match decode::<LearnerCheckpointWithoutEpochSeconds>(BlobKind::Control, bytes) {
+            match decode_checkpoint::<LearnerCheckpointWithoutEpochSeconds>(bytes) {
                 Ok((_, old)) => {
                     tracing::warn!(
                         "a learner checkpoint of an older build (no epoch seconds): the \
@@ -240,7 +257,7 @@ mod tests {
             shards: l.shards.clone(),
         };
         let file = l.paths.learner_checkpoint(1);
-        let mut bytes = encode(BlobKind::Control, 1, &old);
+        let mut bytes = imagine_common::wire::encode_legacy_checkpoint(1, &old);
         std::fs::write(&file, &bytes).unwrap();
         let device = l.ddpg.device().clone();
         let r = load(&l.paths, &cfg, device.clone())
@@ -257,5 +274,38 @@ mod tests {
         };
         assert!(line.contains("corrupted checkpoint"), "{line}");
         let _ = std::fs::remove_dir_all(&dir);
+    }
+}
+
+#[cfg(test)]
+mod layout_tests {
+    use super::*;
+
+    /// Every type a learner file holds is traced to a layout; the layouts of the two learner
+    /// layouts differ, and a file of one is refused as the other with the layout error.
+    #[test]
+    fn the_learner_files_have_derived_layouts() {
+        let now = LearnerCheckpoint::layout();
+        let old = LearnerCheckpointWithoutEpochSeconds::layout();
+        let shard = ReplayShard::layout();
+        let ddpg = DdpgState::layout();
+        eprintln!(
+            "layouts: learner {now:08x}, without epoch seconds {old:08x}, shard {shard:08x}, \
+             ddpg {ddpg:08x}"
+        );
+        assert_eq!(now, LearnerCheckpoint::layout(), "stable");
+        let all = [now, old, shard, ddpg];
+        for (i, a) in all.iter().enumerate() {
+            assert!(!all[..i].contains(a), "two layouts alike: {all:08x?}");
+        }
+        let blob = imagine_common::wire::encode_checkpoint(3, &ReplayShard::new(2));
+        let e = decode_checkpoint::<LearnerCheckpoint>(&blob)
+            .err()
+            .expect("refused");
+        assert!(
+            matches!(e, BlobError::Schema { found, expected, .. } if found == shard && expected == now),
+            "{e}"
+        );
+        assert!(e.to_string().starts_with("checkpoint layout "), "{e}");
     }
 }

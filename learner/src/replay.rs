@@ -13,7 +13,7 @@
 
 use std::collections::VecDeque;
 
-use imagine_common::wire::{BlobKind, EMBED_DIM, EPISODE_OBS, EpisodeMsg};
+use imagine_common::wire::{Checkpointed, EMBED_DIM, EPISODE_OBS, EpisodeMsg, LayoutSamples};
 use imagine_env::grammar::N_TYPES;
 use imagine_env::playground::{
     ACTION_DIM, BODY_DIM, EPISODE_STEPS, N_OBJECTS, OBS_DIM, OFF_GRASPED, OFF_POS, OFF_RGB,
@@ -368,13 +368,13 @@ impl ReplayShard {
     /// Serialise the shard for a checkpoint: serde through the checked blob of
     /// `imagine_common::wire` (magic, schema, checksum), the bulk arrays as raw bytes.
     pub fn to_bytes(&self) -> Vec<u8> {
-        imagine_common::wire::encode(BlobKind::Control, self.stored, self)
+        imagine_common::wire::encode_checkpoint(self.stored, self)
     }
 
     /// Read a shard written by [`ReplayShard::to_bytes`]; corruption, truncation and a shard
     /// whose contents break the storage invariants are errors.
     pub fn from_bytes(bytes: &[u8]) -> Result<ReplayShard, ReplayError> {
-        let (_, shard): (u64, ReplayShard) = imagine_common::wire::decode(BlobKind::Control, bytes)
+        let (_, shard): (u64, ReplayShard) = imagine_common::wire::decode_checkpoint(bytes)
             .map_err(|e| ReplayError::Decode(e.to_string()))?;
         Ok(shard)
     }
@@ -426,6 +426,9 @@ impl ReplayShard {
 /// The serialised form of a shard, borrowed on the way out ([`ShardData`] is the same layout,
 /// owned, on the way in), so a checkpoint does not copy the replay first.
 #[derive(Serialize)]
+// The name the owned form deserialises under, so a shard traced through `Serialize` is the
+// sample [`ShardData`]'s layout trace needs (`Checkpointed::layout_samples`).
+#[serde(rename = "ShardData")]
 struct ShardRef<'a> {
     capacity: usize,
     stored: u64,
@@ -457,6 +460,26 @@ struct ShardData {
     embeddings: Vec<f32>,
     goal_ids: Vec<i32>,
     lists: Vec<VecDeque<u64>>,
+}
+
+impl Checkpointed for ReplayShard {
+    const FORMAT_4_LAYOUT: Option<u32> = Some(0x56c9_b00e);
+    /// A shard's deserialisation checks its invariants, which the trace's made-up values
+    /// break: a valid shard of one episode (every array non-empty, so the trace sees the
+    /// element types) is the sample.
+    fn layout_samples(s: &mut LayoutSamples) {
+        s.add(&ReplayShard {
+            capacity: 1,
+            stored: 1,
+            types: vec![[0; N_OBJECTS]],
+            rgb: vec![[0.0; 3 * N_OBJECTS]],
+            dynamic: vec![0.0; EPISODE_OBS * DYN_DIM],
+            actions: vec![0.0; EPISODE_STEPS * ACTION_DIM],
+            embeddings: vec![0.0; EMBED_DIM],
+            goal_ids: vec![0],
+            lists: vec![VecDeque::from([0])],
+        });
+    }
 }
 
 impl Serialize for ReplayShard {

@@ -18,7 +18,9 @@ use imagine_common::durable::{WriteError, sync_dir, write_atomic};
 use imagine_common::exit::RoleError;
 use imagine_common::nets::TrainingState;
 use imagine_common::run_dir::{Manifest, RunPaths};
-use imagine_common::wire::{BlobKind, GoalBook, TrainerStatus, decode, encode};
+use imagine_common::wire::{
+    BlobError, Checkpointed, GoalBook, TrainerStatus, decode_checkpoint, encode_checkpoint,
+};
 use imagine_env::grammar::DescrId;
 use imagine_env::imagination::GoalGenerator;
 use imagine_env::playground::STATE_DIM;
@@ -44,11 +46,27 @@ struct TrainerCheckpoint {
     next_cycle: u64,
 }
 
+impl Checkpointed for TrainerCheckpoint {
+    const FORMAT_4_LAYOUT: Option<u32> = Some(0x6666_1eb1);
+}
+
 /// One journal record: the inputs of one ingested cycle.
 #[derive(Serialize, Deserialize)]
 struct JournalEntry {
     cycle: u64,
     episodes: Vec<Final>,
+}
+
+impl Checkpointed for JournalEntry {
+    const FORMAT_4_LAYOUT: Option<u32> = Some(0xbc9f_305f);
+}
+
+/// Why a state file does not load: another build's contents (its layout), or damage.
+fn damage(what: &str, e: BlobError) -> String {
+    match e {
+        BlobError::Schema { .. } => format!("{what}: {e}"),
+        _ => format!("corrupted {what}: {e}"),
+    }
 }
 
 fn refuse(path: &std::path::Path, why: impl std::fmt::Display) -> RoleError {
@@ -80,7 +98,7 @@ impl Trainer {
         };
         write_atomic(
             &paths.trainer_checkpoint(epoch),
-            &encode(BlobKind::Control, next_cycle, &ck),
+            &encode_checkpoint(next_cycle, &ck),
         )?;
         imagine_common::fault::point("trainer.checkpoint");
         for old in paths.numbered("reward-trainer-") {
@@ -100,8 +118,8 @@ impl Trainer {
     /// Continue from a state file; returns its next cycle.
     fn load_checkpoint(&mut self, path: &std::path::Path) -> Result<u64, RoleError> {
         let bytes = std::fs::read(path).map_err(|e| refuse(path, e))?;
-        let (_, ck): (u64, TrainerCheckpoint) = decode(BlobKind::Control, &bytes)
-            .map_err(|e| refuse(path, format!("corrupted checkpoint: {e}")))?;
+        let (_, ck): (u64, TrainerCheckpoint) =
+            decode_checkpoint(&bytes).map_err(|e| refuse(path, damage("checkpoint", e)))?;
         self.trainer
             .restore_state(&ck.trainer)
             .map_err(|e| refuse(path, e))?;
@@ -138,8 +156,7 @@ impl Trainer {
     ) -> Result<(), RoleError> {
         let epoch = cycle / self.cfg.run.cycles_per_epoch;
         let path = paths.trainer_journal(epoch);
-        let record = encode(
-            BlobKind::Control,
+        let record = encode_checkpoint(
             cycle,
             &JournalEntry {
                 cycle,
@@ -263,8 +280,8 @@ fn records(path: &std::path::Path) -> Result<Vec<JournalEntry>, RoleError> {
         let Some(record) = bytes.get(at + 8..at + 8 + n) else {
             break;
         };
-        let (_, e): (u64, JournalEntry) = decode(BlobKind::Control, record)
-            .map_err(|e| refuse(path, format!("corrupted journal record: {e}")))?;
+        let (_, e): (u64, JournalEntry) =
+            decode_checkpoint(record).map_err(|e| refuse(path, damage("journal record", e)))?;
         if e.episodes.iter().any(|f| f.state.len() != STATE_DIM) {
             return Err(refuse(
                 path,
@@ -330,4 +347,37 @@ fn cut_journal(paths: &RunPaths, epoch: u64, to: u64) -> Result<(), RoleError> {
         write_atomic(&path, &kept)?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod layout_tests {
+    use super::*;
+
+    /// Both of the reward-trainer's file types are traced to distinct layouts, and a journal
+    /// record is refused as a state file with the layout error, naming no damage.
+    #[test]
+    fn the_trainer_files_have_derived_layouts() {
+        let (state, journal) = (TrainerCheckpoint::layout(), JournalEntry::layout());
+        eprintln!("layouts: trainer state {state:08x}, journal record {journal:08x}");
+        assert_ne!(state, journal);
+        let record = encode_checkpoint(
+            4,
+            &JournalEntry {
+                cycle: 4,
+                episodes: Vec::new(),
+            },
+        );
+        let e = decode_checkpoint::<TrainerCheckpoint>(&record)
+            .err()
+            .expect("refused");
+        let why = damage("checkpoint", e);
+        assert!(
+            why.starts_with(&format!(
+                "checkpoint: checkpoint layout {journal:08x}, this build reads layout {state:08x}"
+            )),
+            "{why}"
+        );
+        let (_, back): (u64, JournalEntry) = decode_checkpoint(&record).unwrap();
+        assert_eq!(back.cycle, 4);
+    }
 }

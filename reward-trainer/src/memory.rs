@@ -57,6 +57,9 @@ pub struct MemorySnapshot {
     descriptions: Vec<Vec<DescrId>>,
 }
 
+/// Inside the trainer's checkpoint; a file of its own only in the memory-estimate test.
+impl imagine_common::wire::Checkpointed for MemorySnapshot {}
+
 /// One training example: a state and a goal with its label.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Example {

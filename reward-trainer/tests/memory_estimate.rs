@@ -6,7 +6,7 @@
 
 use imagine_common::alloc_count::{Counting, now, peak, reset_peak};
 use imagine_common::config::MemoryNeed;
-use imagine_common::wire::{BlobKind, encode};
+use imagine_common::wire::encode_checkpoint;
 use imagine_env::grammar::{DescrId, Split, catalog};
 use imagine_env::playground::STATE_DIM;
 use imagine_env::social_partner::MAX_DESCRIPTIONS;
@@ -53,7 +53,7 @@ fn the_memory_estimate_bounds_a_real_reward_memory_and_its_checkpoint() {
     reset_peak();
     let at_checkpoint = now();
     let snapshot = m.snapshot();
-    let blob = encode(BlobKind::Control, 0, &snapshot);
+    let blob = encode_checkpoint(0, &snapshot);
     let peak = (peak() - at_checkpoint) as u64;
     assert!(
         (blob.len() as u64) <= n * copy_per_state,

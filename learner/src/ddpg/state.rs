@@ -35,6 +35,9 @@ pub struct DdpgState {
     pub target_critic: Vec<u8>,
 }
 
+/// Inside the learner's checkpoint; a file of its own only in tests.
+impl imagine_common::wire::Checkpointed for DdpgState {}
+
 impl Ddpg {
     /// The full learner state.
     pub fn state(&self) -> Result<DdpgState, NetIoError> {

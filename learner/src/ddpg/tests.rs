@@ -2,7 +2,7 @@ use super::*;
 use burn::tensor::Gradients;
 use imagine_common::config::Architecture;
 use imagine_common::nets::{ActorConfig, adam};
-use imagine_common::wire::{BlobKind, decode, encode};
+use imagine_common::wire::{decode_checkpoint, encode_checkpoint};
 use imagine_env::playground::{OBS_DIM, obj_offset};
 
 use super::synthetic::OwnedBatch as Owned;
@@ -116,8 +116,8 @@ fn critic_step(d: &mut Ddpg, p: &Prepared, y: Tensor<2>) {
 
 /// Through serde and the checked blob, as a checkpoint stores it.
 fn round_trip(d: &Ddpg) -> Ddpg {
-    let bytes = encode(BlobKind::Control, 0, &d.state().unwrap());
-    let (_, st): (u64, DdpgState) = decode(BlobKind::Control, &bytes).unwrap();
+    let bytes = encode_checkpoint(0, &d.state().unwrap());
+    let (_, st): (u64, DdpgState) = decode_checkpoint(&bytes).unwrap();
     Ddpg::from_state(&st, &d.config, Device::flex()).unwrap()
 }
 
