@@ -29,6 +29,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    imagine_common::role::answer_wire_schema();
     let args = Args::parse();
     let role = Role::Actor(args.actor);
     let name = role.stem();

@@ -28,6 +28,20 @@ pub struct RoleArgs {
     pub launch: u64,
 }
 
+/// Call first in a role's or tool's `main`: with `--wire-schema` ([`arg::WIRE_SCHEMA`]) as its
+/// only argument, print the build's wire schema ([`crate::wire::WIRE_SCHEMA`]) and exit 0,
+/// before any argument parsing. The launcher asks every binary before a start and refuses
+/// binaries of two builds, which would drop each other's every message.
+pub fn answer_wire_schema() {
+    let mut args = std::env::args_os().skip(1);
+    if let (Some(a), None) = (args.next(), args.next())
+        && a.to_str().and_then(|a| a.strip_prefix("--")) == Some(arg::WIRE_SCHEMA)
+    {
+        println!("{}", crate::wire::WIRE_SCHEMA);
+        std::process::exit(0);
+    }
+}
+
 /// The pid of actor `k` of the run in `run_dir` that the launcher of this process started: a
 /// child of this process's parent whose command line is `imagine-actor … --run-dir <run_dir>
 /// … --actor <k>` (the launcher's arguments, [`RoleArgs`]). None when this process was not

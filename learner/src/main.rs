@@ -16,6 +16,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    imagine_common::role::answer_wire_schema();
     let args = Args::parse();
     let role = &args.role;
     role_main(Role::Learner, role, |cfg| {

@@ -67,6 +67,7 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    imagine_common::role::answer_wire_schema();
     match Cli::parse().command {
         Command::Serve(role) => serve_main(&role),
         Command::Offline {

@@ -3,8 +3,8 @@
 //! is refused before anything starts; malformed messages injected into a live run are dropped
 //! (and logged) while the run ends with its uninterrupted metrics; a full disk stops the run
 //! with the path named once, without a torn file, a panic or a restart loop; bad run ids and
-//! seeds, a run too big for the memory and a runs directory that cannot be written are one
-//! line and exit 2 before anything is made.
+//! seeds, a run too big for the memory, a runs directory that cannot be written and binaries
+//! of two builds are one line and exit 2 before anything is made.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -527,4 +527,58 @@ fn a_runs_directory_that_is_a_file_or_read_only_is_one_line_naming_it() {
     );
     assert_eq!(std::fs::read(&file).unwrap(), b"x");
     let _ = std::fs::remove_file(&file);
+}
+
+/// The issue's mixed build: a learner rebuilt alone next to an actor of an older build (here a
+/// stand-in answering another wire schema). Started, they would drop each other's every message
+/// and the learner would replace the actors until its restart budget ran out; the launch is
+/// refused before anything starts, naming each binary's schema.
+#[test]
+fn binaries_of_two_builds_are_refused_naming_each_before_anything_starts() {
+    use std::os::unix::fs::PermissionsExt;
+    imagine_e2e::build_binaries();
+    let release = repo_root().join("target/release");
+    let bins = std::env::temp_dir().join(format!("imagine-mixed-bin-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&bins);
+    std::fs::create_dir_all(&bins).unwrap();
+    for name in [
+        "imagine-config",
+        "imagine-learner",
+        "imagine-reward-trainer",
+    ] {
+        std::os::unix::fs::symlink(release.join(name), bins.join(name)).unwrap();
+    }
+    let actor = bins.join("imagine-actor");
+    let real = release.join("imagine-actor");
+    std::fs::write(
+        &actor,
+        format!(
+            "#!/bin/sh\n[ \"$1\" = --wire-schema ] && {{ echo 00000000deadbeef; exit 0; }}\n\
+             exec {} \"$@\"\n",
+            real.display()
+        ),
+    )
+    .unwrap();
+    std::fs::set_permissions(&actor, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let ours = imagine_common::wire::WIRE_SCHEMA.to_string();
+    let run = format!("e2e-bad-mixed-{}", std::process::id());
+    let runs = std::env::temp_dir().join(format!("imagine-mixed-{}", std::process::id()));
+    let bin_arg = bins.to_string_lossy().into_owned();
+    let line = refused_before_anything(
+        &run,
+        &runs,
+        &["--bin-dir", &bin_arg, "--run-id", &run, "--preset", "smoke"],
+        "imagine-launch: the binaries in ",
+    );
+    assert!(line.contains("come from different builds"), "{line}");
+    assert!(
+        line.contains(&format!("imagine-learner wire schema {ours}")),
+        "{line}"
+    );
+    assert!(
+        line.contains("imagine-actor wire schema 00000000deadbeef"),
+        "{line}"
+    );
+    assert!(!runs.exists(), "the runs directory was made");
+    let _ = std::fs::remove_dir_all(&bins);
 }

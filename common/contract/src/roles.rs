@@ -83,6 +83,9 @@ pub mod arg {
     pub const LAUNCH: &str = "launch";
     /// The actor's index.
     pub const ACTOR: &str = "actor";
+    /// The only argument of the question "which build are you?": every role binary and
+    /// `imagine-config` answer it with their wire schema (16 hex digits) and exit 0.
+    pub const WIRE_SCHEMA: &str = "wire-schema";
 }
 
 /// A launch token as the launcher writes it on a role's command line: 16 hex digits.

@@ -37,6 +37,7 @@ struct Args {
 }
 
 fn main() -> ExitCode {
+    imagine_common::role::answer_wire_schema();
     let a = match Args::try_parse() {
         Ok(a) => a,
         Err(e) if !e.use_stderr() => e.exit(), // --help, --version

@@ -4,6 +4,7 @@
 //! and stops them in order when asked. The contract it keeps is `docs/processes.md`.
 
 mod budget;
+mod builds;
 mod cleanup;
 mod cli;
 mod config;
@@ -84,6 +85,8 @@ fn main() -> ExitCode {
 /// One launch, top to bottom; returns the exit status of a run that got to start.
 fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<ToolStatus, Fatal> {
     let env = Env::discover(args).map_err(Fatal::Failed)?;
+    // Processes of two builds drop each other's every message: refused before anything starts.
+    builds::check_one_build(&env.bin_dir).map_err(Fatal::Refused)?;
     // Checked before anything is made: a typo in a preset name, a bad value, a run too big for
     // this machine's memory leave no run directory.
     let source = config_source(args, &env)?;

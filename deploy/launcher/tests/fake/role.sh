@@ -9,10 +9,12 @@
 #   finish       write one metrics row per configured epoch, exit 0
 #   rows:E       write E metrics rows (no manifest), then run
 #   manifest:E   write checkpoints/manifest.json with epoch E, then run
+# `--wire-schema` prints a fixed schema (all stand-ins are of one build) and exits.
 # The learner also writes status.txt (the launcher's status line on a terminal).
 # Every step is appended to $bin/events as "<pid> <stem> <what>". Only shell builtins run
 # after the start, so no forked helper ever carries the role's command line.
 set -u
+[ "$*" = --wire-schema ] && { echo 0123456789abcdef; exit 0; }
 bin=${0%/*}
 name=${0##*/}
 dir=""
