@@ -63,17 +63,16 @@ fn main() {
     // Gradient shards of the `host+shards` variant (`--shards S`, default the learner's).
     let shards = num("--shards", LearnerConfig::default().grad_shards);
     let shard_threads = num("--shard-threads", threads);
-    // (name, packed inputs, frozen critic, concurrent steps, host kernels, gradient shards)
+    // (name, packed inputs, concurrent steps, host kernels, gradient shards); every variant's
+    // actor loss runs through the frozen (no_grad) critic copy, as the update always does.
     let all = [
-        ("device-default", false, true, false, false, 1),
-        ("baseline", false, false, false, false, 1),
-        ("frozen-critic", false, true, false, false, 1),
-        ("fast-inputs", true, false, false, false, 1),
-        ("fast+frozen", true, true, false, false, 1),
-        ("all+concurrent", true, true, true, false, 1),
-        ("host", true, true, false, true, 1),
-        ("host+concurrent", true, true, true, true, 1),
-        ("host+shards", true, true, true, true, shards),
+        ("device-default", false, false, false, 1),
+        ("frozen-critic", false, false, false, 1),
+        ("fast+frozen", true, false, false, 1),
+        ("all+concurrent", true, true, false, 1),
+        ("host", true, false, true, 1),
+        ("host+concurrent", true, true, true, 1),
+        ("host+shards", true, true, true, shards),
     ];
     let mut wanted = get("--variant");
     // `--device D` (cpu, cuda[:N], wgpu[:N], wgpu-cpu): where the networks live.
@@ -97,9 +96,8 @@ fn main() {
         "# DDPG update, MA actor/critic, burn 0.22.1 on {spec}, {threads} rayon threads, {iters} timed iterations after {warmup} warm-up, allocator tuned: {tuned}"
     );
     println!(
-        "# baseline      = reference Actor/Critic::forward, critic weight grads in the actor step"
+        "# frozen-critic = reference Actor/Critic::forward, no_grad critic copy in the actor loss (every variant has it)"
     );
-    println!("# frozen-critic = no_grad critic copy in the actor loss");
     println!(
         "# fast-inputs   = packed MA inputs (zero Δ one-hot/Δ RGB columns skipped, shared first-layer part once per sample)"
     );
@@ -129,14 +127,13 @@ fn main() {
             .map(|k| OwnedBatch::random((b - 256 * k).min(256), &mut rng))
             .collect();
         let views: Vec<Batch> = owned.iter().map(OwnedBatch::batch).collect();
-        for &(name, fast, freeze, concurrent, host, grad_shards) in &all {
+        for &(name, fast, concurrent, host, grad_shards) in &all {
             if !wanted.is_empty() && !wanted.iter().any(|w| w == name) {
                 continue;
             }
             let mut d = Ddpg::new(&PolicyConfig::default(), device.clone(), &mut Rng::new(1));
             d.options = UpdateOptions {
                 fast_inputs: fast,
-                freeze_critic_in_actor: freeze,
                 concurrent_steps: concurrent,
                 host_kernels: host,
                 grad_shards,

@@ -44,14 +44,14 @@ use imagine_env::rng::Rng;
 
 pub use state::{DdpgError, DdpgState};
 
-/// Implementation switches, for benchmarking and ablation only: every combination computes the
-/// same update up to float rounding. Defaults: all on (measured wins; concurrent steps give
-/// the identical update, bit for bit, and −22 % wall time on an idle 2-core machine; see
-/// docs/ddpg.md).
+/// Implementation switches: every combination computes the same update up to float rounding.
+/// [`UpdateOptions::for_device`] picks them per device (the learner's `learner.host_kernels`
+/// and `learner.grad_shards` then override two); the bench times each. Defaults: all on
+/// (measured wins; concurrent steps give the identical update, bit for bit; see docs/ddpg.md).
+/// The actor loss always runs through a `no_grad` critic copy (no critic weight gradients,
+/// which the actor step never uses; `tests.rs` checks that it changes no value or gradient).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct UpdateOptions {
-    /// Use a `no_grad` critic copy in the actor loss (no critic weight gradients).
-    pub freeze_critic_in_actor: bool,
     /// MA only: the packed fast path (zero columns skipped, shared first-layer part once per sample).
     pub fast_inputs: bool,
     /// Run the critic side (targets + critic step) on a second thread, concurrently with the
@@ -72,7 +72,6 @@ pub struct UpdateOptions {
 impl Default for UpdateOptions {
     fn default() -> Self {
         UpdateOptions {
-            freeze_critic_in_actor: true,
             fast_inputs: true,
             concurrent_steps: true,
             host_kernels: true,
@@ -86,14 +85,12 @@ impl UpdateOptions {
     /// The switches for `device`: all on for the `flex` CPU device (the defaults); on any other
     /// device the plain generic path: no packed inputs (their win is fewer CPU flops, while a
     /// GPU is bound by kernel launches and the packing is host work) and no second thread
-    /// (a GPU runtime orders its work on its own queue). The frozen critic copy stays: it
-    /// only skips critic weight gradients that the actor step never uses, on any device.
+    /// (a GPU runtime orders its work on its own queue).
     pub fn for_device(device: &Device) -> UpdateOptions {
         if imagine_common::compute::is_flex(device) {
             UpdateOptions::default()
         } else {
             UpdateOptions {
-                freeze_critic_in_actor: true,
                 fast_inputs: false,
                 concurrent_steps: false,
                 host_kernels: false,
@@ -522,11 +519,7 @@ impl Ddpg {
         let t1 = Instant::now();
         // The actor loss goes through the pre-update critic (a no_grad copy: no critic weight
         // gradients), so the two steps touch disjoint parameters.
-        let through = if self.options.freeze_critic_in_actor {
-            self.critic.clone().no_grad()
-        } else {
-            self.critic.clone()
-        };
+        let through = self.critic.clone().no_grad();
         let Ddpg {
             config,
             options,

@@ -91,8 +91,15 @@ fn critic_loss(d: &Ddpg, p: &Prepared, y: Tensor<2>) -> Tensor<1> {
     losses::critic_loss(&d.critic, &p.x, p.a.clone(), y, p.w.clone()).0
 }
 
+/// The actor loss as the update computes it: through a `no_grad` critic copy.
 fn actor_loss(d: &Ddpg, p: &Prepared) -> Tensor<1> {
-    let through = if d.options.freeze_critic_in_actor {
+    actor_loss_through(d, p, true)
+}
+
+/// The actor loss through the critic itself (`frozen = false`: critic weight gradients too,
+/// the straightforward form the frozen copy must agree with) or its `no_grad` copy.
+fn actor_loss_through(d: &Ddpg, p: &Prepared, frozen: bool) -> Tensor<1> {
+    let through = if frozen {
         d.critic.clone().no_grad()
     } else {
         d.critic.clone()
@@ -191,13 +198,12 @@ fn fast_path_equals_reference_networks() {
         let mut d = ma(3);
         d.options = UpdateOptions {
             fast_inputs: fast,
-            freeze_critic_in_actor: freeze,
             host_kernels: false,
             ..UpdateOptions::default()
         };
         let (p, y) = prepared(&d, &bs);
         let lc = critic_loss(&d, &p, y);
-        let la = actor_loss(&d, &p);
+        let la = actor_loss_through(&d, &p, freeze);
         let (vc, va) = (scalar(lc.clone()), scalar(la.clone()));
         let gc = grads_of(&d.critic, &lc.backward()).0;
         let ga = grads_of(&d.actor, &la.backward()).0;
