@@ -53,11 +53,10 @@ enum Next {
 /// `launch` is the launcher's token of this launch (`--launch`).
 pub fn serve(cfg: Config, run_id: &str, run_dir: &Path, launch: u64) -> Result<(), RoleError> {
     let paths = RunPaths::new(run_dir);
-    let free = cfg.run.schedule == Schedule::FreeRunning;
     let deadline = Deadlines::of(&cfg).between_cycles;
-    let (per_cycle, per_epoch) = (cfg.run.episodes_per_cycle(), cfg.run.cycles_per_epoch);
+    let per_epoch = cfg.run.cycles_per_epoch;
+    let mut inbox = Inbox::new(cfg.run.schedule, cfg.run.episodes_per_cycle());
     let (mut t, mut next, ports) = start(cfg, run_id, &paths, launch)?;
-    let mut inbox = Inbox::new(per_cycle);
     loop {
         // A background update adopted during the wait changes the version too.
         let before = t.reward_version;
@@ -69,14 +68,14 @@ pub fn serve(cfg: Config, run_id: &str, run_dir: &Path, launch: u64) -> Result<(
                 if ports.stop_ordered() {
                     return Ok(Some(Next::Stop));
                 }
-                inbox.take(&ports.episodes, free, next)?;
-                if free
-                    && t.poll_background()
-                        .map_err(|e| WaitError::Other(e.to_string()))?
+                inbox.take(&ports.episodes, next)?;
+                // (Only free-running ever has a reward update in the background.)
+                if t.poll_background()
+                    .map_err(|e| WaitError::Other(e.to_string()))?
                 {
                     return Ok(Some(Next::Adopted));
                 }
-                Ok(inbox.cycle(free, next).map(Next::Cycle))
+                Ok(inbox.cycle(next).map(Next::Cycle))
             })?;
         match got {
             Next::Stop => break,
@@ -85,7 +84,9 @@ pub fn serve(cfg: Config, run_id: &str, run_dir: &Path, launch: u64) -> Result<(
             }
             Next::Cycle(episodes) => {
                 t.ingest(next, &episodes)?;
-                if !free {
+                // Lock-step resumes to the learner's checkpoint, so it journals every cycle
+                // after its own; free-running resumes from its own newest checkpoint.
+                if inbox.journals() {
                     t.journal(&paths, next, &episodes)?;
                     imagine_common::fault::point("trainer.journal");
                 }
@@ -209,66 +210,87 @@ impl Ports {
     }
 }
 
-/// Received episodes until their cycle is complete.
-struct Inbox {
-    per_cycle: usize,
-    check: EpisodeCheck,
-    /// Lock-step: each cycle's slots.
-    pending: BTreeMap<u64, Vec<Option<Final>>>,
-    /// Free-running: in arrival order.
-    arrived: Vec<Final>,
+/// Received episodes until their cycle is complete, as the schedule completes a cycle.
+enum Inbox {
+    /// Each cycle's slots, complete when every slot arrived (a cycle's episodes in slot order).
+    LockStep {
+        check: EpisodeCheck,
+        pending: BTreeMap<u64, Vec<Option<Final>>>,
+        per_cycle: usize,
+    },
+    /// Episodes in arrival order, a cycle every `per_cycle` of them.
+    Free {
+        check: EpisodeCheck,
+        arrived: Vec<Final>,
+        per_cycle: usize,
+    },
 }
 
 impl Inbox {
-    fn new(per_cycle: usize) -> Inbox {
-        Inbox {
-            per_cycle,
-            check: EpisodeCheck::new(per_cycle),
-            pending: BTreeMap::new(),
-            arrived: Vec::new(),
+    fn new(schedule: Schedule, per_cycle: usize) -> Inbox {
+        let check = EpisodeCheck::new(per_cycle);
+        match schedule {
+            Schedule::LockStep => Inbox::LockStep {
+                check,
+                pending: BTreeMap::new(),
+                per_cycle,
+            },
+            Schedule::FreeRunning => Inbox::Free {
+                check,
+                arrived: Vec::new(),
+                per_cycle,
+            },
         }
     }
 
-    /// Take in every waiting episode (validated; duplicates of ingested cycles and episodes
-    /// far ahead are dropped).
-    fn take(
-        &mut self,
-        episodes: &EpisodeSubscriber,
-        free: bool,
-        next: u64,
-    ) -> Result<(), WaitError> {
-        let (check, pending, arrived, n) = (
-            &self.check,
-            &mut self.pending,
-            &mut self.arrived,
-            self.per_cycle,
-        );
-        episodes.drain(|m| {
-            if !check.accept(m) {
-                return;
-            }
-            if free {
-                arrived.push(Final::of(m));
-            } else if m.cycle >= next && m.cycle < next + 2 {
-                let slots = pending
-                    .entry(m.cycle)
-                    .or_insert_with(|| (0..n).map(|_| None).collect());
-                slots[m.slot as usize] = Some(Final::of(m));
-            }
-        })?;
-        check.too_many()
+    /// Whether each ingested cycle is journalled (lock-step).
+    fn journals(&self) -> bool {
+        matches!(self, Inbox::LockStep { .. })
     }
 
-    /// The next complete cycle, if it is complete.
-    fn cycle(&mut self, free: bool, next: u64) -> Option<Vec<Final>> {
-        if free {
-            return (self.arrived.len() >= self.per_cycle)
-                .then(|| self.arrived.drain(..self.per_cycle).collect());
+    /// Take in every waiting episode (validated; lock-step drops duplicates of ingested
+    /// cycles and episodes far ahead).
+    fn take(&mut self, episodes: &EpisodeSubscriber, next: u64) -> Result<(), WaitError> {
+        match self {
+            Inbox::Free { check, arrived, .. } => {
+                episodes.drain(|m| {
+                    if check.accept(m) {
+                        arrived.push(Final::of(m));
+                    }
+                })?;
+                check.too_many()
+            }
+            Inbox::LockStep {
+                check,
+                pending,
+                per_cycle,
+            } => {
+                episodes.drain(|m| {
+                    if check.accept(m) && m.cycle >= next && m.cycle < next + 2 {
+                        let slots = pending
+                            .entry(m.cycle)
+                            .or_insert_with(|| (0..*per_cycle).map(|_| None).collect());
+                        slots[m.slot as usize] = Some(Final::of(m));
+                    }
+                })?;
+                check.too_many()
+            }
         }
-        if !self.pending.get(&next)?.iter().all(|e| e.is_some()) {
-            return None;
+    }
+
+    /// Cycle `next`'s episodes, if it is complete.
+    fn cycle(&mut self, next: u64) -> Option<Vec<Final>> {
+        match self {
+            Inbox::Free {
+                arrived, per_cycle, ..
+            } => (arrived.len() >= *per_cycle).then(|| arrived.drain(..*per_cycle).collect()),
+            Inbox::LockStep { pending, .. } => {
+                if !pending.get(&next)?.iter().all(|e| e.is_some()) {
+                    return None;
+                }
+                let slots = pending.remove(&next).expect("checked");
+                Some(slots.into_iter().map(|e| e.expect("complete")).collect())
+            }
         }
-        let slots = self.pending.remove(&next).expect("checked");
-        Some(slots.into_iter().map(|e| e.expect("complete")).collect())
     }
 }
