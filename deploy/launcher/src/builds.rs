@@ -3,7 +3,8 @@
 //! a learner rebuilt alone (`cargo build -p imagine-learner`, then `--no-build`) would start,
 //! hear nothing from the actors and replace them until its restart budget ran out. So before
 //! anything starts, each binary is asked for its schema (`--wire-schema`), and binaries of two
-//! builds are refused with one line naming them.
+//! builds are refused with one line naming them; before each restart the role's binary is
+//! asked again, so a rebuild during the run ends it with that line instead of a restart loop.
 
 use std::path::Path;
 use std::process::{Command, Stdio};
@@ -25,7 +26,8 @@ const ANSWER_DEADLINE: Duration = Duration::from_secs(30);
 
 /// Ask every binary of `bin_dir` for its wire schema; binaries of more than one build (or one
 /// that does not answer: a build from before the question existed) are an error naming each.
-pub fn check_one_build(bin_dir: &Path) -> Result<(), String> {
+/// Returns the build's schema.
+pub fn check_one_build(bin_dir: &Path) -> Result<String, String> {
     let answers: Vec<(&str, Result<String, String>)> = BINARIES
         .iter()
         .map(|&name| (name, schema_of(&bin_dir.join(name))))
@@ -34,8 +36,8 @@ pub fn check_one_build(bin_dir: &Path) -> Result<(), String> {
     let one_build = answers
         .iter()
         .all(|(_, a)| a.as_ref().ok() == first && first.is_some());
-    if one_build {
-        return Ok(());
+    if let (true, Some(schema)) = (one_build, first) {
+        return Ok(schema.clone());
     }
     let each: Vec<String> = answers
         .iter()
@@ -50,6 +52,27 @@ pub fn check_one_build(bin_dir: &Path) -> Result<(), String> {
         crate::log::shown(bin_dir),
         each.join(", ")
     ))
+}
+
+/// Before a restart: `bin` must still be of the run's build (`schema`). A binary that is gone is
+/// left to the start, which names it.
+pub fn still_of_the_build(bin: &Path, schema: &str) -> Result<(), String> {
+    if !bin.exists() {
+        return Ok(());
+    }
+    match schema_of(bin) {
+        Ok(s) if s == schema => Ok(()),
+        answer => Err(format!(
+            "{} changed during the run ({}; the run's is {schema}): a process of another \
+             build cannot talk to the others, so it is not restarted; build while no run is \
+             live, then --resume",
+            crate::log::shown(bin),
+            match answer {
+                Ok(s) => format!("now wire schema {s}"),
+                Err(why) => format!("it {why}"),
+            }
+        )),
+    }
 }
 
 /// One binary's answer: its schema (16 hex digits), or why there is none.
@@ -104,8 +127,15 @@ mod tests {
         for name in BINARIES {
             fake(d.path(), name, "echo 0123456789abcdef");
         }
-        check_one_build(d.path()).unwrap();
+        assert_eq!(check_one_build(d.path()).unwrap(), "0123456789abcdef");
+        let actor = d.path().join("imagine-actor");
+        still_of_the_build(&actor, "0123456789abcdef").unwrap();
         fake(d.path(), "imagine-actor", "echo fedcba9876543210");
+        let e = still_of_the_build(&actor, "0123456789abcdef").unwrap_err();
+        assert!(
+            e.contains("changed during the run (now wire schema fedcba9876543210"),
+            "{e}"
+        );
         let e = check_one_build(d.path()).unwrap_err();
         assert!(e.contains("come from different builds"), "{e}");
         assert!(

@@ -86,7 +86,7 @@ fn main() -> ExitCode {
 fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<ToolStatus, Fatal> {
     let env = Env::discover(args).map_err(Fatal::Failed)?;
     // Processes of two builds drop each other's every message: refused before anything starts.
-    builds::check_one_build(&env.bin_dir).map_err(Fatal::Refused)?;
+    let wire_schema = builds::check_one_build(&env.bin_dir).map_err(Fatal::Refused)?;
     // Checked before anything is made: a typo in a preset name, a bad value, a run too big for
     // this machine's memory leave no run directory.
     let source = config_source(args, &env)?;
@@ -137,6 +137,7 @@ fn launch(args: &Args, signals: &Receiver<i32>, log: &mut Log) -> Result<ToolSta
         run_dir: run.dir.clone(),
         config,
         bin_dir: env.bin_dir.clone(),
+        wire_schema,
         actors: settings.actors,
         epochs: settings.epochs,
         launch: launch_token(),

@@ -42,6 +42,8 @@ pub struct Plan {
     pub config: PathBuf,
     /// Where the role binaries are.
     pub bin_dir: PathBuf,
+    /// Their build's wire schema (`builds::check_one_build`), asked again before a restart.
+    pub wire_schema: String,
     /// run.actors.
     pub actors: u32,
     /// run.epochs.
@@ -360,11 +362,27 @@ reward-trainer from their checkpoints in {} s",
             .partition(|&(t, _)| t <= now);
         self.pending = later;
         for (_, unit) in due {
+            self.check_build(unit)?;
             self.start(unit)?;
         }
         if self.log.is_tty() && now >= self.next_tick {
             self.show_status();
             self.next_tick = now + TICK;
+        }
+        Ok(())
+    }
+
+    /// A restart runs the binaries the run started with: one rebuilt meanwhile would drop
+    /// every message of the others (and they its), so the run ends with exit 2 naming it.
+    fn check_build(&self, unit: Unit) -> Result<(), Outcome> {
+        let roles = match unit {
+            Unit::Pair => vec![Role::Trainer, Role::Learner],
+            Unit::Actor(k) => vec![Role::Actor(k)],
+        };
+        for role in roles {
+            let bin = self.plan.bin_dir.join(role.binary());
+            crate::builds::still_of_the_build(&bin, &self.plan.wire_schema)
+                .map_err(Outcome::Refused)?;
         }
         Ok(())
     }

@@ -223,6 +223,31 @@ fn a_role_that_refuses_stops_the_run_with_status_2_naming_it_and_its_error() {
 }
 
 #[test]
+fn a_binary_rebuilt_during_the_run_is_not_restarted_and_the_run_ends_with_status_2() {
+    let f = Fake::new("rebuilt");
+    // Actor 0's binary answers another wire schema once its first start has crashed.
+    f.plan("actor-0", &["rebuilt:1"]);
+    let out = f.run(&f.args(&[]));
+    assert_eq!(out.status.code(), Some(2), "{}", stderr(&out));
+    let line = last_line(&out);
+    assert!(
+        line.contains(
+            "bin/imagine-actor changed during the run (now wire schema fedcba9876543210; the \
+             run's is 0123456789abcdef)"
+        ),
+        "{line}"
+    );
+    assert_eq!(f.starts("actor-0"), 1, "the other build is not started");
+    let log = f.launcher_log();
+    for role in ["learner", "reward-trainer", "actor 1"] {
+        assert!(
+            log.contains(&format!("{role} stopped (")),
+            "{role} not stopped: {log}"
+        );
+    }
+}
+
+#[test]
 fn a_role_that_cannot_write_the_run_directory_stops_the_run_with_status_2() {
     let f = Fake::new("disk");
     f.plan("actor-1", &["exit:5"]);

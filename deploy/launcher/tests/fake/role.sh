@@ -9,14 +9,22 @@
 #   finish       write one metrics row per configured epoch, exit 0
 #   rows:E       write E metrics rows (no manifest), then run
 #   manifest:E   write checkpoints/manifest.json with epoch E, then run
-# `--wire-schema` prints a fixed schema (all stand-ins are of one build) and exits.
+#   rebuilt:S    as if its binary were rebuilt meanwhile: from now on it answers another wire
+#                schema ($bin/schema-<name>), then it exits with status S
+# `--wire-schema` prints a fixed schema (all stand-ins are of one build; $bin/schema-<name>
+# when it exists) and exits.
 # The learner also writes status.txt (the launcher's status line on a terminal).
 # Every step is appended to $bin/events as "<pid> <stem> <what>". Only shell builtins run
 # after the start, so no forked helper ever carries the role's command line.
 set -u
-[ "$*" = --wire-schema ] && { echo 0123456789abcdef; exit 0; }
 bin=${0%/*}
 name=${0##*/}
+if [ "$*" = --wire-schema ]; then
+  schema=0123456789abcdef
+  [ -f "$bin/schema-$name" ] && read -r schema <"$bin/schema-$name"
+  echo "$schema"
+  exit 0
+fi
 dir=""
 k=0
 [ "$name" = imagine-reward-trainer ] && shift # "serve"
@@ -67,6 +75,11 @@ case $action in
     echo "fake $stem: failing with status ${action#exit:}" >&2
     log "exit ${action#exit:}"
     exit "${action#exit:}"
+    ;;
+  rebuilt:*)
+    echo fedcba9876543210 >"$bin/schema-$name"
+    log "exit ${action#rebuilt:}"
+    exit "${action#rebuilt:}"
     ;;
   quiet:*)
     log "exit ${action#quiet:}"
