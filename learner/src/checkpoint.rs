@@ -112,10 +112,10 @@ fn write(l: &Learner, counters: &Counters, stats: &EpochStats) -> Result<(), Rol
     if l.cfg.policy.arch == Architecture::Modular {
         let actor = l.ddpg.actor_bytes().map_err(RoleError::crash)?;
         write_atomic(&paths.network("actor"), &actor)?;
-        let encoder =
-            imagine_common::nets::to_bytes(l.scorer.net.encoder()).map_err(RoleError::crash)?;
+        let encoder = imagine_common::nets::to_bytes(l.trainer.scorer.net.encoder())
+            .map_err(RoleError::crash)?;
         write_atomic(&paths.network("encoder"), &encoder)?;
-        if let imagine_common::nets::RewardModel::Modular(n) = &l.scorer.net {
+        if let imagine_common::nets::RewardModel::Modular(n) = &l.trainer.scorer.net {
             let reward = imagine_common::nets::to_bytes(n).map_err(RoleError::crash)?;
             write_atomic(&paths.network("reward"), &reward)?;
         }

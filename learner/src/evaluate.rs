@@ -41,7 +41,7 @@ impl Learner {
                 .wait_for(&ports.listener, &what, deadline, |woken| {
                     ports.greet(woken);
                     self.refresh(ports).map_err(WaitError::Other)?;
-                    Ok((self.status.epochs_done > epoch).then_some(()))
+                    Ok((self.trainer.status.epochs_done > epoch).then_some(()))
                 })?;
         } else if epoch + 1 == self.cfg.run.epochs {
             self.settle_reward_function(ports)?;
@@ -60,7 +60,7 @@ impl Learner {
         tracing::info!(
             epoch,
             episodes_skipped = self.c.skipped,
-            stale_trainer_statuses = self.status_order.stale,
+            stale_trainer_statuses = self.trainer.status_order.stale,
             rss_mib = rss,
             peak_rss_mib = peak,
             "epoch done"
@@ -84,15 +84,15 @@ impl Learner {
                 self.drain_free(ports)
                     .map_err(|e| WaitError::Other(e.to_string()))?;
                 self.refresh(ports).map_err(WaitError::Other)?;
-                let s = &self.status;
+                let s = &self.trainer.status;
                 let settled = s.epochs_done >= epochs
                     && s.background_epoch.is_none_or(|e| e >= epochs)
-                    && self.reward_version >= Some(s.reward_version);
+                    && self.trainer.reward_version >= Some(s.reward_version);
                 Ok(settled.then_some(()))
             })?;
         tracing::info!(
-            version = self.reward_version.unwrap_or(0),
-            updates = self.status.reward_updates,
+            version = self.trainer.reward_version.unwrap_or(0),
+            updates = self.trainer.status.reward_updates,
             "reward function settled for the last evaluation"
         );
         Ok(())
@@ -152,7 +152,7 @@ impl Learner {
         let emb: BTreeMap<DescrId, Vec<f32>> = goals
             .iter()
             .map(|g| g.0)
-            .zip(self.scorer.embed(&texts))
+            .zip(self.trainer.scorer.embed(&texts))
             .collect();
         let jobs: Vec<EvalJob> = eval_jobs
             .iter()
@@ -258,7 +258,7 @@ impl Learner {
         let c = catalog();
         let goals: Vec<DescrId> = c.ids(Split::Test).collect();
         let texts: Vec<&str> = goals.iter().map(|&g| c.text(g)).collect();
-        let emb = self.scorer.embed(&texts).concat();
+        let emb = self.trainer.scorer.embed(&texts).concat();
         let states: Vec<f32> = finals
             .values()
             .flat_map(|f| f.state.iter().copied())
@@ -268,7 +268,7 @@ impl Learner {
             .map(|f| f.descriptions.iter().map(|&d| DescrId(d)).collect())
             .collect();
         let labels = labels_from_descriptions(&goals, &descriptions);
-        let predictions = self.scorer.reward_matrix(&states, &emb);
+        let predictions = self.trainer.scorer.reward_matrix(&states, &emb);
         let per_goal = f1_by_goal(&goals, &labels, &predictions);
         let summary = summarise(&per_goal);
         tracing::info!(

@@ -75,9 +75,9 @@ impl Learner {
         sent: &mut Option<(u64, u64)>,
     ) -> Result<(), RoleError> {
         self.refresh(ports).map_err(RoleError::crash)?;
-        if *sent != Some((self.book.version, self.c.epoch)) {
+        if *sent != Some((self.trainer.book.version, self.c.epoch)) {
             ports.send_order(self.c.cycle, &self.free_order())?;
-            *sent = Some((self.book.version, self.c.epoch));
+            *sent = Some((self.trainer.book.version, self.c.epoch));
         }
         Ok(())
     }

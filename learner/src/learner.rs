@@ -103,11 +103,8 @@ pub struct Learner {
     pub(crate) c: Counters,
     pub(crate) stats: EpochStats,
     pub(crate) boundary: Boundary,
-    pub(crate) book: GoalBook,
-    pub(crate) book_ids: BTreeMap<String, u32>,
-    pub(crate) scorer: Scorer,
-    pub(crate) status: TrainerStatus,
-    pub(crate) reward_version: Option<u64>,
+    /// The reward-trainer's newest news: goal book, reward model, status.
+    pub(crate) trainer: FromTrainer,
     pub(crate) recorder: Recorder,
     /// Identifies this process in its orders (a restarted learner re-issues cycles the actors
     /// already ran; they must run them again).
@@ -119,8 +116,24 @@ pub struct Learner {
     pub(crate) free_pending: VecDeque<Box<EpisodeMsg>>,
     /// Checks every received episode (and counts the ones it drops).
     pub(crate) check: EpisodeCheck,
+}
+
+/// What the learner holds of the reward-trainer's, as of its last read
+/// ([`Learner::refresh`]): the goal book, the reward model (the scorer hindsight and the
+/// evaluation's zero-shot F1 use) and the trainer's status.
+pub(crate) struct FromTrainer {
+    /// The known and imagined goals, with their ids.
+    pub book: GoalBook,
+    /// Goal text → id in `book`.
+    pub book_ids: BTreeMap<String, u32>,
+    /// The reward model of version `reward_version`.
+    pub scorer: Scorer,
+    /// The trainer's last status (cycle ingested, feedback, reward F1, epochs done).
+    pub status: TrainerStatus,
+    /// The reward model's version; None until the first one arrived.
+    pub reward_version: Option<u64>,
     /// Counts trainer statuses read after a newer reward model.
-    pub(crate) status_order: StatusOrder,
+    pub status_order: StatusOrder,
 }
 
 /// The order of the reward-trainer's two news: it publishes a new reward model, then the
@@ -214,11 +227,14 @@ impl Learner {
             cfg,
             paths,
             ddpg,
-            book: GoalBook::default(),
-            book_ids: BTreeMap::new(),
-            scorer,
-            status: TrainerStatus::default(),
-            reward_version: None,
+            trainer: FromTrainer {
+                book: GoalBook::default(),
+                book_ids: BTreeMap::new(),
+                scorer,
+                status: TrainerStatus::default(),
+                reward_version: None,
+                status_order: StatusOrder::default(),
+            },
             recorder,
             incarnation: std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
@@ -226,7 +242,6 @@ impl Learner {
             epoch_start: Instant::now(),
             free_pending: VecDeque::new(),
             check: EpisodeCheck::new(cfg_per_cycle),
-            status_order: StatusOrder::default(),
         };
         if let Some(r) = resumed {
             tracing::info!(
@@ -274,7 +289,7 @@ impl Learner {
             .wait_for(&ports.listener, "first reward model", start, |woken| {
                 ports.greet(woken);
                 self.refresh(&ports).map_err(WaitError::Other)?;
-                Ok(self.reward_version.map(|_| ()))
+                Ok(self.trainer.reward_version.map(|_| ()))
             })
             .map_err(|e| self.stopped_at_boundary(e))?;
         self.publish_policy(&ports)?;
@@ -322,23 +337,26 @@ impl Learner {
     pub(crate) fn refresh(&mut self, ports: &Ports) -> Result<(), String> {
         let news = ports.trainer_news()?;
         if let Some(book) = news.book {
-            self.book_ids = book.goals.iter().map(|g| (g.text.clone(), g.id)).collect();
-            self.book = book;
+            self.trainer.book_ids = book.goals.iter().map(|g| (g.text.clone(), g.id)).collect();
+            self.trainer.book = book;
         }
         if let Some((v, params)) = news.model {
             // A model that does not load or holds a NaN is dropped like any bad message.
             let loaded = self
+                .trainer
                 .scorer
                 .try_load(&params)
                 .map_err(|e| format!("version {v}: {e}"));
             if ports.keep("reward-model", loaded)?.is_some() {
-                self.reward_version = Some(v);
+                self.trainer.reward_version = Some(v);
                 tracing::info!(version = v, "reward model loaded");
             }
         }
         if let Some(s) = news.status {
-            self.status_order.check(&s, self.reward_version);
-            self.status = s;
+            self.trainer
+                .status_order
+                .check(&s, self.trainer.reward_version);
+            self.trainer.status = s;
         }
         Ok(())
     }

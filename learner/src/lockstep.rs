@@ -100,8 +100,8 @@ impl Learner {
                 self.refresh(ports).map_err(WaitError::Other)?;
                 // The next cycle's targets come from the book this status names, so that book
                 // must be here too (`trainer_news` reads the status first for this).
-                let ingested = self.status.cycle.is_some_and(|c| c >= cycle);
-                let book_here = self.book.version >= self.status.goal_book_version;
+                let ingested = self.trainer.status.cycle.is_some_and(|c| c >= cycle);
+                let book_here = self.trainer.book.version >= self.trainer.status.goal_book_version;
                 Ok((ingested && book_here).then_some(()))
             })?;
         self.stats.t_trainer += t1.elapsed().as_secs_f64();

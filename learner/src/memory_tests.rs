@@ -82,7 +82,7 @@ fn give_goal_book(l: &mut Learner) {
     let texts: Vec<&str> = c.ids(Split::Train).map(|id| c.text(id)).collect();
     let goals: Vec<GoalEntry> = texts
         .iter()
-        .zip(l.scorer.embed(&texts))
+        .zip(l.trainer.scorer.embed(&texts))
         .enumerate()
         .map(|(id, (text, embedding))| GoalEntry {
             id: id as u32,
@@ -91,14 +91,14 @@ fn give_goal_book(l: &mut Learner) {
             embedding,
         })
         .collect();
-    l.book_ids = goals.iter().map(|g| (g.text.clone(), g.id)).collect();
-    l.book = GoalBook {
+    l.trainer.book_ids = goals.iter().map(|g| (g.text.clone(), g.id)).collect();
+    l.trainer.book = GoalBook {
         version: 1,
         reward_version: 0,
         goals,
     };
     // Feedback from the social partner: the episodes are listed under their descriptions.
-    l.status.sp_present = true;
+    l.trainer.status.sp_present = true;
 }
 
 /// One cycle as the lock-step schedule runs it, without the actors: store a cycle of
@@ -109,7 +109,7 @@ fn cycle(l: &mut Learner) {
     // The reward-trainer's report of the cycle, as exhaustive feedback lists it: every train
     // description of each episode (lock-step reads it for this very cycle).
     let c = catalog();
-    l.status.feedback = episodes
+    l.trainer.status.feedback = episodes
         .iter()
         .map(|m| {
             m.description_ids()

@@ -141,6 +141,7 @@ impl Learner {
         let st: &EpochStats = &self.stats;
         let c = catalog();
         let imagined: Vec<String> = self
+            .trainer
             .book
             .goals
             .iter()
@@ -151,7 +152,7 @@ impl Learner {
             .iter()
             .filter(|t| c.id(t).is_some_and(|id| c.split(id) == Split::Test))
             .count();
-        let counts = GoalCounts::of(&self.book);
+        let counts = GoalCounts::of(&self.trainer.book);
         let (coverage, precision) = if imagined.is_empty() {
             (f64::NAN, f64::NAN)
         } else {
@@ -162,7 +163,7 @@ impl Learner {
         let (water, food) = ev.adaptation.unwrap_or((f64::NAN, f64::NAN));
         let u = st.updates.max(1) as f64;
         let epoch_seconds = self.epoch_seconds();
-        let known = self.book.goals.len() - imagined.len();
+        let known = self.trainer.book.goals.len() - imagined.len();
         EpochRow {
             epoch,
             episodes: self.c.cycle * self.cfg.run.episodes_per_cycle() as u64,
@@ -184,8 +185,8 @@ impl Learner {
             known_goals: known as u64,
             imagined_goals: imagined.len() as u64,
             imagined_in_test: in_test as u64,
-            reward_f1: Real(self.status.reward_f1),
-            reward_updates: self.status.reward_updates,
+            reward_f1: Real(self.trainer.status.reward_f1),
+            reward_updates: self.trainer.status.reward_updates,
             critic_loss: Real(st.critic_loss / u),
             actor_loss: Real(st.actor_loss / u),
             mean_q: Real(st.mean_q / u),

@@ -32,9 +32,9 @@ impl Learner {
         let t = Instant::now();
         let per_worker = self.cfg.run.episodes_per_worker;
         let lock_step = self.cfg.run.schedule == Schedule::LockStep;
-        let reported = lock_step.then_some(self.status.feedback.as_slice());
+        let reported = lock_step.then_some(self.trainer.status.feedback.as_slice());
         let sp_reached =
-            listed_under(episodes, reported, &self.book_ids).map_err(RoleError::crash)?;
+            listed_under(episodes, reported, &self.trainer.book_ids).map_err(RoleError::crash)?;
         let descriptions: Vec<Descriptions> = episodes
             .iter()
             .map(|m| Descriptions::from_ids(&m.description_ids().collect::<Vec<DescrId>>()))
@@ -53,7 +53,7 @@ impl Learner {
             self.stats.lag_sum += lag;
         }
         let reached = {
-            let memory = GoalMemory::from_book(&self.book);
+            let memory = GoalMemory::from_book(&self.trainer.book);
             let ce: Vec<CycleEpisode> = episodes
                 .iter()
                 .zip(&sp_reached)
@@ -61,7 +61,7 @@ impl Learner {
                 .map(|(k, (m, r))| CycleEpisode {
                     worker: k / per_worker,
                     msg: m,
-                    sp_reached: self.status.sp_present.then_some(r.as_slice()),
+                    sp_reached: self.trainer.status.sp_present.then_some(r.as_slice()),
                 })
                 .collect();
             cycle_reached_goals(
@@ -70,7 +70,7 @@ impl Learner {
                 ACCEPTANCE_GOALS,
                 &mut self.c.rank0_rng,
                 &mut self.c.worker_rngs,
-                &mut self.scorer,
+                &mut self.trainer.scorer,
             )
         };
         for (k, (m, r)) in episodes.iter().zip(&reached).enumerate() {
@@ -88,7 +88,7 @@ impl Learner {
     /// one DDPG step on the sum of the workers' losses.
     pub(crate) fn update_once(&mut self) {
         let n = self.cfg.policy.batch_per_worker;
-        let memory = GoalMemory::from_book(&self.book);
+        let memory = GoalMemory::from_book(&self.trainer.book);
         let active = self.cfg.imagination.active(self.c.epoch);
         let workers = self.shards.len();
         let mut rows = Transitions::new(workers, n);
@@ -110,7 +110,7 @@ impl Learner {
                 )
             })
             .collect();
-        let scores = score_plans(&plans, &mut self.scorer);
+        let scores = score_plans(&plans, &mut self.trainer.scorer);
         for (w, (plan, scores)) in plans.iter().zip(&scores).enumerate() {
             let batch = plan.finish(scores, &self.cfg.hindsight, &mut self.c.worker_rngs[w]);
             pos += batch.positive_ratio();
@@ -135,9 +135,10 @@ impl Learner {
             text: g.text.clone(),
             embedding: g.embedding.clone(),
         };
-        let (imagined, known): (Vec<_>, Vec<_>) = self.book.goals.iter().partition(|g| g.imagined);
+        let (imagined, known): (Vec<_>, Vec<_>) =
+            self.trainer.book.goals.iter().partition(|g| g.imagined);
         TargetPool {
-            book_version: self.book.version,
+            book_version: self.trainer.book.version,
             known: known.into_iter().map(goal).collect(),
             p_imagined: if imagined_allowed && !imagined.is_empty() {
                 self.cfg.imagination.p_imagined_targets
