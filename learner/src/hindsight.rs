@@ -200,12 +200,6 @@ impl RelabelledBatch {
             self.n_positive as f64 / self.transitions.len() as f64
         }
     }
-
-    /// Fraction of the batch with reward 0 (positives and accepted originals).
-    pub fn reward_zero_ratio(&self) -> f64 {
-        let z = self.transitions.iter().filter(|t| t.reward == 0.0).count();
-        z as f64 / self.transitions.len().max(1) as f64
-    }
 }
 
 /// A hindsight batch between building its score query and reading the scores.

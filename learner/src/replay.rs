@@ -129,11 +129,6 @@ impl ReplayShard {
         self.stored == 0
     }
 
-    /// Episodes ever stored (= the absolute index the next episode gets).
-    pub fn total_stored(&self) -> u64 {
-        self.stored
-    }
-
     /// Oldest absolute index still held.
     pub fn oldest(&self) -> u64 {
         self.stored.saturating_sub(self.capacity as u64)
@@ -247,11 +242,6 @@ impl ReplayShard {
             .collect()
     }
 
-    /// Total entries over all goal lists.
-    pub fn list_entries(&self) -> usize {
-        self.lists.iter().map(VecDeque::len).sum()
-    }
-
     /// Write o_t (120 floats) into `out`.
     #[inline]
     pub fn write_observation(&self, episode: u64, t: usize, out: &mut [f32]) {
@@ -297,11 +287,6 @@ impl ReplayShard {
             delta[b + OFF_SIZE] = d[j + 2] - d0[j + 2];
             delta[b + OFF_GRASPED] = d[j + 3] - d0[j + 3];
         }
-    }
-
-    /// Write the final state s_T (240 floats).
-    pub fn write_final_state(&self, episode: u64, out: &mut [f32]) {
-        self.write_state(episode, EPISODE_STEPS, out);
     }
 
     /// Sample a batch (spec §7.4 step 1): `batch` picks of a goal list uniformly (with

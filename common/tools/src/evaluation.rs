@@ -89,15 +89,6 @@ pub struct Adaptation {
     pub food: f64,
 }
 
-/// The goal list [`evaluate`] runs: the train goals, then the test goals (catalog order).
-pub fn evaluation_goals() -> Vec<&'static str> {
-    let c = catalog();
-    eval::goal_list(true, true, 1, 1)
-        .into_iter()
-        .map(|(id, _)| c.text(id))
-        .collect()
-}
-
 /// One recorded deterministic evaluation episode.
 #[derive(Clone, Debug)]
 pub struct RecordedEpisode {

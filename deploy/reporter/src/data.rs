@@ -82,12 +82,6 @@ impl Table {
         self.columns.get(name).map(|v| v.as_slice())
     }
 
-    /// Whether the column exists and has at least one value.
-    pub fn has_values(&self, name: &str) -> bool {
-        self.col(name)
-            .is_some_and(|c| c.iter().any(|v| v.is_some()))
-    }
-
     /// The value of a column in a row (`None` when the column or the value is missing).
     pub fn get(&self, name: &str, row: usize) -> Option<f64> {
         self.col(name).and_then(|c| c.get(row).copied().flatten())
