@@ -289,17 +289,14 @@ impl LayoutSamples {
 /// cannot be traced panics, naming it (the checkpoint tests trace every checkpoint type).
 pub fn layout_of<T: DeserializeOwned + 'static>(samples: fn(&mut LayoutSamples)) -> u32 {
     use std::any::TypeId;
-    use std::collections::HashMap;
-    use std::sync::Mutex;
-    static CACHE: Mutex<Option<HashMap<TypeId, u32>>> = Mutex::new(None);
-    let id = TypeId::of::<T>();
-    let cached = |f: &mut dyn FnMut(&mut HashMap<TypeId, u32>) -> Option<u32>| {
-        f(CACHE
-            .lock()
-            .unwrap_or_else(|e| e.into_inner())
-            .get_or_insert_default())
+    use std::collections::BTreeMap;
+    use std::sync::{Mutex, MutexGuard};
+    static CACHE: Mutex<BTreeMap<TypeId, u32>> = Mutex::new(BTreeMap::new());
+    let cache = || -> MutexGuard<'_, BTreeMap<TypeId, u32>> {
+        CACHE.lock().unwrap_or_else(|e| e.into_inner())
     };
-    if let Some(h) = cached(&mut |c| c.get(&id).copied()) {
+    let id = TypeId::of::<T>();
+    if let Some(&h) = cache().get(&id) {
         return h;
     }
     let h = trace_layout::<T>(samples).unwrap_or_else(|e| {
@@ -308,13 +305,13 @@ pub fn layout_of<T: DeserializeOwned + 'static>(samples: fn(&mut LayoutSamples))
             std::any::type_name::<T>()
         )
     });
-    cached(&mut |c| c.insert(id, h));
+    cache().insert(id, h);
     h
 }
 
 /// [`layout_of`]'s work: record the samples, trace `T` until every variant of every enum it
-/// reaches is traced, then hash the root's format and the registry of named containers as
-/// JSON.
+/// reaches is traced, then hash ([`checksum`]) the root's format and the registry of named
+/// containers as JSON.
 ///
 /// serde-reflection explores one variant of an enum per pass and, for an enum it has not been
 /// pointed at, stops there; the enums inside `T` are learned from its "missing variants"
@@ -358,11 +355,7 @@ fn trace_layout<T: DeserializeOwned>(samples: fn(&mut LayoutSamples)) -> Result<
         match tracer.registry() {
             Ok(registry) => {
                 let text = serde_json::to_string(&(root, registry)).map_err(|e| e.to_string())?;
-                let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-                for b in text.bytes() {
-                    h = (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3);
-                }
-                return Ok((h ^ (h >> 32)) as u32);
+                return Ok(checksum(text.as_bytes()) as u32);
             }
             Err(Error::MissingVariants(names)) if names.iter().any(|n| !enums.contains(n)) => {
                 for n in names {
@@ -807,7 +800,7 @@ mod tests {
     }
 
     impl Checkpointed for ToyV1 {
-        const FORMAT_4_LAYOUT: Option<u32> = Some(0x9c88_f743);
+        const FORMAT_4_LAYOUT: Option<u32> = Some(0x9324_fe1b);
     }
 
     /// The same type in another build: renamed in Rust, same contents.
@@ -832,7 +825,7 @@ mod tests {
     }
 
     impl Checkpointed for ToyV2 {
-        const FORMAT_4_LAYOUT: Option<u32> = Some(0x9c88_f743);
+        const FORMAT_4_LAYOUT: Option<u32> = Some(0x9324_fe1b);
     }
 
     /// A later build: a field's type changed.
@@ -845,6 +838,26 @@ mod tests {
     }
 
     impl Checkpointed for ToyWide {}
+
+    /// A later build: the nested enum gained a variant after its last one.
+    #[derive(Serialize, Deserialize, PartialEq, Debug)]
+    #[serde(rename = "Toy")]
+    struct ToyMoreModes {
+        cycle: u64,
+        weights: Vec<f32>,
+        mode: ToyModeMore,
+    }
+
+    #[derive(Serialize, Deserialize, PartialEq, Debug)]
+    #[serde(rename = "ToyMode")]
+    enum ToyModeMore {
+        Plain,
+        Scaled(f32),
+        Named { name: String, level: Option<u8> },
+        Off,
+    }
+
+    impl Checkpointed for ToyMoreModes {}
 
     #[test]
     fn a_checkpoint_is_read_exactly_by_builds_whose_contents_are_its_own() {
@@ -878,9 +891,9 @@ mod tests {
         );
         assert!(e.to_string().starts_with("checkpoint layout "), "{e}");
         assert!(decode_checkpoint::<ToyWide>(&blob).is_err());
-        // Every variant of the nested enum is in the layout (a trace that saw one variant
-        // only would give an incomplete registry and no layout at all).
-        assert_eq!(ToyV1::layout(), ToyV1::layout());
+        // Every variant of the nested enum is in the layout, the last one too: a variant more
+        // changes it.
+        assert_ne!(ToyV1::layout(), ToyMoreModes::layout());
     }
 
     #[test]

@@ -42,14 +42,14 @@ struct LearnerCheckpointWithoutEpochSeconds {
 }
 
 impl Checkpointed for LearnerCheckpoint {
-    const FORMAT_4_LAYOUT: Option<u32> = Some(0xfd03_9613);
+    const FORMAT_4_LAYOUT: Option<u32> = Some(0x6bc2_30fd);
     fn layout_samples(s: &mut LayoutSamples) {
         ReplayShard::layout_samples(s);
     }
 }
 
 impl Checkpointed for LearnerCheckpointWithoutEpochSeconds {
-    const FORMAT_4_LAYOUT: Option<u32> = Some(0xc76c_8b5c);
+    const FORMAT_4_LAYOUT: Option<u32> = Some(0xdb50_396e);
     fn layout_samples(s: &mut LayoutSamples) {
         ReplayShard::layout_samples(s);
     }

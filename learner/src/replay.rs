@@ -448,7 +448,7 @@ struct ShardData {
 }
 
 impl Checkpointed for ReplayShard {
-    const FORMAT_4_LAYOUT: Option<u32> = Some(0x56c9_b00e);
+    const FORMAT_4_LAYOUT: Option<u32> = Some(0x5169_e5c7);
     /// A shard's deserialisation checks its invariants, which the trace's made-up values
     /// break: a valid shard of one episode (every array non-empty, so the trace sees the
     /// element types) is the sample.

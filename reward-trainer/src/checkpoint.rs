@@ -47,7 +47,7 @@ struct TrainerCheckpoint {
 }
 
 impl Checkpointed for TrainerCheckpoint {
-    const FORMAT_4_LAYOUT: Option<u32> = Some(0x6666_1eb1);
+    const FORMAT_4_LAYOUT: Option<u32> = Some(0x8112_3c89);
 }
 
 /// One journal record: the inputs of one ingested cycle.
@@ -58,7 +58,7 @@ struct JournalEntry {
 }
 
 impl Checkpointed for JournalEntry {
-    const FORMAT_4_LAYOUT: Option<u32> = Some(0xbc9f_305f);
+    const FORMAT_4_LAYOUT: Option<u32> = Some(0x9345_85e0);
 }
 
 /// Why a state file does not load: another build's contents (its layout), or damage.
