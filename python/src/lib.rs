@@ -15,12 +15,12 @@ use pyo3::types::PyDict;
 use imagine_env::grammar::{MAX_TOKENS, Split, VOCAB_SIZE, catalog, encode_goal, vocabulary};
 use imagine_env::imagination::{self, ImaginationConfig, ImaginationMethod};
 use imagine_env::playground::{
-    ACTION_DIM, ARENA, EPISODE_STEPS, N_OBJECTS, OBS_DIM, Object, Obs, Playground, STATE_DIM,
+    ACTION_DIM, ARENA, EPISODE_STEPS, N_MOVING, N_OBJECTS, OBS_DIM, Object, Playground, STATE_DIM,
 };
 use imagine_env::reference_data;
 use imagine_env::rng::Rng;
 use imagine_env::scenario::Scenario;
-use imagine_env::social_partner::{Descriptions, describe, oracle_success, organise_scene};
+use imagine_env::social_partner::{Descriptions, GoalJudge, describe, organise_scene};
 
 #[cfg(feature = "agent")]
 mod agent;
@@ -155,6 +155,10 @@ struct World {
     pg: Option<Playground>,
     goal: String,
     tokens: [i64; MAX_TOKENS],
+    /// s_t as float32, written whole at reset and then only where a step changes o_t.
+    state: [f32; STATE_DIM],
+    /// Whether the goal holds, worked out for this episode's scene at reset.
+    judge: Option<GoalJudge>,
     scene_rng: Rng,
     goal_rng: Rng,
 }
@@ -165,6 +169,8 @@ impl World {
             pg: None,
             goal: String::new(),
             tokens: [0; MAX_TOKENS],
+            state: [0.0; STATE_DIM],
+            judge: None,
             scene_rng: Rng::new(0),
             goal_rng: Rng::derive(0, GOAL_STREAM),
         }
@@ -186,30 +192,54 @@ impl World {
             self.scene_rng = Rng::new(s);
             self.goal_rng = Rng::derive(s, GOAL_STREAM);
         }
-        self.goal = goal.unwrap_or_else(|| self.goal_rng.choose(goals).clone());
+        match goal {
+            Some(g) => self.goal = g,
+            None => self.goal.clone_from(self.goal_rng.choose(goals)),
+        }
         self.tokens = goal_tokens(&self.goal).expect("goals are checked before a reset");
         let objects = scene.unwrap_or_else(|| organise_scene(&self.goal, &mut self.scene_rng));
-        match &mut self.pg {
-            Some(pg) => pg.reset(objects),
-            None => self.pg = Some(Playground::new(objects)),
-        }
+        let pg = match &mut self.pg {
+            Some(pg) => {
+                pg.reset(objects);
+                pg
+            }
+            None => self.pg.insert(Playground::new(objects)),
+        };
+        let o0 = pg.initial_observation();
+        imagine_env::state::write(o0, o0, &mut self.state, |x| x as f32);
+        self.judge =
+            Some(GoalJudge::new(&self.goal, o0).expect("scenes are checked describable at reset"));
     }
 
     fn pg(&self) -> &Playground {
         self.pg.as_ref().expect("worlds are reset before use")
     }
 
+    /// One step of the world, and of its state.
+    fn step(&mut self, action: [f64; ACTION_DIM]) {
+        let pg = self.pg.as_mut().expect("worlds are reset before use");
+        pg.step(action);
+        let mut moving = [0.0; N_MOVING];
+        pg.observe_moving(&mut moving);
+        imagine_env::state::update_moving(
+            &moving,
+            pg.initial_observation(),
+            &mut self.state,
+            |x| x as f32,
+        );
+    }
+
     /// Write s_t = [o_t, o_t − o_0] (f32) and the goal tokens; with `judge`, return whether the
-    /// goal holds now (the social partner's rule: it costs a description of the scene).
+    /// goal holds now (the social partner's rule, `oracle_success`).
     fn write(&self, state: &mut [f32], tokens: &mut [i64], judge: bool) -> bool {
-        let pg = self.pg();
-        let mut o: Obs = [0.0; OBS_DIM];
-        pg.observe(&mut o);
-        imagine_env::state::write(&o, pg.initial_observation(), state, |x| x as f32);
+        state.copy_from_slice(&self.state);
         tokens.copy_from_slice(&self.tokens);
+        let pg = self.pg();
         judge
-            && oracle_success(&self.goal, pg.initial_observation(), &o)
-                .expect("scenes are checked describable at reset")
+            && self
+                .judge
+                .expect("set at reset")
+                .holds(pg.agent(), pg.objects())
     }
 }
 
@@ -279,7 +309,7 @@ impl Worlds {
                 w.reset(goals, None, None, None);
             } else {
                 let a = &actions[k * ACTION_DIM..(k + 1) * ACTION_DIM];
-                w.pg.as_mut().expect("checked").step([a[0], a[1], a[2]]);
+                w.step([a[0], a[1], a[2]]);
             }
             let judge = !reset && (self.every_step || w.over());
             let hit = w.write(
@@ -464,10 +494,16 @@ impl Worlds {
         let n = self.worlds.len();
         let a = read_actions(actions, &[n, ACTION_DIM])?;
         self.check_steppable()?;
-        let states = PyArray2::<f32>::zeros(py, [n, STATE_DIM], false);
-        let tokens = PyArray2::<i64>::zeros(py, [n, MAX_TOKENS], false);
-        let rewards = PyArray1::<f64>::zeros(py, [n], false);
-        let truncated = PyArray1::<bool>::zeros(py, [n], false);
+        // SAFETY: uninitialised, but `advance` writes every entry of every row before they reach
+        // Python (zeroing them first cost a fifth of a 64-world step).
+        let (states, tokens, rewards, truncated) = unsafe {
+            (
+                PyArray2::<f32>::new(py, [n, STATE_DIM], false),
+                PyArray2::<i64>::new(py, [n, MAX_TOKENS], false),
+                PyArray1::<f64>::new(py, [n], false),
+                PyArray1::<bool>::new(py, [n], false),
+            )
+        };
         let mut autoreset = vec![false; n];
         // SAFETY: four distinct arrays created above, returned only at the end; the slices of
         // `out` end with `advance`, before `truncated` is read again.
@@ -718,7 +754,11 @@ fn rust_world_steps_per_second(
                     rng.range(-1.0, 1.0),
                     rng.range(-1.0, 1.0),
                 ];
-                w.pg.as_mut().expect("reset above").step(a);
+                match judge_every_step {
+                    // The physics step alone, without the state kept up to date.
+                    None => w.pg.as_mut().expect("reset above").step(a),
+                    Some(_) => w.step(a),
+                }
                 if let Some(every) = judge_every_step {
                     hits += w.write(&mut state, &mut tokens, every || w.over()) as usize;
                 }

@@ -123,9 +123,8 @@ fn main() {
     println!(
         "heap allocations during steps: {allocs} over {episodes} episodes; descriptions produced: {n_desc}"
     );
-    println!(
-        "authors' Python environment on this machine: ~26 ms per episode => ratio {:.0}x",
-        26_000.0 / med
-    );
+    // A ratio to the authors' environment needs theirs timed on the same machine in the same
+    // run, which python/bench.py does (docs/results.md, "The Playground from Python").
+    println!("authors' environment: not timed here; python/bench.py times it beside ours");
     assert_eq!(*allocs, 0, "a step allocated");
 }

@@ -329,6 +329,77 @@ pub fn oracle_success(goal: &str, first: &Obs, last: &Obs) -> Result<bool, Descr
     }
 }
 
+/// [`oracle_success`] for one goal over one episode, worked out once at the episode's start: what
+/// the goal asks of the scene (the agent in a zone, or one of the objects it names grasped or
+/// grown) is read from the description tables for the episode's three objects, so judging a
+/// step costs a few comparisons instead of a description of the scene. The test
+/// `the_judge_agrees_with_the_oracle_on_every_goal` holds it to [`oracle_success`] on every
+/// catalogued goal; that function stays the definition.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct GoalJudge {
+    /// What holding the goal means in this episode.
+    asks: Asks,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Asks {
+    /// Not an achievable goal (an extra-set description, imagined nonsense): never holds.
+    Never,
+    /// "Go …": the agent's position lies in the zone with this description id.
+    Go(DescrId),
+    /// "Grasp …": one of the marked objects is grasped.
+    Grasp([bool; N_OBJECTS]),
+    /// "Grow …": one of the marked objects is bigger than its size at o_0 (the description's
+    /// 0.001 margin).
+    Grow([bool; N_OBJECTS], [f64; N_OBJECTS]),
+}
+
+impl GoalJudge {
+    /// The judge of `goal` for the episode that starts at `first` (o_0); an error when the
+    /// scene cannot be described, as [`oracle_success`] would give.
+    pub fn new(goal: &str, first: &Obs) -> Result<GoalJudge, DescribeError> {
+        let t = &*TABLES;
+        let mut attrs = [(ObjType(0), Colour::Red); N_OBJECTS];
+        for (i, a) in attrs.iter_mut().enumerate() {
+            *a = read_attributes(first, i)?;
+        }
+        let asks = match catalog().id(goal) {
+            Some(id) if catalog().split(id) != Split::Extra => {
+                let marked = |table: &[Vec<DescrId>]| {
+                    attrs.map(|(ty, c)| table[table_index(ty, c)].contains(&id))
+                };
+                if t.go.contains(&id) {
+                    Asks::Go(id)
+                } else if t.grasp.iter().any(|ids| ids.contains(&id)) {
+                    Asks::Grasp(marked(&t.grasp))
+                } else {
+                    let sizes = std::array::from_fn(|i| first[obj_offset(i) + OFF_SIZE]);
+                    Asks::Grow(marked(&t.grow), sizes)
+                }
+            }
+            _ => Asks::Never,
+        };
+        Ok(GoalJudge { asks })
+    }
+
+    /// Whether the goal holds with the agent at `agent` and the objects as `objects` (the
+    /// episode's objects, as the world holds them now).
+    #[inline]
+    pub fn holds(&self, agent: [f64; 2], objects: &[Object; N_OBJECTS]) -> bool {
+        match self.asks {
+            Asks::Never => false,
+            Asks::Go(id) => zones_of(agent[0], agent[1])
+                .into_iter()
+                .flatten()
+                .any(|z| zone_id(z) == id),
+            Asks::Grasp(marked) => (0..N_OBJECTS).any(|i| marked[i] && objects[i].grasped),
+            Asks::Grow(marked, first) => {
+                (0..N_OBJECTS).any(|i| marked[i] && objects[i].size > first[i] + 0.001)
+            }
+        }
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // Presence and feedback (spec §2.4)
 
@@ -478,7 +549,7 @@ pub fn object_from_names(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::playground::Playground;
+    use crate::playground::{EPISODE_STEPS, Playground};
 
     fn o(ty: &str, rgb: [f64; 3], pos: [f64; 2], size: f64) -> Object {
         let t = ObjType::from_name(ty).unwrap();
@@ -734,5 +805,65 @@ mod tests {
             p.sort();
             p
         });
+    }
+
+    /// The judge worked out at reset gives [`oracle_success`]'s answer for every catalogued
+    /// goal (train, test, extra) and for words that are no goal, at every step of scripted
+    /// episodes that grasp, carry and grow (each kind of goal holds somewhere, so no branch is
+    /// checked only on "false").
+    #[test]
+    fn the_judge_agrees_with_the_oracle_on_every_goal() {
+        let c = catalog();
+        let mut goals: Vec<String> = [Split::Train, Split::Test, Split::Extra]
+            .into_iter()
+            .flat_map(|s| c.ids(s).map(|id| c.text(id).to_string()))
+            .collect();
+        goals.extend(["Grasp", "Go", "Grow any", "Grasp red blue cat", "dance"].map(String::from));
+        let mut rng = Rng::new(11);
+        let mut held = [0usize; 3];
+        for e in 0..120 {
+            let goal = &c.train()[e % c.train().len()];
+            let mut pg = Playground::new(organise_scene(goal, &mut rng));
+            let first = *pg.initial_observation();
+            let judges: Vec<GoalJudge> = goals
+                .iter()
+                .map(|g| GoalJudge::new(g, &first).unwrap())
+                .collect();
+            for t in 0..EPISODE_STEPS {
+                // Head for object 0 with the gripper closed, then carry it to object 1 (a supply
+                // onto a living thing grows it), wandering at random in every third episode.
+                let to = pg.objects()[if t < 20 { 0 } else { 1 }].pos;
+                let a = pg.agent();
+                let action = if e % 3 == 2 {
+                    [
+                        rng.range(-1.0, 1.0),
+                        rng.range(-1.0, 1.0),
+                        rng.range(-1.0, 1.0),
+                    ]
+                } else {
+                    [(to[0] - a[0]) * 7.0, (to[1] - a[1]) * 7.0, 1.0]
+                };
+                pg.step(action);
+                let last = pg.observation();
+                for (g, j) in goals.iter().zip(&judges) {
+                    let want = oracle_success(g, &first, &last).unwrap();
+                    assert_eq!(
+                        j.holds(pg.agent(), pg.objects()),
+                        want,
+                        "episode {e}, step {t}, goal {g:?}"
+                    );
+                    if want {
+                        held[["Go", "Grasp", "Grow"]
+                            .iter()
+                            .position(|v| g.starts_with(&format!("{v} ")))
+                            .unwrap()] += 1;
+                    }
+                }
+            }
+        }
+        assert!(
+            held.iter().all(|&n| n > 50),
+            "go / grasp / grow goals held {held:?} times"
+        );
     }
 }

@@ -8,7 +8,7 @@
 
 use std::ops::Sub;
 
-use crate::playground::{OBS_DIM, STATE_DIM};
+use crate::playground::{MOVING, N_MOVING, OBS_DIM, Obs, STATE_DIM};
 
 /// Write s = [o, o − o0] into `out[..240]`, converting each entry with `cast` after the
 /// subtraction.
@@ -23,6 +23,24 @@ where
     for k in 0..OBS_DIM {
         out[k] = cast(o[k]);
         out[OBS_DIM + k] = cast(o[k] - o0[k]);
+    }
+}
+
+/// Bring a state that [`write`] wrote earlier in the episode up to o_t, given only the entries a
+/// step can change (`moving[j]` is o_t at [`MOVING`]`[j]`, from
+/// [`crate::playground::Playground::observe_moving`]): the same values [`write`] would give, at a
+/// sixteenth of the writes (`updating_the_moving_entries_equals_writing_the_whole_state`).
+#[inline]
+pub fn update_moving<U>(
+    moving: &[f64; N_MOVING],
+    o0: &Obs,
+    out: &mut [U],
+    cast: impl Fn(f64) -> U,
+) {
+    assert!(out.len() >= STATE_DIM, "a state has {STATE_DIM} entries");
+    for (j, &k) in MOVING.iter().enumerate() {
+        out[k] = cast(moving[j]);
+        out[OBS_DIM + k] = cast(moving[j] - o0[k]);
     }
 }
 
@@ -54,5 +72,52 @@ mod tests {
         let s = final_state(&obs);
         assert!(s[..OBS_DIM].iter().all(|&v| v == 3.0));
         assert!(s[OBS_DIM..].iter().all(|&v| v == 2.0));
+    }
+
+    #[test]
+    fn updating_the_moving_entries_equals_writing_the_whole_state() {
+        use crate::playground::Playground;
+        use crate::rng::Rng;
+        use crate::social_partner::organise_scene;
+        let goals = crate::grammar::catalog().train();
+        let mut rng = Rng::new(3);
+        let (mut whole, mut updated) = ([0.0f32; STATE_DIM], [0.0f32; STATE_DIM]);
+        let mut moving = [0.0; N_MOVING];
+        let mut changed = 0;
+        for (e, goal) in goals.iter().enumerate().take(60) {
+            let mut pg = Playground::new(organise_scene(goal, &mut rng));
+            let o0 = *pg.initial_observation();
+            write(&o0, &o0, &mut updated, |x| x as f32);
+            for t in 0..50 {
+                // Grasp object 0 and carry it onto object 1 (growth), or wander.
+                let to = pg.objects()[if t < 20 { 0 } else { 1 }].pos;
+                let a = pg.agent();
+                pg.step(if e % 2 == 0 {
+                    [(to[0] - a[0]) * 7.0, (to[1] - a[1]) * 7.0, 1.0]
+                } else {
+                    [
+                        rng.range(-1.0, 1.0),
+                        rng.range(-1.0, 1.0),
+                        rng.range(-1.0, 1.0),
+                    ]
+                });
+                write(&pg.observation(), &o0, &mut whole, |x| x as f32);
+                pg.observe_moving(&mut moving);
+                update_moving(&moving, &o0, &mut updated, |x| x as f32);
+                assert_eq!(
+                    whole.map(f32::to_bits),
+                    updated.map(f32::to_bits),
+                    "episode {e}, step {t}"
+                );
+                changed += MOVING
+                    .iter()
+                    .filter(|&&k| whole[OBS_DIM + k] != 0.0)
+                    .count();
+            }
+        }
+        assert!(
+            changed > 10_000,
+            "the episodes move things ({changed} changed entries)"
+        );
     }
 }

@@ -51,6 +51,28 @@ pub const SIZE_RANGE: (f64, f64) = (0.2, 0.3);
 /// A half observation o_t.
 pub type Obs = [f64; OBS_DIM];
 
+/// How many entries of o_t a step can change (see [`MOVING`]).
+pub const N_MOVING: usize = BODY_DIM + 4 * N_OBJECTS;
+/// The entries of o_t a step can change, in [`Playground::observe_moving`]'s order: the agent's
+/// x, y and gripper, then each object's x, y, size and grasped flag. An object's type one-hot
+/// and RGB are fixed at reset, so a state written whole at reset stays exact when only these
+/// are rewritten ([`crate::state::update_moving`]).
+pub const MOVING: [usize; N_MOVING] = {
+    let mut m = [0; N_MOVING];
+    m[1] = 1;
+    m[2] = 2;
+    let mut i = 0;
+    while i < N_OBJECTS {
+        let b = obj_offset(i);
+        m[BODY_DIM + 4 * i] = b + OFF_POS;
+        m[BODY_DIM + 4 * i + 1] = b + OFF_POS + 1;
+        m[BODY_DIM + 4 * i + 2] = b + OFF_SIZE;
+        m[BODY_DIM + 4 * i + 3] = b + OFF_GRASPED;
+        i += 1;
+    }
+    m
+};
+
 /// Start of object `i`'s block in o_t.
 #[inline]
 pub const fn obj_offset(i: usize) -> usize {
@@ -178,6 +200,24 @@ impl Playground {
             out[b + OFF_SIZE] = o.size;
             out[b + OFF_RGB..b + OFF_RGB + 3].copy_from_slice(&o.rgb);
             out[b + OFF_GRASPED] = if o.grasped { 1.0 } else { -1.0 };
+        }
+    }
+
+    /// The entries of o_t listed in [`MOVING`], in its order (the values [`Playground::observe`]
+    /// writes there).
+    #[inline]
+    pub fn observe_moving(&self, out: &mut [f64; N_MOVING]) {
+        out[0] = self.agent[0];
+        out[1] = self.agent[1];
+        out[2] = self.gripper;
+        for (i, o) in self.objects.iter().enumerate() {
+            let m = &mut out[BODY_DIM + 4 * i..BODY_DIM + 4 * i + 4];
+            m.copy_from_slice(&[
+                o.pos[0],
+                o.pos[1],
+                o.size,
+                if o.grasped { 1.0 } else { -1.0 },
+            ]);
         }
     }
 

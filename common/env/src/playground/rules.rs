@@ -10,6 +10,7 @@ use crate::grammar::TypeClass;
 /// below the mean of the two sizes. Supplies are not used up; other types never grow. Objects
 /// before `i` have already been updated this step (a carried supply touches where it was
 /// carried to), as in the authors' loop.
+#[inline]
 pub fn grow(objects: &mut [Object; N_OBJECTS], i: usize) {
     let class = objects[i].ty.class();
     if !matches!(class, TypeClass::Animal | TypeClass::Plant) {
@@ -33,6 +34,7 @@ pub fn grow(objects: &mut [Object; N_OBJECTS], i: usize) {
 /// while the gripper is closed and nothing is held — so moving onto an object with the gripper
 /// already closed grasps it, and of two objects under the agent the lowest index wins; the
 /// held object is released on the first step with the gripper open.
+#[inline]
 pub fn grasp_or_release(o: &mut Object, agent: [f64; 2], closed: bool, holding: &mut bool) {
     if dist(o.pos, agent) >= (o.size + AGENT_SIZE) / 2.0 {
         return;
@@ -49,6 +51,7 @@ pub fn grasp_or_release(o: &mut Object, agent: [f64; 2], closed: bool, holding: 
 }
 
 /// Carrying: a grasped object sits at the agent's position, clipped to the arena.
+#[inline]
 pub fn carry(o: &mut Object, agent: [f64; 2]) {
     if o.grasped {
         o.pos = [clip(agent[0], -ARENA, ARENA), clip(agent[1], -ARENA, ARENA)];
