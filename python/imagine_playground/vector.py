@@ -10,7 +10,6 @@ from ._spaces import action_space, goal_list, observation_space
 from .env import check_options, scene_text
 
 VECTOR_RESET_OPTIONS = ("goal", "goals", "scenes")
-SPLITS = ("train", "test", "extra")
 
 
 def _per_world(name, value, n):
@@ -73,29 +72,8 @@ class PlaygroundVectorEnv(gym.vector.VectorEnv):
     def step(self, actions):
         if not isinstance(actions, np.ndarray):
             actions = np.asarray(actions)
-        states, tokens, rewards, truncated, ended, started = self._worlds.step(actions)
-        info = {}
-        if ended:
-            # gymnasium's layout for a dict in the info of some worlds (as SyncVectorEnv builds
-            # it): one object array per key, None where the episode goes on, and masks.
-            # (np.empty of dtype object is None-filled, at a fifth of np.full's cost.)
-            d = {split: np.empty(self.num_envs, dtype=object) for split in SPLITS}
-            for i in ended:
-                for split, texts in self._worlds.descriptions(i).items():
-                    d[split][i] = texts
-            for split in SPLITS:
-                d[f"_{split}"] = truncated
-            info["descriptions"], info["_descriptions"] = d, truncated
-            info["is_success"], info["_is_success"] = truncated & (rewards == 1.0), truncated
-        if started:
-            g = np.empty(self.num_envs, dtype=object)
-            mask = np.zeros(self.num_envs, dtype=bool)
-            for i in started:
-                g[i] = self._worlds.goal(i)
-            mask[started] = True
-            info["goal"], info["_goal"] = g, mask
-        terminated = np.zeros(self.num_envs, dtype=bool)
-        return {"observation": states, "goal": tokens}, rewards, terminated, truncated, info
+        # The whole tuple, info included, is built natively (`Worlds.step` says how).
+        return self._worlds.step(actions)
 
     def goals(self) -> list[str]:
         """Every world's current goal."""

@@ -10,7 +10,7 @@ use numpy::{
 use pyo3::create_exception;
 use pyo3::exceptions::{PyFileNotFoundError, PyIndexError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList, PyString};
 
 use imagine_env::grammar::{MAX_TOKENS, Split, VOCAB_SIZE, catalog, encode_goal, vocabulary};
 use imagine_env::imagination::{self, ImaginationConfig, ImaginationMethod};
@@ -55,15 +55,14 @@ type Rows<'py, T> = Bound<'py, PyArray2<T>>;
 /// A new numpy vector (one entry per world, or one world's row).
 type Column<'py, T> = Bound<'py, PyArray1<T>>;
 
-/// What `Worlds.step` returns: states, tokens, rewards, truncated, and the indices of the
-/// worlds whose episode ended and of those that started one (autoreset).
+/// What `Worlds.step` returns, gymnasium's `VectorEnv.step` tuple: observations
+/// (`{"observation": n×240 float32, "goal": n×4 int64}`), rewards, terminated, truncated, info.
 type Stepped<'py> = (
-    Rows<'py, f32>,
-    Rows<'py, i64>,
+    Bound<'py, PyDict>,
     Column<'py, f64>,
     Column<'py, bool>,
-    Vec<usize>,
-    Vec<usize>,
+    Column<'py, bool>,
+    Bound<'py, PyDict>,
 );
 
 /// The stream the env draws goals from, apart from the scene stream, so that a seeded reset with
@@ -483,9 +482,12 @@ impl Worlds {
         Ok((states, tokens))
     }
 
-    /// One step of every world: `actions` n×3 (float32 or float64, finite). Returns states
-    /// (n×240 float32), tokens (n×4 int64), rewards (float64), truncated (bool), the worlds
-    /// whose episode ended and those that started their next one instead of stepping.
+    /// One step of every world: `actions` n×3 (float32 or float64, finite). Returns what
+    /// gymnasium's `VectorEnv.step` does. `info` has, for the worlds whose episode ended,
+    /// `descriptions` (per split an object array of sorted lists, None elsewhere) and `is_success`,
+    /// and for those that started their next one instead of stepping, `goal`; each with its
+    /// `_key` mask, the layout `SyncVectorEnv` gives. Built here rather than in Python: there it
+    /// cost a quarter of a 64-world step.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -504,31 +506,75 @@ impl Worlds {
                 PyArray1::<bool>::new(py, [n], false),
             )
         };
-        let mut autoreset = vec![false; n];
-        // SAFETY: four distinct arrays created above, returned only at the end; the slices of
-        // `out` end with `advance`, before `truncated` is read again.
+        let mut ended = vec![false; n];
+        let mut started = vec![false; n];
+        let mut hit = vec![0.0; n];
+        // SAFETY: the arrays were created above and reach Python only at the end; these slices
+        // end with `advance`.
         let out = unsafe {
             StepOut {
                 states: states.as_slice_mut()?,
                 tokens: tokens.as_slice_mut()?,
                 rewards: rewards.as_slice_mut()?,
                 truncated: truncated.as_slice_mut()?,
-                autoreset: &mut autoreset,
+                autoreset: &mut started,
             }
         };
         py.detach(|| self.advance(&a, out));
-        let (mut ended, mut started) = (Vec::new(), Vec::new());
-        // SAFETY: as above; no other slice of `truncated` is alive now.
-        let truncated_now = unsafe { truncated.as_slice()? };
-        for (k, (&t, &r)) in truncated_now.iter().zip(&autoreset).enumerate() {
-            if t {
-                ended.push(k);
-            }
-            if r {
-                started.push(k);
-            }
+        // SAFETY: as above; no other slice of these arrays is alive now.
+        unsafe {
+            ended.copy_from_slice(truncated.as_slice()?);
+            hit.copy_from_slice(rewards.as_slice()?);
         }
-        Ok((states, tokens, rewards, truncated, ended, started))
+        let obs = PyDict::new(py);
+        obs.set_item("observation", states)?;
+        obs.set_item("goal", tokens)?;
+        let info = PyDict::new(py);
+        if ended.contains(&true) {
+            let splits = [Split::Train, Split::Test, Split::Extra];
+            let mut lists: [Vec<Py<PyAny>>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
+            for (k, &e) in ended.iter().enumerate() {
+                let d = e.then(|| {
+                    let pg = self.worlds[k].pg();
+                    describe(pg.initial_observation(), &pg.observation())
+                        .expect("scenes are checked describable at reset")
+                });
+                for (list, split) in lists.iter_mut().zip(splits) {
+                    list.push(match &d {
+                        Some(d) => PyList::new(py, d.sorted_strings(split))?
+                            .into_any()
+                            .unbind(),
+                        None => py.None(),
+                    });
+                }
+            }
+            let descriptions = PyDict::new(py);
+            for (list, split) in lists.into_iter().zip(splits) {
+                descriptions.set_item(split.name(), PyArray1::from_vec(py, list))?;
+                descriptions.set_item(format!("_{}", split.name()), &truncated)?;
+            }
+            let success: Vec<bool> = ended
+                .iter()
+                .zip(&hit)
+                .map(|(&e, &r)| e && r == 1.0)
+                .collect();
+            info.set_item("descriptions", descriptions)?;
+            info.set_item("_descriptions", &truncated)?;
+            info.set_item("is_success", PyArray1::from_vec(py, success))?;
+            info.set_item("_is_success", &truncated)?;
+        }
+        if started.contains(&true) {
+            let goals: Vec<Py<PyAny>> = (0..n)
+                .map(|k| match started[k] {
+                    true => PyString::new(py, &self.worlds[k].goal).into_any().unbind(),
+                    false => py.None(),
+                })
+                .collect();
+            info.set_item("goal", PyArray1::from_vec(py, goals))?;
+            info.set_item("_goal", PyArray1::from_vec(py, started))?;
+        }
+        let terminated = PyArray1::<bool>::zeros(py, [n], false);
+        Ok((obs, rewards, terminated, truncated, info))
     }
 
     /// One step of the single world: `action` of shape (3,). Returns the state (240 float32),

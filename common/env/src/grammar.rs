@@ -53,6 +53,25 @@ pub const TYPE_NAMES: [&str; N_TYPES] = [
     "window",
 ];
 
+/// The water type's index in [`TYPE_NAMES`] (a step asks it of every supply; comparing names
+/// there cost a tenth of the step).
+const WATER: usize = {
+    let (mut i, w) = (0, b"water");
+    'types: loop {
+        let n = TYPE_NAMES[i].as_bytes();
+        if n.len() == w.len() {
+            let mut k = 0;
+            while k < n.len() && n[k] == w[k] {
+                k += 1;
+            }
+            if k == n.len() {
+                break 'types i;
+            }
+        }
+        i += 1;
+    }
+};
+
 /// An object type, as its index in [`TYPE_NAMES`] (= its one-hot position).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub struct ObjType(pub u8);
@@ -70,24 +89,29 @@ impl ObjType {
         TYPE_NAMES[self.0 as usize]
     }
     /// Index in the one-hot block.
+    #[inline]
     pub fn index(self) -> usize {
         self.0 as usize
     }
     /// The coarse class that decides the dynamics.
+    #[inline]
     pub fn class(self) -> TypeClass {
         TYPE_CLASS[self.index()]
     }
     /// True for food and water.
+    #[inline]
     pub fn is_supply(self) -> bool {
         self.class() == TypeClass::Supply
     }
     /// True for animals and plants.
+    #[inline]
     pub fn is_living(self) -> bool {
         matches!(self.class(), TypeClass::Animal | TypeClass::Plant)
     }
     /// True for the water type (the only supply plants grow with).
+    #[inline]
     pub fn is_water(self) -> bool {
-        self.name() == "water"
+        self.index() == WATER
     }
     /// All 32 types in one-hot order.
     pub fn all() -> impl Iterator<Item = ObjType> {
@@ -607,6 +631,15 @@ pub fn encode_goal(goal: &str) -> Result<[f32; MAX_TOKENS * VOCAB_SIZE], EncodeE
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn water_is_the_one_type_named_water() {
+        let water: Vec<&str> = ObjType::all()
+            .filter(|t| t.is_water())
+            .map(|t| t.name())
+            .collect();
+        assert_eq!(water, ["water"]);
+    }
 
     #[test]
     fn goal_counts_match_the_code() {
