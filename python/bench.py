@@ -6,9 +6,12 @@ Playground in the same run.
     python python/bench.py [--authors-checkout DIR --authors-python PY] [--json OUT] [--svg OUT]
 
 A step of ours: the physics, the agent's state [o_t, o_t - o_0] written as float32, the goal's
-tokens and the reward: with reward="step" whether the goal holds now (a description of the
-scene every step), with reward="final" only at the 50th step. A step of theirs: `env.step` of
-`PlayGroundNavigationV1` (physics and its observation; their reward comes from elsewhere).
+tokens and the reward: with reward="step" whether the goal holds now, after every step, with
+reward="final" only at the 50th step; and the social partner's descriptions at the end of every
+episode. Theirs, three ways: `env.step` of `PlayGroundNavigationV1` alone (the physics and the
+observation; it returns no reward), then the same work as ours: their reward function
+(`get_reward_from_state`) after every step, or after the last one only, and their descriptions
+(`sample_descriptions_from_state`) at the end of every episode.
 Every figure is world-steps per second, the best of `--repeat` timings."""
 
 import argparse
@@ -37,7 +40,8 @@ import json, sys, time
 import numpy as np
 sys.path.insert(0, sys.argv[1])
 from src.playground_env.playgroundnavv1 import PlayGroundNavigationV1
-goals, episodes, repeat = json.loads(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4])
+from src.playground_env.reward_function import get_reward_from_state, sample_descriptions_from_state
+goals, episodes, repeat, work = json.loads(sys.argv[2]), int(sys.argv[3]), int(sys.argv[4]), sys.argv[5]
 env = PlayGroundNavigationV1(display=False)
 rng = np.random.default_rng(0)
 actions = rng.uniform(-1, 1, (50, 3))
@@ -45,12 +49,26 @@ best = 0.0
 for _ in range(repeat):
     t = time.perf_counter()
     for e in range(episodes):
-        env.reset_with_goal(goals[e % len(goals)])
+        goal = goals[e % len(goals)]
+        env.reset_with_goal(goal)
         for a in actions:
-            env.step(a)
+            obs = env.step(a)[0]
+            if work == "step":
+                get_reward_from_state(obs, goal, env.params)
+        if work == "final":
+            get_reward_from_state(obs, goal, env.params)
+        if work != "bare":
+            sample_descriptions_from_state(obs, env.params)
     best = max(best, episodes * 50 / (time.perf_counter() - t))
 print(json.dumps({"steps_per_second": best}))
 """
+
+# What each row of theirs does (the row of ours doing the same work: the reward mode of the key).
+AUTHORS_WORK = {
+    "bare": "authors' env, step only",
+    "step": "authors' env + reward every step",
+    "final": "authors' env + reward at the end",
+}
 
 
 def best_of(repeat, f):
@@ -79,10 +97,10 @@ def vector_env(n, calls, reward):
     return n * calls / (time.perf_counter() - t)
 
 
-def authors_env(checkout, python, episodes, repeat):
+def authors_env(checkout, python, episodes, repeat, work):
     goals = ip.goal_set("train")
     out = subprocess.run(
-        [python, "-c", AUTHORS_TIMER, checkout, json.dumps(goals), str(episodes), str(repeat)],
+        [python, "-c", AUTHORS_TIMER, checkout, json.dumps(goals), str(episodes), str(repeat), work],
         capture_output=True, text=True, timeout=1800,
     )
     if out.returncode != 0:
@@ -148,9 +166,10 @@ def main():
         a.repeat, lambda: ip.rust_world_steps_per_second(64, s(4_000_000 // 64), 0, None)
     )
     if a.authors_checkout:
-        res["authors' env (PlayGroundNavigationV1)"] = authors_env(
-            a.authors_checkout, a.authors_python, s(40), a.repeat
-        )
+        for work, name in AUTHORS_WORK.items():
+            res[name] = authors_env(
+                a.authors_checkout, a.authors_python, s(40 if work == "bare" else 10), a.repeat, work
+            )
     else:
         print("authors' env: skipped (no --authors-checkout given)")
     width = max(len(k) for k in res)
@@ -162,10 +181,14 @@ def main():
         ratios[f"vector 64 / Rust world 64, reward={reward}"] = v / res[f"Rust world, 64 worlds, reward={reward}"]
         ratios[f"vector 64 / Rust physics only 64, reward={reward}"] = v / res["Rust world, 64 worlds, physics only"]
     if a.authors_checkout:
-        theirs = res["authors' env (PlayGroundNavigationV1)"]
+        bare = res[AUTHORS_WORK["bare"]]
         for k in ("single env (PlaygroundEnv)", "vector env, 64 worlds, reward=step",
                   "vector env, 64 worlds, reward=final"):
-            ratios[f"{k} / authors'"] = res[k] / theirs
+            ratios[f"{k} / {AUTHORS_WORK['bare']}"] = res[k] / bare
+        for reward in ("step", "final"):
+            single = "single env (PlaygroundEnv)" if reward == "step" else "single env, reward=final"
+            for k in (single, f"vector env, 64 worlds, reward={reward}"):
+                ratios[f"{k} / {AUTHORS_WORK[reward]}"] = res[k] / res[AUTHORS_WORK[reward]]
     for k, v in ratios.items():
         print(f"{k}: {v:,.2f}")
     meta = {"core": core, "repeat": a.repeat, "python": sys.version.split()[0], "numpy": np.__version__,

@@ -764,7 +764,8 @@ fn shared_file(rel: &str) -> PyResult<String> {
 
 /// The Rust world's own speed, for the benchmark: `worlds` worlds on the train goals, `steps`
 /// steps each with seeded uniform actions, new episodes every 50 steps. `reward`: also write
-/// each state and tokens and judge the goal as the env does (`"step"` or `"final"`); `None`: the
+/// each state and tokens, judge the goal as the env does (`"step"` or `"final"`) and describe the
+/// scene at each episode's end; `None`: the
 /// physics step alone. Returns world-steps per second (one thread, the interpreter released).
 #[pyfunction]
 #[pyo3(signature = (worlds, steps, seed=0, reward=Some("step")))]
@@ -807,6 +808,12 @@ fn rust_world_steps_per_second(
                 }
                 if let Some(every) = judge_every_step {
                     hits += w.write(&mut state, &mut tokens, every || w.over()) as usize;
+                    if w.over() {
+                        // The descriptions the env puts in the info at an episode's end.
+                        let pg = w.pg();
+                        let d = describe(pg.initial_observation(), &pg.observation());
+                        hits += d.map_or(0, |d| d.as_slice().len());
+                    }
                 }
             }
         }
