@@ -21,7 +21,8 @@ def test_all_reference_scenarios_replay_exactly():
     for sc in scenarios:
         rust = ip.replay_scenario(json.dumps(sc))
         obs, _ = env.reset(options={"scene": sc["objects"], "goal": "Go left"})
-        assert env.world_observation().tolist() == rust["observations"][0], sc["id"]
+        o0 = env.world_observation()
+        assert o0.tolist() == rust["observations"][0], sc["id"]
         # The actions as the Rust loader read them (float64; some outside [-1, 1]): serde_json
         # and Python's json may round a decimal differently in the last bit.
         assert np.allclose(rust["actions"], sc["actions"], rtol=1e-15, atol=0)
@@ -30,6 +31,9 @@ def test_all_reference_scenarios_replay_exactly():
             o = env.world_observation()
             assert o.tolist() == rust["observations"][t + 1], (sc["id"], t)
             assert np.array_equal(obs["observation"][:120], o.astype(np.float32))
+            # The second half, kept up to date entry by entry, is o_t - o_0 rounded after the
+            # subtraction in float64, as a state written whole would be.
+            assert np.array_equal(obs["observation"][120:], (o - o0).astype(np.float32)), (sc["id"], t)
         assert tr
         worst = max(worst, float(np.max(np.abs(o - np.asarray(sc["final_observation"])))))
         assert info["descriptions"] == sc["descriptions"], sc["id"]
