@@ -422,6 +422,18 @@ pub enum BlobError {
     Decode(String),
 }
 
+impl BlobError {
+    /// Why a state file (`what`: "checkpoint", "journal record") does not load, as a role says
+    /// it: a file of another build's contents is named as such (not damage: the message says
+    /// whose), anything else is "corrupted {what}: …". One wording for every role.
+    pub fn unloadable(&self, what: &str) -> String {
+        match self {
+            BlobError::Schema { .. } => self.to_string(),
+            _ => format!("corrupted {what}: {self}"),
+        }
+    }
+}
+
 /// The message of [`BlobError::Schema`]: a checkpoint of other contents, or another build.
 fn schema_mismatch(found: u32, expected: u32, kind: BlobKind) -> String {
     match kind {
@@ -1030,6 +1042,18 @@ mod tests {
             .unwrap_err(),
             BlobError::BadMagic
         );
+        // A role's line: damage is "corrupted", another build's contents are not.
+        assert_eq!(
+            BlobError::Checksum.unloadable("journal record"),
+            "corrupted journal record: message checksum mismatch (corrupted)"
+        );
+        let layout = BlobError::Schema {
+            found: 1,
+            expected: 2,
+            kind: BlobKind::Control,
+        };
+        assert_eq!(layout.unloadable("checkpoint"), layout.to_string());
+        assert!(!layout.unloadable("checkpoint").contains("corrupted"));
     }
 
     #[test]

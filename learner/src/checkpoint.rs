@@ -169,10 +169,12 @@ pub(crate) fn load(
             paths.manifest().display()
         ))
     })?;
-    let ck = decode_learner(&bytes).map_err(|e| match e {
-        // Another build's contents: not damage, and the line says so.
-        BlobError::Schema { .. } => RoleError::Refused(format!("{}: {e}", file.display())),
-        _ => RoleError::Refused(format!("{}: corrupted checkpoint: {e}", file.display())),
+    let ck = decode_learner(&bytes).map_err(|e| {
+        RoleError::Refused(format!(
+            "{}: {}",
+            file.display(),
+            e.unloadable("checkpoint")
+        ))
     })?;
     if (ck.counters.epoch, ck.counters.cycle) != (m.epoch, m.cycle) {
         return Err(RoleError::Refused(format!(

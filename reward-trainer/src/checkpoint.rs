@@ -19,7 +19,7 @@ use imagine_common::exit::RoleError;
 use imagine_common::nets::TrainingState;
 use imagine_common::run_dir::{Manifest, RunPaths};
 use imagine_common::wire::{
-    BlobError, Checkpointed, GoalBook, TrainerStatus, decode_checkpoint, encode_checkpoint,
+    Checkpointed, GoalBook, TrainerStatus, decode_checkpoint, encode_checkpoint,
 };
 use imagine_env::grammar::DescrId;
 use imagine_env::imagination::GoalGenerator;
@@ -59,14 +59,6 @@ struct JournalEntry {
 
 impl Checkpointed for JournalEntry {
     const FORMAT_4_LAYOUT: Option<u32> = Some(0x9345_85e0);
-}
-
-/// Why a state file does not load: another build's contents (its layout), or damage.
-fn damage(what: &str, e: BlobError) -> String {
-    match e {
-        BlobError::Schema { .. } => format!("{what}: {e}"),
-        _ => format!("corrupted {what}: {e}"),
-    }
 }
 
 fn refuse(path: &std::path::Path, why: impl std::fmt::Display) -> RoleError {
@@ -119,7 +111,7 @@ impl Trainer {
     fn load_checkpoint(&mut self, path: &std::path::Path) -> Result<u64, RoleError> {
         let bytes = std::fs::read(path).map_err(|e| refuse(path, e))?;
         let (_, ck): (u64, TrainerCheckpoint) =
-            decode_checkpoint(&bytes).map_err(|e| refuse(path, damage("checkpoint", e)))?;
+            decode_checkpoint(&bytes).map_err(|e| refuse(path, e.unloadable("checkpoint")))?;
         self.trainer
             .restore_state(&ck.trainer)
             .map_err(|e| refuse(path, e))?;
@@ -281,7 +273,7 @@ fn records(path: &std::path::Path) -> Result<Vec<JournalEntry>, RoleError> {
             break;
         };
         let (_, e): (u64, JournalEntry) =
-            decode_checkpoint(record).map_err(|e| refuse(path, damage("journal record", e)))?;
+            decode_checkpoint(record).map_err(|e| refuse(path, e.unloadable("journal record")))?;
         if e.episodes.iter().any(|f| f.state.len() != STATE_DIM) {
             return Err(refuse(
                 path,
@@ -370,10 +362,10 @@ mod layout_tests {
         let e = decode_checkpoint::<TrainerCheckpoint>(&record)
             .err()
             .expect("refused");
-        let why = damage("checkpoint", e);
+        let why = e.unloadable("checkpoint");
         assert!(
             why.starts_with(&format!(
-                "checkpoint: checkpoint layout {journal:08x}, this build reads layout {state:08x}"
+                "checkpoint layout {journal:08x}, this build reads layout {state:08x}"
             )),
             "{why}"
         );
