@@ -416,28 +416,6 @@ pub fn sample_scene(specs: &[ObjectSpec], rng: &mut Rng) -> [Object; N_OBJECTS] 
 // ---------------------------------------------------------------------------------------------
 // Zones
 
-/// Bit flags of the nine agent zones, in the order the description function emits them.
-pub mod zone {
-    /// x < −0.05
-    pub const LEFT: u16 = 1 << 0;
-    /// x > 0.05
-    pub const RIGHT: u16 = 1 << 1;
-    /// y < −0.05
-    pub const BOTTOM: u16 = 1 << 2;
-    /// y > 0.05
-    pub const TOP: u16 = 1 << 3;
-    /// x < −0.25, y < −0.25
-    pub const BOTTOM_LEFT: u16 = 1 << 4;
-    /// x < −0.25, y > 0.25
-    pub const TOP_LEFT: u16 = 1 << 5;
-    /// x > 0.25, y < −0.25
-    pub const BOTTOM_RIGHT: u16 = 1 << 6;
-    /// x > 0.25, y > 0.25
-    pub const TOP_RIGHT: u16 = 1 << 7;
-    /// |x| < 0.25 and |y| < 0.25 (strict)
-    pub const CENTER: u16 = 1 << 8;
-}
-
 /// The zones an agent position satisfies (spec §1.10), in emission order: one of left/right,
 /// one of bottom/top, then a corner or the centre.
 pub fn zones_of(x: f64, y: f64) -> [Option<&'static str>; 3] {
