@@ -229,6 +229,7 @@ impl Playground {
     }
 
     /// o_0, the observation after reset.
+    #[inline]
     pub fn initial_observation(&self) -> &Obs {
         &self.initial
     }
@@ -241,18 +242,22 @@ impl Playground {
     }
 
     /// The objects as they are now.
+    #[inline]
     pub fn objects(&self) -> &[Object; N_OBJECTS] {
         &self.objects
     }
     /// Agent position.
+    #[inline]
     pub fn agent(&self) -> [f64; 2] {
         self.agent
     }
     /// Gripper state: +1 closed, −1 open.
+    #[inline]
     pub fn gripper(&self) -> f64 {
         self.gripper
     }
     /// Steps taken since reset.
+    #[inline]
     pub fn steps(&self) -> usize {
         self.t
     }
