@@ -182,8 +182,8 @@ pub const REPLAY_LISTS_PER_EPISODE: u64 = 100;
 
 /// Memory a run takes besides its replay and its reward memory, per process: the networks,
 /// their optimiser state, batches and buffers, the binary itself. About 1.3–1.5× the largest
-/// peak resident memory measured (2026-12, the paper's learner scale on the CPU: learner 223
-/// MiB, reward-trainer 240 MiB, actor 64 MiB; docs/results.md).
+/// peak resident memory measured of each role at the paper's learner scale on the CPU
+/// (docs/results.md#peak-rss-2026-12-24).
 const LEARNER_BASE_BYTES: u64 = 320 << 20;
 /// See [`LEARNER_BASE_BYTES`].
 const TRAINER_BASE_BYTES: u64 = 320 << 20;

@@ -1,5 +1,6 @@
 #!/bin/bash
-# Same-session comparison for docs/ddpg.md: alternate the burn bench (all variants) and the
+# Same-session comparison for the DDPG update's entries of docs/results.md (#ddpg-engineering,
+# #ddpg-update-2026-12-15; design: docs/ddpg.md): alternate the burn bench (all variants) and the
 # PyTorch reference three times, with 2 rayon/torch threads and then 1. Needs `pip install torch`.
 # Optional argument: the ddpg_update bench binary of an older build (e.g. old main's
 # target/release/deps/ddpg_update-*), timed in the same rounds as "old".

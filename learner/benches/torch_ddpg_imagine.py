@@ -1,4 +1,5 @@
-"""Same-session PyTorch reference for docs/ddpg.md: one DDPG update of the `--arch imagine`
+"""Same-session PyTorch reference for the DDPG update's entries of docs/results.md
+(#ddpg-engineering; design: docs/ddpg.md): one DDPG update of the `--arch imagine`
 MA actor/critic from /work/shared/bench/torch_ddpg.py (frozen critic in the actor loss, the
 script's fastest 'imagine' configuration), timed per update, wall and process CPU time.
 

@@ -32,10 +32,10 @@ pub use ddpg::{Batch, Ddpg, DdpgError, PhaseTimes, UpdateOptions, UpdateStats};
 ///
 /// burn allocates and frees multi-MB buffers on every operation. With glibc's defaults these
 /// come from fresh `mmap`s (or are trimmed back to the OS), so each one is page-faulted and
-/// zeroed again: ~150k page faults and ~7 % of the CPU time of a B = 1536 update (profiled:
-/// docs/ddpg.md). Raising the
-/// mmap and trim thresholds (to 256 MiB / 1 GiB) makes the heap reuse them. Call once at
-/// process start, before the first tensor operation. Returns false if glibc refused.
+/// zeroed again: many page faults per update and a visible share of its CPU time in the
+/// kernel (profiled: docs/results.md#ddpg-difference-2026-12-13). Raising the mmap and trim
+/// thresholds (to 256 MiB / 1 GiB) makes the heap reuse them. Call once at process start,
+/// before the first tensor operation. Returns false if glibc refused.
 pub fn tune_allocator() -> bool {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     unsafe {
@@ -55,10 +55,10 @@ pub fn tune_allocator() -> bool {
 /// [`tune_allocator`]'s thresholds keep glibc from ever trimming, which is what the updates
 /// want, but an epoch's end leaves transients of the replay's size: encoding a checkpoint
 /// takes ≈ 2× its bytes, decoding one on a restart as much. Freed into the heap, their pages
-/// stayed resident: at a full run's replay (0.4 GB) a restored learner held 712 MiB after its
-/// first checkpoint against the original's 436 MiB; trimmed, 439 and 431 MiB (2026-12-24,
-/// docs/results.md, "Learner memory over a long run"). Called after
-/// each checkpoint write and restore; the next update faults its buffers in again, once.
+/// stayed resident: at a full run's replay a restored learner held far more after its first
+/// checkpoint than the original; trimmed, about as much
+/// (docs/results.md#learner-memory-2026-12-24). Called after each checkpoint write and restore;
+/// the next update faults its buffers in again, once.
 pub fn trim_allocator() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     // SAFETY: malloc_trim only returns free memory; it takes the arenas' locks itself.
@@ -71,11 +71,10 @@ pub fn trim_allocator() {
 ///
 /// Without gradient shards (`learner.grad_shards = 1`, or burn autodiff) each DDPG update runs
 /// its critic side and its actor step on two OS threads (concurrent steps), both calling gemm
-/// through the global rayon pool. On a 2-core machine a one-thread pool was fastest (182 vs
-/// 205 ms per update of 6 × 256 on 2026-12-13's AMD EPYC, hindsight unchanged; docs/ddpg.md §3,
-/// docs/results.md), so the pool gets half the cores. The
-/// sharded host path runs its shards on threads of its own, one per core, each shard's gemm on
-/// its thread. RAYON_NUM_THREADS overrides.
+/// through the global rayon pool. On a 2-core machine a one-thread pool was fastest
+/// (docs/results.md#gemm-pool-2026-12-13), so the pool gets half the cores. The sharded host
+/// path runs its shards on threads of its own, one per core, each shard's gemm on its thread.
+/// RAYON_NUM_THREADS overrides.
 pub fn gemm_threads() {
     if std::env::var_os("RAYON_NUM_THREADS").is_some() {
         return;

@@ -26,8 +26,8 @@ const RUN_DIR: &str = "IMAGINE_MEMORY_TEST_DIR";
 /// Cycles the long-running process does after its first (each with the paper's 50 updates of
 /// 6 × 256 transitions and a checkpoint: one cycle per epoch, the epoch-end path every cycle).
 const CYCLES: u64 = 6;
-/// How long one child may take (the whole test took 82–147 s on the busy 2-core EPYC of
-/// 2026-12-24; the figures below: docs/results.md, "Learner memory over a long run").
+/// How long one child may take, with a wide margin over the test's times on a busy 2-core
+/// machine (those and the figures below: docs/results.md#learner-memory-2026-12-24).
 const CHILD_DEADLINE: Duration = Duration::from_secs(600);
 
 /// What a child measured after each of its cycles (or checkpoints), in MiB: resident memory and
@@ -262,15 +262,14 @@ fn run_child(phase: &str, dir: &Path, name: &str) -> Report {
 /// does not grow and stays within a small bound of what a fresh learner restored from the last
 /// checkpoint uses after one cycle; its resident memory stays near that fresh learner's.
 ///
-/// Measured on the 2-core EPYC (2026-12-24, long: 1 + 6 cycles, fresh: restore + 1 cycle; heap
-/// = glibc's bytes in use, RSS = VmRSS after the cycle's checkpoint). Before the fix (each
-/// update left burn's 20 parameter graphs behind, ≈ 23 kB) the heap grew by 7.0 MiB over the 6
-/// cycles and ended 4.4 MiB above the fresh learner's (two runs alike); after it, +0.04 MiB and
-/// 2.5 MiB below (three runs). Those separate the builds (bounds: 2 MiB). RSS does not, within
-/// a test's minutes: the allocator keeps freed tensor buffers on purpose
-/// ([`crate::tune_allocator`]), so a process's RSS after a cycle varies by run and cycle (45–58
-/// MiB after the fix); the long process ended −1.6 and +4.2 MiB from the fresh one after the
-/// fix, +8.5 and +15.4 MiB before.
+/// Measured before and after the fix (long: 1 + 6 cycles, fresh: restore + 1 cycle; heap =
+/// glibc's bytes in use, RSS = VmRSS after the cycle's checkpoint; the figures:
+/// docs/results.md#learner-memory-2026-12-24): before it (each update left burn's 20 parameter
+/// graphs behind) the heap grew over the 6 cycles by several MiB and ended above the fresh
+/// learner's; after it, it stayed flat and ended below. The heap separates the builds (bounds:
+/// 2 MiB). RSS does not, within a test's minutes: the allocator keeps freed tensor buffers on
+/// purpose ([`crate::tune_allocator`]), so a process's RSS after a cycle varies by run and
+/// cycle, and so does the long process's gap to the fresh one, before the fix and after.
 /// The RSS bound (24 MiB) catches growth the heap counters miss (mappings, thread stacks) of
 /// more than ≈ 4 MiB per cycle.
 #[test]
@@ -311,10 +310,11 @@ fn memory_after_many_cycles_stays_near_a_fresh_process() {
 /// A learner restored from the checkpoint of a full run's replay (0.4 GB) holds, after its
 /// first checkpoint, what the learner that wrote it held after writing it.
 ///
-/// Measured on the 2-core EPYC (2026-12-24): before the allocator was trimmed after a restore
-/// and a checkpoint, the restored learner held 712 MiB against the original's 436 (the
-/// checkpoint's transients landed in the free heap the restore left, and stayed); now 439 and
-/// 431 MiB. Bound: 64 MiB. Both peak at ≈ 1.2–1.5 GiB while the checkpoint is encoded.
+/// Before the allocator was trimmed after a restore and a checkpoint, the restored learner held
+/// far more than the original (the checkpoint's transients landed in the free heap the restore
+/// left, and stayed); now about as much (the figures:
+/// docs/results.md#learner-memory-2026-12-24). Bound: 64 MiB. Both peak well above what they
+/// hold while the checkpoint is encoded.
 #[test]
 fn restored_learner_holds_what_the_original_held() {
     if let Ok(phase) = std::env::var(PHASE) {

@@ -4,7 +4,8 @@
 //! own, so its launcher would never replace it, and restarting the learner instead would meet
 //! the same frozen actor again. The launcher restarts a killed actor like any crashed one
 //! (within the actors' budget); the new one runs the current order again, and the learner
-//! waits once more before it gives up (exit 4) — docs/processes.md, "Faults and recovery".
+//! waits once more before it gives up (exit 4) — docs/processes.md, "Waits and frozen
+//! processes".
 
 use std::collections::BTreeSet;
 

@@ -1,6 +1,6 @@
 //! Learning check: the MA-R reward function trained on a few thousand scripted episodes reaches
 //! F1 ≥ 0.9 on train goals, measured on states s_t of held-out episodes (release mode, fixed
-//! seed, a few minutes on 2 cores).
+//! seed; its time on 2 cores: docs/results.md#test-durations).
 
 use imagine_common::config::Architecture;
 use imagine_reward_trainer::offline::{OfflineConfig, run};

@@ -4,9 +4,9 @@
 //! burn path with `fast_inputs` and the frozen critic, tested against burn autodiff (every
 //! gradient within 1e-4 of its largest entry, `host_tests.rs`).
 //!
-//! Why (docs/ddpg.md §5): with gemm's AVX-512 kernels its microkernels were 53 % of a B = 1536
-//! update and the rest was burn around them — a fresh tensor per op, copies to contiguous
-//! layout, zero-filled buffers, one pass over memory per element-wise op. Here:
+//! Why (docs/ddpg.md §5): with gemm's AVX-512 kernels much of a B = 1536 update was burn around its
+//! microkernels (profile: docs/results.md#ddpg-avx512-2026-12-15) — a fresh tensor per op, copies
+//! to contiguous layout, zero-filled buffers, one pass over memory per element-wise op. Here:
 //! - the per-object layers run in blocks of [`BLOCK_ROWS`] rows, each gemm followed at once by
 //!   one fused pass (bias, ReLU and the sum over objects forward; the broadcast, the ReLU mask
 //!   and the sums backward) while its output is in L2, and the weight gradients accumulate over
@@ -42,8 +42,9 @@ use imagine_env::playground::{ACTION_DIM, N_OBJECTS};
 
 /// Object rows of a block: the per-object layers run block by block so that each block's
 /// products are still in L2 when the fused pass after the gemm reads them (the whole-batch
-/// arrays, 4.7 MB each at B = 1536, came back from memory: the passes cost a seventh of an
-/// update, docs/ddpg.md), and the backward pass needs no whole-batch array of per-object gradients.
+/// arrays, 4.7 MB each at B = 1536, came back from memory: docs/ddpg.md §5; what the passes
+/// cost: docs/results.md#ddpg-host-kernels-2026-12-15), and the backward pass needs no
+/// whole-batch array of per-object gradients.
 const BLOCK_ROWS: usize = 3 * 128;
 
 thread_local! {
@@ -135,7 +136,8 @@ fn tr(cols: usize) -> (usize, usize) {
 }
 
 /// A whole-batch buffer that gemm fills block by block before anything reads it: not
-/// zero-filled first (a memset per output was 6 % of an update's profile: docs/ddpg.md).
+/// zero-filled first (a memset per output was a visible share of an update's profile:
+/// docs/results.md#ddpg-host-kernels-2026-12-15).
 struct Filling {
     buf: Vec<std::mem::MaybeUninit<f32>>,
 }

@@ -12,8 +12,9 @@
 //! many at once as there are shard threads; each network's shard gradients are then added in
 //! shard order and stepped by Adam. The paper's 6 MPI workers summed their gradients the same
 //! way. The order of the sums is fixed by the shard count, so the thread count changes the
-//! speed and never the bits (tested); a different shard count rounds differently (1e-6 of
-//! a 20-update trajectory, tested). What they gain and where: docs/ddpg.md §6.
+//! speed and never the bits (tested); a different shard count rounds differently (tested over
+//! a 20-update trajectory). What they gain and where: docs/ddpg.md §6; the figures:
+//! docs/results.md#ddpg-shards-2026-12-16.
 
 use std::ops::Range;
 use std::sync::atomic::{AtomicUsize, Ordering};

@@ -294,10 +294,10 @@ fn host_and_burn_paths_follow_the_same_trajectory() {
     );
     for (what, err, moved) in trajectory_gap(&burn, &host, &d0) {
         eprintln!("{what}: 30 free steps differ by {err:.3e}, moved {moved:.3e}");
-        // Free trajectories branch where one path's step crossed a kink the other did not
-        // (measured: 3.4e-3 of the movement on an AVX-512 Xeon, 1.6e-6 on an AVX2 EPYC, whose
-        // kink fell on a state the free host run did not visit). A wrong gradient term drifts
-        // by the order of the movement itself.
+        // Free trajectories branch where one path's step crossed a kink the other did not (on
+        // an AVX2 EPYC the kink fell on a state the free host run did not visit; the measured
+        // gaps: docs/results.md#ddpg-type-row-2026-12-16). A wrong gradient term drifts by the
+        // order of the movement itself.
         assert!(err <= 0.1 * moved, "{what}: {err} vs {moved}");
     }
 }
@@ -350,10 +350,10 @@ const KINK_PROBE: f32 = 1e-6;
 /// term is on or off depending on the last bit, so the reference's own steps with every goal
 /// scaled by 1 ± [`KINK_PROBE`] must differ by at least half the departure (a smooth reference
 /// moves by ~1e-6 of a step there, so no wrong kernel is excused). On a 2-core AMD EPYC (AVX2)
-/// one of the 30 burn-path states of the trajectory test has such a kink: one transition of
-/// 57, whose actor gradient jumps by 4.7e-2 of its size between goals 1e-7 apart, giving a
-/// host/burn departure of 1.3e-3 of the step. Returns the largest unexcused departure and the
-/// number of tensors excused.
+/// one of the 30 burn-path states of the trajectory test has such a kink: one transition whose
+/// actor gradient jumps between goals 1e-7 apart, giving a host/burn departure well above 1e-4
+/// of the step (the figures: docs/results.md#chaos). Returns the largest unexcused departure
+/// and the number of tensors excused.
 fn compare_steps(
     start: &Ddpg,
     reference: &dyn Fn(&mut Ddpg),

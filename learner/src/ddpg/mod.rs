@@ -9,16 +9,16 @@
 //!   parameters and can run in either order or at once;
 //! * [`Ddpg::soft_update`]: target ← polyak · target + (1 − polyak) · main (once per cycle).
 //!
-//! Speed (see docs/ddpg.md): the target networks live on the plain (non-autodiff) device; the
-//! critic used in the actor loss is a `no_grad` copy (the gradient still flows to the actions,
-//! but no critic weight gradients are computed); the MA networks take the packed fast path
-//! (`imagine_common::nets::packed`) when its precondition holds; the critic side (targets +
-//! critic step) runs on a second thread while this one does the actor step; and on the CPU the
-//! MA update can be computed by the host kernels of [`host`] (the same function written out
-//! around gemm calls, burn's Adam for the steps; the learner's `learner.host_kernels`, on by
-//! default), burn autodiff staying the reference and the path of every other device; the host
-//! kernels can split the batch into gradient shards computed on all cores
-//! (`learner.grad_shards`, 6 in the learner's config; `UpdateOptions` defaults to 1).
+//! Speed (design: docs/ddpg.md; figures: docs/results.md#ddpg-engineering): the target networks
+//! live on the plain (non-autodiff) device; the critic used in the actor loss is a `no_grad` copy
+//! (the gradient still flows to the actions, but no critic weight gradients are computed); the MA
+//! networks take the packed fast path (`imagine_common::nets::packed`) when its precondition holds;
+//! the critic side (targets + critic step) runs on a second thread while this one does the actor
+//! step; and on the CPU the MA update can be computed by the host kernels of [`host`] (the same
+//! function written out around gemm calls, burn's Adam for the steps; the learner's
+//! `learner.host_kernels`, on by default), burn autodiff staying the reference and the path of
+//! every other device; the host kernels can split the batch into gradient shards computed on all
+//! cores (`learner.grad_shards`, 6 in the learner's config; `UpdateOptions` defaults to 1).
 
 mod host;
 mod host_step;
@@ -47,7 +47,8 @@ pub use state::{DdpgError, DdpgState};
 /// Implementation switches: every combination computes the same update up to float rounding.
 /// [`UpdateOptions::for_device`] picks them per device (the learner's `learner.host_kernels`
 /// and `learner.grad_shards` then override two); the bench times each. Defaults: all on
-/// (measured wins; concurrent steps give the identical update, bit for bit; see docs/ddpg.md).
+/// (measured wins, docs/results.md#ddpg-engineering; concurrent steps give the identical update,
+/// bit for bit; design: docs/ddpg.md).
 /// The actor loss always runs through a `no_grad` critic copy (no critic weight gradients,
 /// which the actor step never uses; `tests.rs` checks that it changes no value or gradient).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -411,10 +412,9 @@ fn both<A: Send, B>(
 /// Free the autodiff graphs nothing refers to any more. Each Adam step marks the new
 /// parameters as requiring gradients, and burn registers a graph for each of them in a
 /// process-wide table that only the end of a backward pass sweeps. The host kernels run no
-/// backward pass, so every update left its 20 parameter graphs behind: ≈ 23 kB per update,
-/// 55 MiB per paper epoch of 2,500 updates (issue 21). A backward pass on a one-float tensor
-/// runs that sweep (under 0.1 ms against an update's hundreds: docs/results.md, "Learner
-/// memory over a long run").
+/// backward pass, so every update left its 20 parameter graphs behind (issue 21). A backward
+/// pass on a one-float tensor runs that sweep, a tiny fraction of an update's time (both
+/// measured: docs/results.md#learner-memory-2026-12-24).
 fn free_orphaned_graphs(device: &Device) {
     let probe = Tensor::<1>::zeros([1], device).require_grad();
     drop(probe.sum().backward());
