@@ -32,7 +32,7 @@ class PlaygroundEnv(gym.Env):
 
     `goals`: the set a reset without a goal draws from ("train", "test", "extra" or a list of
     sentences). `reward`: "step" (after every step, whether the goal holds now) or "final" (only
-    the 50th step is judged; the steps before get 0 and skip the description). Reset options: `goal` (a sentence of the grammar's words) and `scene` (three
+    the 50th step is judged; the steps before get 0). Reset options: `goal` (a sentence of the grammar's words) and `scene` (three
     objects in the scenario format; default: the social partner organises the scene for the goal).
     """
 

@@ -260,7 +260,7 @@ struct Worlds {
     goals: Vec<String>,
     autoreset: bool,
     /// Judge the goal after every step (`reward="step"`), or only after the last one
-    /// (`reward="final"`: the steps before get 0 and skip the description).
+    /// (`reward="final"`: the steps before get 0).
     every_step: bool,
 }
 
