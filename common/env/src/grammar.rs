@@ -53,24 +53,10 @@ pub const TYPE_NAMES: [&str; N_TYPES] = [
     "window",
 ];
 
-/// The water type's index in [`TYPE_NAMES`] (a step asks it of every supply; comparing names
-/// there cost a tenth of the step).
-const WATER: usize = {
-    let (mut i, w) = (0, b"water");
-    'types: loop {
-        let n = TYPE_NAMES[i].as_bytes();
-        if n.len() == w.len() {
-            let mut k = 0;
-            while k < n.len() && n[k] == w[k] {
-                k += 1;
-            }
-            if k == n.len() {
-                break 'types i;
-            }
-        }
-        i += 1;
-    }
-};
+/// The water type's index in [`TYPE_NAMES`] (a step asks it of every supply, where comparing
+/// names was a visible share of the step); checked against the name when compiling.
+const WATER: usize = 30;
+const _: () = assert!(matches!(TYPE_NAMES[WATER].as_bytes(), b"water"));
 
 /// An object type, as its index in [`TYPE_NAMES`] (= its one-hot position).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]

@@ -259,6 +259,18 @@ pub fn read_attributes(o: &Obs, i: usize) -> Result<(ObjType, Colour), DescribeE
     Ok((ObjType(ty as u8), colour))
 }
 
+/// Every object's type and colour, read from o_0.
+fn scene_attributes(first: &Obs) -> Result<[(ObjType, Colour); N_OBJECTS], DescribeError> {
+    let mut attrs = [(ObjType(0), Colour::Red); N_OBJECTS];
+    for (i, a) in attrs.iter_mut().enumerate() {
+        *a = read_attributes(first, i)?;
+    }
+    Ok(attrs)
+}
+
+/// An object counts as grown when its size exceeds its size at o_0 by more than this.
+const GROWN_BY: f64 = 0.001;
+
 #[inline]
 fn pos(o: &Obs, i: usize) -> [f64; 2] {
     let b = obj_offset(i) + OFF_POS;
@@ -269,10 +281,7 @@ fn pos(o: &Obs, i: usize) -> [f64; 2] {
 /// (spec §2.2): Go zones, Grasp, Grow, then the extra "Attempted grow" set.
 pub fn describe(first: &Obs, last: &Obs) -> Result<Descriptions, DescribeError> {
     let t = &*TABLES;
-    let mut attrs = [(ObjType(0), Colour::Red); N_OBJECTS];
-    for (i, a) in attrs.iter_mut().enumerate() {
-        *a = read_attributes(first, i)?;
-    }
+    let attrs = scene_attributes(first)?;
     let mut d = Descriptions::default();
     for z in zones_of(last[0], last[1]).into_iter().flatten() {
         d.extend(&[zone_id(z)]);
@@ -284,7 +293,7 @@ pub fn describe(first: &Obs, last: &Obs) -> Result<Descriptions, DescribeError> 
     }
     for (i, &(ty, c)) in attrs.iter().enumerate() {
         let s = obj_offset(i) + OFF_SIZE;
-        if last[s] > first[s] + 0.001 {
+        if last[s] > first[s] + GROWN_BY {
             d.extend(&t.grow[table_index(ty, c)]);
         }
     }
@@ -349,8 +358,8 @@ enum Asks {
     Go(DescrId),
     /// "Grasp …": one of the marked objects is grasped.
     Grasp([bool; N_OBJECTS]),
-    /// "Grow …": one of the marked objects is bigger than its size at o_0 (the description's
-    /// 0.001 margin).
+    /// "Grow …": one of the marked objects is bigger than its size at o_0 by more than
+    /// [`GROWN_BY`].
     Grow([bool; N_OBJECTS], [f64; N_OBJECTS]),
 }
 
@@ -359,10 +368,7 @@ impl GoalJudge {
     /// scene cannot be described, as [`oracle_success`] would give.
     pub fn new(goal: &str, first: &Obs) -> Result<GoalJudge, DescribeError> {
         let t = &*TABLES;
-        let mut attrs = [(ObjType(0), Colour::Red); N_OBJECTS];
-        for (i, a) in attrs.iter_mut().enumerate() {
-            *a = read_attributes(first, i)?;
-        }
+        let attrs = scene_attributes(first)?;
         let asks = match catalog().id(goal) {
             Some(id) if catalog().split(id) != Split::Extra => {
                 let marked = |table: &[Vec<DescrId>]| {
@@ -394,7 +400,7 @@ impl GoalJudge {
                 .any(|z| zone_id(z) == id),
             Asks::Grasp(marked) => (0..N_OBJECTS).any(|i| marked[i] && objects[i].grasped),
             Asks::Grow(marked, first) => {
-                (0..N_OBJECTS).any(|i| marked[i] && objects[i].size > first[i] + 0.001)
+                (0..N_OBJECTS).any(|i| marked[i] && objects[i].size > first[i] + GROWN_BY)
             }
         }
     }
