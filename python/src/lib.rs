@@ -214,6 +214,14 @@ impl World {
         self.pg.as_ref().expect("worlds are reset before use")
     }
 
+    /// The social partner's descriptions of the scene now, against the episode's first
+    /// observation.
+    fn descriptions(&self) -> Descriptions {
+        let pg = self.pg();
+        describe(pg.initial_observation(), &pg.observation())
+            .expect("scenes are checked describable at reset")
+    }
+
     /// One step of the world, and of its state.
     fn step(&mut self, action: [f64; ACTION_DIM]) {
         let pg = self.pg.as_mut().expect("worlds are reset before use");
@@ -486,8 +494,8 @@ impl Worlds {
     /// gymnasium's `VectorEnv.step` does. `info` has, for the worlds whose episode ended,
     /// `descriptions` (per split an object array of sorted lists, None elsewhere) and `is_success`,
     /// and for those that started their next one instead of stepping, `goal`; each with its
-    /// `_key` mask, the layout `SyncVectorEnv` gives. Built here rather than in Python: there it
-    /// cost a quarter of a 64-world step.
+    /// `_key` mask, the layout `SyncVectorEnv` gives. Built here rather than in Python, where
+    /// building its object arrays was a sizeable share of a 64-world step.
     fn step<'py>(
         &mut self,
         py: Python<'py>,
@@ -497,7 +505,7 @@ impl Worlds {
         let a = read_actions(actions, &[n, ACTION_DIM])?;
         self.check_steppable()?;
         // SAFETY: uninitialised, but `advance` writes every entry of every row before they reach
-        // Python (zeroing them first cost a fifth of a 64-world step).
+        // Python (zeroing them first was a measurable share of a 64-world step).
         let (states, tokens, rewards, truncated) = unsafe {
             (
                 PyArray2::<f32>::new(py, [n, STATE_DIM], false),
@@ -534,11 +542,7 @@ impl Worlds {
             let splits = [Split::Train, Split::Test, Split::Extra];
             let mut lists: [Vec<Py<PyAny>>; 3] = std::array::from_fn(|_| Vec::with_capacity(n));
             for (k, &e) in ended.iter().enumerate() {
-                let d = e.then(|| {
-                    let pg = self.worlds[k].pg();
-                    describe(pg.initial_observation(), &pg.observation())
-                        .expect("scenes are checked describable at reset")
-                });
+                let d = e.then(|| self.worlds[k].descriptions());
                 for (list, split) in lists.iter_mut().zip(splits) {
                     list.push(match &d {
                         Some(d) => PyList::new(py, d.sorted_strings(split))?
@@ -620,10 +624,7 @@ impl Worlds {
     /// The social partner's descriptions of world `i`'s scene now against its first
     /// observation (sorted, unique): `{"train": [...], "test": [...], "extra": [...]}`.
     fn descriptions<'py>(&self, py: Python<'py>, i: usize) -> PyResult<Bound<'py, PyDict>> {
-        let pg = self.world(i)?.pg();
-        let d = describe(pg.initial_observation(), &pg.observation())
-            .expect("scenes are checked describable at reset");
-        descriptions_dict(py, &d)
+        descriptions_dict(py, &self.world(i)?.descriptions())
     }
 
     /// World `i`'s observation o_t in the world's float64 (120 values).
@@ -810,9 +811,7 @@ fn rust_world_steps_per_second(
                     hits += w.write(&mut state, &mut tokens, every || w.over()) as usize;
                     if w.over() {
                         // The descriptions the env puts in the info at an episode's end.
-                        let pg = w.pg();
-                        let d = describe(pg.initial_observation(), &pg.observation());
-                        hits += d.map_or(0, |d| d.as_slice().len());
+                        hits += w.descriptions().as_slice().len();
                     }
                 }
             }
